@@ -1,0 +1,164 @@
+"""One batched TorchRL environment over any flow of :mod:`pirl.physics`."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from pirl.physics.config import ACTION_BOUND, FlowConfig
+from pirl.physics.flows import Flow, make_flow
+from pirl.validation import check_int
+
+_DTYPES = {"float32": torch.float32, "float64": torch.float64}
+
+
+def resolve_dtype(dtype: str | torch.dtype) -> torch.dtype:
+    """``torch.float32``/``torch.float64`` from a dtype or its name."""
+    if isinstance(dtype, str):
+        if dtype not in _DTYPES:
+            raise ValueError(f"dtype must be one of {list(_DTYPES)}, got {dtype!r}")
+        return _DTYPES[dtype]
+    if dtype not in _DTYPES.values():
+        raise ValueError(f"dtype must be torch.float32 or torch.float64, got {dtype!r}")
+    return dtype
+
+
+class SwimmerEnv(EnvBase):
+    """An active particle swimming after a passive one, ``num_envs`` at a time.
+
+    Keys: ``observation`` (the separation s = x_passive − x_active, then the relative
+    flow velocity if ``observe`` asks for it, shape [N, d·len(observe)]), ``time``
+    ([N, 1], k Δ from an integer step counter), ``action`` (the gain φ ∈ [−5, 5],
+    shape [N, 1], or a force in [−5, 5]^d with ``action_mode="vector"``),
+    ``reward`` = −cost of the step ([N, 1]), ``truncated`` at the horizon T and
+    ``terminated`` when |s| exceeds ``max_separation``.
+
+    Args:
+        flow: a flow name (``bk``, ``bk_colored``, ``abc``), a :class:`FlowConfig`
+            or a built :class:`~pirl.physics.flows.Flow`.
+        num_envs: the batch size N.
+        device: where the state lives and the noise is drawn.
+        dtype: ``float32`` (default) or ``float64``.
+        seed: seed of the environment's own ``torch.Generator``.
+        **overrides: flow parameters (``kappa=0.0``, ``observe=[...]``, …).
+
+    Example:
+        >>> env = SwimmerEnv("abc", num_envs=1024, seed=0)
+        >>> rollout = env.rollout(200)
+    """
+
+    batch_locked = True
+
+    def __init__(
+        self,
+        flow: str | FlowConfig | Flow = "bk_colored",
+        *,
+        num_envs: int = 1,
+        device: torch.device | str | None = None,
+        dtype: str | torch.dtype = torch.float32,
+        seed: int | None = None,
+        **overrides,
+    ):
+        check_int("num_envs", num_envs, low=1)
+        self.flow = (
+            flow
+            if isinstance(flow, Flow) and not overrides
+            else make_flow(flow.config if isinstance(flow, Flow) else flow, **overrides)
+        )
+        self.config = self.flow.config
+        self.num_envs = num_envs
+        self._float = resolve_dtype(dtype)
+        super().__init__(device=device if device is not None else "cpu", batch_size=torch.Size([num_envs]))
+        self._make_specs()
+        self._state: dict[str, torch.Tensor] | None = None
+        self._steps = torch.zeros(num_envs, dtype=torch.int64, device=self.device)
+        if seed is None:
+            seed = int(torch.empty((), dtype=torch.int64).random_().item())
+        self.set_seed(seed)
+
+    def _make_specs(self) -> None:
+        n, cfg, dtype = self.num_envs, self.config, self._float
+        obs_dim = cfg.dim * len(cfg.observe)
+        self.observation_spec = Composite(
+            observation=Unbounded((n, obs_dim), dtype=dtype, device=self.device),
+            time=Bounded(0.0, cfg.horizon, (n, 1), dtype=dtype, device=self.device),
+            shape=(n,),
+        )
+        self.action_spec = Bounded(
+            -ACTION_BOUND, ACTION_BOUND, (n, self.flow.action_dim), dtype=dtype, device=self.device
+        )
+        self.reward_spec = Unbounded((n, 1), dtype=dtype, device=self.device)
+        flag = Categorical(2, (n, 1), dtype=torch.bool, device=self.device)
+        self.done_spec = Composite(done=flag, terminated=flag.clone(), truncated=flag.clone(), shape=(n,))
+
+    # ------------------------------------------------------------------ seeding
+    def _set_seed(self, seed: int | None) -> None:
+        self._seed = seed
+        self.rng = torch.Generator(device=self.device)
+        self.rng.manual_seed(seed)
+
+    def to(self, device) -> SwimmerEnv:
+        """Move the specs, the state and the generator (reseeded: a CPU generator's
+        state does not transfer to another device)."""
+        device = torch.device(device)
+        super().to(device)
+        if self._state is not None:
+            self._state = {k: v.to(device) for k, v in self._state.items()}
+        self._steps = self._steps.to(device)
+        self._set_seed(self._seed)
+        return self
+
+    # ------------------------------------------------------------------ dynamics
+    def _observe(self, done_shape: torch.Size) -> TensorDict:
+        parts = {
+            "separation": self.flow.separation,
+            "relative_velocity": self.flow.relative_velocity,
+        }
+        obs = [parts[name](self._state) for name in self.config.observe]
+        time = (self._steps.unsqueeze(-1) * self.config.delta).to(self._float)
+        return TensorDict(
+            {"observation": torch.cat(obs, -1) if len(obs) > 1 else obs[0].contiguous(), "time": time},
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        fresh = self.flow.initial_state(self.num_envs, self.rng, self.device, self._float)
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        if self._state is None or mask is None:
+            self._state = fresh
+            self._steps = torch.zeros_like(self._steps)
+        else:
+            mask = mask.reshape(self.num_envs)
+            self._state = {k: torch.where(mask, fresh[k], v) for k, v in self._state.items()}
+            self._steps = torch.where(mask, 0, self._steps)
+        out = self._observe(self.batch_size)
+        flag = torch.zeros((self.num_envs, 1), dtype=torch.bool, device=self.device)
+        out.update({"done": flag, "terminated": flag.clone(), "truncated": flag.clone()})
+        return out
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action")
+        expected = (self.num_envs, self.flow.action_dim)
+        if action.shape != expected:
+            raise ValueError(f"action must have shape {tuple(expected)}, got {tuple(action.shape)}")
+        action = action.to(self._float)
+        if not ((action >= -ACTION_BOUND) & (action <= ACTION_BOUND)).all():
+            raise ValueError(f"action must be finite and within [-{ACTION_BOUND:g}, {ACTION_BOUND:g}]")
+        self._state, cost = self.flow.step(self._state, action, self.rng)
+        self._steps = self._steps + 1
+        out = self._observe(self.batch_size)
+        separation = self.flow.separation(self._state)
+        terminated = separation.square().sum(-1, keepdim=True) > self.config.max_separation**2
+        truncated = (self._steps >= self.config.n_steps).unsqueeze(-1)
+        out.update(
+            {
+                "reward": (-cost).unsqueeze(-1),
+                "terminated": terminated,
+                "truncated": truncated,
+                "done": terminated | truncated,
+            }
+        )
+        return out

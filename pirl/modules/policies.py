@@ -1,0 +1,61 @@
+"""Policies that need no training: prescribed control and the BK optimum."""
+
+from __future__ import annotations
+
+import torch
+from tensordict.nn import TensorDictModule
+from torch import nn
+
+from pirl.physics import theory
+from pirl.physics.config import ACTION_BOUND, FlowConfig
+from pirl.validation import check_real
+
+
+class _GainToAction(nn.Module):
+    """Turn a gain [..., 1] into the env's action: the gain itself, or φ s in vector mode."""
+
+    def __init__(self, config: FlowConfig):
+        super().__init__()
+        self.vector = config.action_mode == "vector"
+        self.dim = config.dim
+
+    def action(self, gain: torch.Tensor, observation: torch.Tensor) -> torch.Tensor:
+        if self.vector:
+            return (gain * observation[..., : self.dim]).clamp(-ACTION_BOUND, ACTION_BOUND)
+        return gain
+
+
+class _PrescribedGain(_GainToAction):
+    def __init__(self, config: FlowConfig, phi: float):
+        super().__init__(config)
+        self.register_buffer("phi", torch.tensor(float(phi)))
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        gain = self.phi.to(observation.dtype).expand(*observation.shape[:-1], 1)
+        return self.action(gain, observation)
+
+
+class _RiccatiGain(_GainToAction):
+    def __init__(self, config: FlowConfig):
+        super().__init__(config)
+        self.horizon = config.horizon
+        self.beta, self.nu = config.beta, config.nu
+        self.dtilde = theory.dtilde(config.D, config.dim)
+
+    def forward(self, observation: torch.Tensor, time: torch.Tensor) -> torch.Tensor:
+        tau = (self.horizon - time.to(torch.float64)).clamp_min(0.0)
+        gain = theory.riccati_gain(tau, self.beta, self.nu, self.dtilde).to(observation.dtype)
+        return self.action(gain.clamp(-ACTION_BOUND, ACTION_BOUND), observation)
+
+
+def prescribed_control(config: FlowConfig, phi: float) -> TensorDictModule:
+    """The constant gain φ (force φ s), as a TorchRL policy."""
+    check_real("agent.phi", phi, low=-ACTION_BOUND, high=ACTION_BOUND)
+    return TensorDictModule(_PrescribedGain(config, phi), in_keys=["observation"], out_keys=["action"])
+
+
+def optimal_control(config: FlowConfig) -> TensorDictModule:
+    """The optimal linear control a = P(t) s of white BK (Riccati gain), as a policy."""
+    if config.name != "bk":
+        raise ValueError(f"agent=optimal is the known optimum of flow=bk only, got flow={config.name!r}")
+    return TensorDictModule(_RiccatiGain(config), in_keys=["observation", "time"], out_keys=["action"])

@@ -1,0 +1,165 @@
+"""Parameters of the three flows, as plain dataclasses.
+
+The same dataclasses are the Python API (``SwimmerEnv("abc", kappa=0.0)``), the
+gymnasium constructor kwargs and the Hydra structured-config schemas of the
+``flow`` group, so each default lives in exactly one place.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+from pirl.validation import check_choice, check_int, check_real
+
+OBSERVABLES = ("separation", "relative_velocity")
+ACTION_MODES = ("gain", "vector")
+#: Bound of the gain φ and of each component of the vector force.
+ACTION_BOUND = 5.0
+
+
+@dataclass
+class FlowConfig:
+    """What every flow shares: the control problem and its discretisation.
+
+    Attributes:
+        name: flow identifier (``bk``, ``bk_colored`` or ``abc``).
+        dim: space dimension d.
+        delta: environment step Δ.
+        dt: Euler–Maruyama substep; Δ must be a multiple of it.
+        horizon: episode length T.
+        beta: weight β of |s|² in the cost.
+        kappa: diffusivity κ of the separation noise.
+        D: strength of the Batchelor–Kraichnan gradient (for ABC: the D the
+            physicist uses, D̃ = D (d+2)(d−1)).
+        nu: discount rate ν; the per-step discount is γ = e^{−νΔ}.
+        s0: length of the initial separation (random direction).
+        max_separation: an episode terminates when |s| exceeds it.
+        action_mode: ``gain`` (scalar φ, force φ s) or ``vector`` (force in R^d).
+        observe: observation parts, from ``separation`` and ``relative_velocity``.
+    """
+
+    name: str = "bk"
+    dim: int = 2
+    delta: float = 0.05
+    dt: float = 0.005
+    horizon: float = 10.0
+    beta: float = 0.1
+    kappa: float = 0.001
+    D: float = 0.1
+    nu: float = 0.99
+    s0: float = 2 * math.pi / 10
+    max_separation: float = 100.0
+    action_mode: str = "gain"
+    observe: list[str] = field(default_factory=lambda: ["separation"])
+
+    @property
+    def n_substeps(self) -> int:
+        """Euler–Maruyama substeps per environment step, Δ/dt."""
+        return round(self.delta / self.dt)
+
+    @property
+    def n_steps(self) -> int:
+        """Environment steps per episode, T/Δ."""
+        return round(self.horizon / self.delta)
+
+    @property
+    def gamma(self) -> float:
+        """Per-step discount factor γ = e^{−νΔ}."""
+        return math.exp(-self.nu * self.delta)
+
+    def validate(self, prefix: str = "flow") -> FlowConfig:
+        """Check every field; raise ``ValueError`` naming ``prefix.field``."""
+        p = f"{prefix}."
+        check_choice(p + "name", self.name, FLOW_CONFIGS)
+        if not isinstance(self, FLOW_CONFIGS[self.name]):
+            raise ValueError(f"{p}name={self.name!r} does not match the {type(self).__name__} parameters")
+        check_real(p + "delta", self.delta, low=0.0, low_open=True)
+        check_real(p + "dt", self.dt, low=0.0, high=self.delta, low_open=True)
+        ratio = self.delta / self.dt
+        if abs(ratio - round(ratio)) > 1e-9 * ratio:
+            raise ValueError(f"{p}delta must be an integer multiple of {p}dt, got delta={self.delta!r}, dt={self.dt!r}")
+        check_real(p + "horizon", self.horizon, low=self.delta)
+        steps = self.horizon / self.delta
+        if abs(steps - round(steps)) > 1e-9 * steps:
+            raise ValueError(
+                f"{p}horizon must be an integer multiple of {p}delta, "
+                f"got horizon={self.horizon!r}, delta={self.delta!r}"
+            )
+        check_real(p + "beta", self.beta, low=0.0)
+        check_real(p + "kappa", self.kappa, low=0.0)
+        check_real(p + "D", self.D, low=0.0)
+        check_real(p + "nu", self.nu, low=0.0)
+        check_real(p + "s0", self.s0, low=0.0, low_open=True)
+        check_real(p + "max_separation", self.max_separation, low=self.s0, low_open=True, high=1e6)
+        check_choice(p + "action_mode", self.action_mode, ACTION_MODES)
+        observe = list(self.observe)
+        if not observe or len(set(observe)) != len(observe):
+            raise ValueError(
+                f"{p}observe must be a non-empty list of distinct items of {list(OBSERVABLES)}, got {observe!r}"
+            )
+        for item in observe:
+            check_choice(p + "observe[]", item, OBSERVABLES)
+        return self
+
+    def replace(self, **changes) -> FlowConfig:
+        """A validated copy with ``changes`` applied (unknown names are an error)."""
+        unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
+        if unknown:
+            allowed = sorted(f.name for f in dataclasses.fields(self))
+            raise ValueError(f"unknown parameter(s) {sorted(unknown)} for flow {self.name!r}; allowed: {allowed}")
+        return dataclasses.replace(self, **changes).validate()
+
+
+@dataclass
+class BKConfig(FlowConfig):
+    """White-in-time Batchelor–Kraichnan flow, d = 2 or 3."""
+
+    name: str = "bk"
+
+    def validate(self, prefix: str = "flow") -> BKConfig:
+        check_int(f"{prefix}.dim", self.dim, low=2, high=3)
+        return super().validate(prefix)
+
+
+@dataclass
+class BKColoredConfig(BKConfig):
+    """Batchelor–Kraichnan gradient through an Ornstein–Uhlenbeck filter of time τ."""
+
+    name: str = "bk_colored"
+    tau: float = 1.0
+
+    def validate(self, prefix: str = "flow") -> BKColoredConfig:
+        check_real(f"{prefix}.tau", self.tau, low=self.dt, high=1e6)
+        return super().validate(prefix)
+
+
+@dataclass
+class ABCConfig(FlowConfig):
+    """Arnold–Beltrami–Childress flow, 3-D, both particles advected."""
+
+    name: str = "abc"
+    dim: int = 3
+    A: float = 1.0
+    B: float = 0.7
+    C: float = 0.43
+
+    def validate(self, prefix: str = "flow") -> ABCConfig:
+        check_int(f"{prefix}.dim", self.dim, low=3, high=3)
+        for key in ("A", "B", "C"):
+            check_real(f"{prefix}.{key}", getattr(self, key), low=-100.0, high=100.0)
+        return super().validate(prefix)
+
+
+FLOW_CONFIGS: dict[str, type[FlowConfig]] = {
+    "bk": BKConfig,
+    "bk_colored": BKColoredConfig,
+    "abc": ABCConfig,
+}
+
+
+def flow_config(name: str, **overrides) -> FlowConfig:
+    """The validated configuration of flow ``name`` with ``overrides`` applied."""
+    check_choice("flow.name", name, FLOW_CONFIGS)
+    return FLOW_CONFIGS[name]().replace(**overrides)
