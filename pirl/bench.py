@@ -1,0 +1,172 @@
+"""``python -m pirl.bench [--json]``: throughput of the environments, as ratios
+against baselines measured in the same run.
+
+For each flow: Euler–Maruyama substeps per second through ``SwimmerEnv.step`` at
+several batch sizes; the *randn floor* (``torch.randn`` float32 normals per second,
+drawn in the env's own call shape at the largest batch, divided by the normals the
+flow draws per substep); and a single-environment numpy loop of the same dynamics,
+stepped one env at a time as a gymnasium env would be.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Callable
+
+import numpy as np
+import torch
+
+from pirl.envs.swimmer import SwimmerEnv
+from pirl.physics.config import FlowConfig, flow_config
+from pirl.physics.flows import make_flow
+
+BATCH_SIZES = (1, 1024, 16384)
+
+
+def _rate(fn: Callable[[], None], work: float, min_time: float) -> float:
+    """Best-of-three rate of ``work`` units per second of ``fn``, each run ≥ ``min_time``."""
+    fn()  # warm-up
+    best = 0.0
+    for _ in range(3):
+        calls, start = 0, time.perf_counter()
+        while True:
+            fn()
+            calls += 1
+            elapsed = time.perf_counter() - start
+            if elapsed >= min_time:
+                break
+        best = max(best, calls * work / elapsed)
+    return best
+
+
+def env_substeps_per_s(name: str, num_envs: int, min_time: float) -> float:
+    """Substeps per second (summed over the batch) of ``SwimmerEnv.step`` at gain φ = 1."""
+    env = SwimmerEnv(name, num_envs=num_envs, seed=0)
+    td = env.reset()
+    td["action"] = torch.ones(num_envs, 1)
+    steps = 20
+
+    def run() -> None:
+        env.reset()
+        for _ in range(steps):
+            env.step(td)
+
+    return _rate(run, steps * num_envs * env.config.n_substeps, min_time)
+
+
+def randn_floor_substeps_per_s(name: str, num_envs: int, min_time: float) -> float:
+    """``torch.randn`` normals per second in the flow's call shape, over the normals per substep."""
+    flow = make_flow(name)
+    shape = (flow.config.n_substeps, flow.normals_per_substep, num_envs)
+    generator = torch.Generator().manual_seed(0)
+    normals = _rate(lambda: torch.randn(shape, generator=generator), math.prod(shape), min_time)
+    return normals / flow.normals_per_substep
+
+
+def _numpy_stepper(config: FlowConfig, rng: np.random.Generator) -> Callable[[float], None]:
+    """One environment of ``config`` as a plain numpy loop (the benchmark's baseline only)."""
+    d, dt, kappa, D = config.dim, config.dt, config.kappa, config.D
+    n_sub = config.n_substeps
+    weights = [dt * math.exp(-config.nu * (j + 1) * dt) for j in range(n_sub)]
+    a = (math.sqrt(D * d) + math.sqrt(D * (d + 2))) / 2
+    b = (math.sqrt(D * d) - math.sqrt(D * (d + 2))) / 2
+    c = math.sqrt(D / d)
+    state = {"s": np.full(d, config.s0 / math.sqrt(d)), "sigma": np.zeros((d, d)), "xp": np.zeros(3)}
+
+    def gradient_increment(scale: float) -> np.ndarray:
+        G = rng.standard_normal((d, d)) * scale
+        return a * G + b * G.T - c * np.trace(G) * np.eye(d)
+
+    def step(phi: float) -> float:
+        s, cost = state["s"], 0.0
+        for j in range(n_sub):
+            if config.name == "abc":
+                xp, xa = state["xp"], state["xp"] - s
+                vp, va = (
+                    np.array(
+                        [
+                            config.A * math.sin(x[2]) + config.C * math.cos(x[1]),
+                            config.B * math.sin(x[0]) + config.A * math.cos(x[2]),
+                            config.C * math.sin(x[1]) + config.B * math.cos(x[0]),
+                        ]
+                    )
+                    for x in (xp, xa)
+                )
+                noise_p, noise_a = (
+                    rng.standard_normal(3) * math.sqrt(kappa * dt),
+                    rng.standard_normal(3) * math.sqrt(kappa * dt),
+                )
+                state["xp"] = xp + vp * dt + noise_p
+                s = s + (vp - va - phi * s) * dt + noise_p - noise_a
+            elif config.name == "bk":
+                s = (
+                    s
+                    + gradient_increment(math.sqrt(dt)) @ s
+                    - phi * s * dt
+                    + rng.standard_normal(d) * math.sqrt(kappa * dt)
+                )
+            else:
+                sigma = state["sigma"]
+                s_new = s + (sigma @ s - phi * s) * dt + rng.standard_normal(d) * math.sqrt(kappa * dt)
+                state["sigma"] = sigma * (1 - dt / config.tau) + gradient_increment(math.sqrt(dt)) / config.tau
+                s = s_new
+            cost += weights[j] * (phi * phi + config.beta) * float(s @ s)
+        state["s"] = s
+        return cost
+
+    return step
+
+
+def numpy_single_env_substeps_per_s(name: str, min_time: float) -> float:
+    """Substeps per second of one environment stepped by the numpy loop."""
+    config = flow_config(name)
+    step = _numpy_stepper(config, np.random.default_rng(0))
+    steps = 20
+    return _rate(lambda: [step(1.0) for _ in range(steps)], steps * config.n_substeps, min_time)
+
+
+def run_benchmarks(flows=("bk", "bk_colored", "abc"), batch_sizes=BATCH_SIZES, min_time: float = 0.5) -> dict:
+    """All measurements, as the JSON object ``python -m pirl.bench --json`` prints."""
+    result = {"threads": torch.get_num_threads(), "torch_version": torch.__version__, "flows": {}}
+    for name in flows:
+        result["flows"][name] = {
+            "substeps_per_s": {str(n): env_substeps_per_s(name, n, min_time) for n in batch_sizes},
+            "randn_floor_substeps_per_s": randn_floor_substeps_per_s(name, max(batch_sizes), min_time),
+            "numpy_single_env_substeps_per_s": numpy_single_env_substeps_per_s(name, min_time),
+        }
+    return result
+
+
+def format_table(result: dict) -> str:
+    """A markdown table of the env throughput and its ratios to the two baselines."""
+    sizes = list(next(iter(result["flows"].values()))["substeps_per_s"])
+    top = sizes[-1]
+    lines = [
+        "| flow | " + " | ".join(f"substeps/s @ {n}" for n in sizes) + f" | randn floor | @{top} / floor | numpy 1-env"
+        f" | @{top} / numpy |",
+        "|---" * (len(sizes) + 5) + "|",
+    ]
+    for name, r in result["flows"].items():
+        rates, floor = r["substeps_per_s"], r["randn_floor_substeps_per_s"]
+        numpy_rate = r["numpy_single_env_substeps_per_s"]
+        cells = [f"{rates[n]:.3g}" for n in sizes]
+        cells += [f"{floor:.3g}", f"{rates[top] / floor:.2f}", f"{numpy_rate:.3g}", f"{rates[top] / numpy_rate:.0f}×"]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--min-time", type=float, default=0.5, help="seconds per measurement (best of 3)")
+    args = parser.parse_args(argv)
+    result = run_benchmarks(min_time=args.min_time)
+    sys.stdout.write((json.dumps(result, indent=2) if args.json else format_table(result)) + "\n")
+
+
+if __name__ == "__main__":
+    main()

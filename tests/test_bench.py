@@ -1,0 +1,17 @@
+"""The benchmark runs and reports the documented JSON keys (speed itself is not tested)."""
+
+import json
+
+from pirl import bench
+
+
+def test_bench_json_layout(capsys):
+    result = bench.run_benchmarks(batch_sizes=(1, 8), min_time=0.01)
+    assert set(result) >= {"flows", "threads", "torch_version"}
+    for name in ("bk", "bk_colored", "abc"):
+        r = result["flows"][name]
+        assert set(r["substeps_per_s"]) == {"1", "8"}
+        baselines = [r["randn_floor_substeps_per_s"], r["numpy_single_env_substeps_per_s"]]
+        assert all(value > 0 for value in [*r["substeps_per_s"].values(), *baselines])
+    assert "| abc |" in bench.format_table(result)
+    json.dumps(result)

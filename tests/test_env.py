@@ -1,0 +1,144 @@
+"""SwimmerEnv: specs, TorchRL integration, resets, seeding, dtypes, numerical guards."""
+
+import pytest
+import torch
+from torchrl.collectors import Collector
+from torchrl.envs import RewardSum, StepCounter, TransformedEnv
+from torchrl.envs.utils import check_env_specs
+
+from pirl import SwimmerEnv
+from pirl.modules.policies import prescribed_control
+
+FLOWS = ["bk", "bk_colored", "abc"]
+
+
+@pytest.mark.parametrize("flow", FLOWS)
+@pytest.mark.parametrize("observe", [["separation"], ["separation", "relative_velocity"]])
+@pytest.mark.parametrize("action_mode", ["gain", "vector"])
+def test_check_env_specs(flow, observe, action_mode):
+    env = SwimmerEnv(flow, num_envs=5, seed=0, observe=observe, action_mode=action_mode)
+    check_env_specs(env)
+    td = env.rollout(3)
+    d = env.config.dim
+    assert td["observation"].shape == (5, 3, d * len(observe))
+    assert td["action"].shape == (5, 3, 1 if action_mode == "gain" else d)
+    assert td["next", "reward"].shape == (5, 3, 1)
+
+
+@pytest.mark.parametrize("flow", FLOWS)
+def test_transforms_and_collector(flow):
+    env = TransformedEnv(SwimmerEnv(flow, num_envs=4, seed=0), StepCounter())
+    env.append_transform(RewardSum())
+    policy = prescribed_control(env.base_env.config, 1.0)
+    td = env.rollout(250, policy, break_when_any_done=False)
+    # StepCounter counts to the horizon (200 steps), then the env auto-resets.
+    assert td["next", "step_count"][:, 199].eq(200).all()
+    assert td["next", "truncated"][:, 199].all()
+    assert td["next", "time"][:, 199].allclose(torch.tensor(10.0))
+    assert td["next", "step_count"][:, 200].eq(1).all()
+    episode = td["next", "reward"][:, :200].sum(1)
+    assert torch.allclose(td["next", "episode_reward"][:, 199], episode, rtol=1e-5)
+
+    collector = Collector(
+        SwimmerEnv(flow, num_envs=8, seed=1),
+        policy,
+        frames_per_batch=8 * 50,
+        total_frames=8 * 250,
+        auto_register_policy_transforms=False,
+    )
+    batches = list(collector)
+    collector.shutdown()
+    assert len(batches) == 5
+    assert all(b.shape == (8, 50) for b in batches)
+    assert sum(int(b["next", "truncated"].sum()) for b in batches) == 8
+
+
+@pytest.mark.parametrize("flow", FLOWS)
+def test_time_and_horizon(flow):
+    env = SwimmerEnv(flow, num_envs=3, seed=0)
+    td = env.rollout(200, prescribed_control(env.config, 1.0))
+    k = torch.arange(1, 201, dtype=torch.float32) * 0.05
+    assert torch.equal(td["next", "time"][0, :, 0], k)  # k Δ from an integer counter: no drift
+    assert not td["next", "truncated"][:, :199].any()
+    assert td["next", "truncated"][:, 199].all()
+    assert (td["observation"][:, 0].norm(dim=-1) - env.config.s0).abs().max() < 1e-6
+
+
+@pytest.mark.parametrize("flow", FLOWS)
+def test_partial_reset_honours_mask(flow):
+    env = SwimmerEnv(flow, num_envs=6, seed=0)
+    policy = prescribed_control(env.config, 0.5)
+    td = env.rollout(10, policy)
+    last = td[:, -1]["next"]
+    state_before = {k: v.clone() for k, v in env._state.items()}
+    mask = torch.tensor([True, False, True, False, False, True]).unsqueeze(-1)
+    out = env.reset(last.clone().set("_reset", mask))
+    m = mask.squeeze(-1)
+    assert torch.equal(out["time"][m], torch.zeros(3, 1))
+    assert torch.equal(out["time"][~m], last["time"][~m])
+    assert torch.equal(out["observation"][~m], last["observation"][~m])
+    assert torch.allclose(out["observation"][m].norm(dim=-1), torch.full((3,), env.config.s0))
+    for key, value in env._state.items():  # the internal state, not only the returned tensordict
+        assert torch.equal(value[..., ~m], state_before[key][..., ~m])
+        assert not torch.equal(value[..., m], state_before[key][..., m])
+
+
+@pytest.mark.parametrize("flow", FLOWS)
+def test_seed_gives_bitwise_identical_rollouts(flow):
+    def rollout(seed):
+        env = SwimmerEnv(flow, num_envs=4, seed=seed, observe=["separation", "relative_velocity"])
+        torch.manual_seed(123)  # the random policy draws from the global generator
+        return env.rollout(50)
+
+    a, b, c = rollout(7), rollout(7), rollout(8)
+    assert torch.equal(a["next", "observation"], b["next", "observation"])
+    assert torch.equal(a["next", "reward"], b["next", "reward"])
+    assert not torch.equal(a["next", "observation"], c["next", "observation"])
+    env = SwimmerEnv(flow, num_envs=4, seed=0)
+    env.set_seed(7)
+    torch.manual_seed(123)
+    assert torch.equal(env.rollout(50)["next", "reward"], a["next", "reward"])
+
+
+@pytest.mark.parametrize("flow", FLOWS)
+def test_float64_and_device_move(flow):
+    env = SwimmerEnv(flow, num_envs=3, seed=0, dtype="float64").to("cpu")
+    td = env.rollout(5, prescribed_control(env.config, 1.0).double())
+    assert td["next", "observation"].dtype == torch.float64
+    assert td["next", "reward"].dtype == torch.float64
+    check_env_specs(env)
+
+
+@pytest.mark.parametrize("flow", FLOWS)
+@pytest.mark.parametrize("action_mode", ["gain", "vector"])
+@pytest.mark.parametrize("action", [-5.0, 0.0, 5.0, "random"])
+def test_no_nan_over_full_horizon(flow, action_mode, action):
+    env = SwimmerEnv(flow, num_envs=64, seed=0, action_mode=action_mode, observe=["separation", "relative_velocity"])
+    if action == "random":
+        policy = None
+    else:
+        shape = (64, env.flow.action_dim)
+        policy = lambda td: td.set("action", torch.full(shape, action))  # noqa: E731
+    td = env.rollout(200, policy, break_when_any_done=False)
+    for key in ["observation", "reward", "time"]:
+        assert torch.isfinite(td["next", key]).all(), key
+    assert (td["next", "reward"] <= 0).all()
+    if action == -5.0 and action_mode == "gain":
+        # |s| grows like e^{5t}: every episode hits max_separation and is terminated, not clipped.
+        assert td["next", "terminated"].any(1).all()
+        hit = td["next", "observation"][..., : env.config.dim].norm(dim=-1)[td["next", "terminated"].squeeze(-1)]
+        assert (hit > env.config.max_separation).all()
+
+
+def test_relative_velocity_observations():
+    env = SwimmerEnv("abc", num_envs=5, seed=0, observe=["separation", "relative_velocity"])
+    td = env.reset()
+    s, u = td["observation"][:, :3], td["observation"][:, 3:]
+    xp = env._state["passive"].T
+    v = env.flow.velocity
+    expected = (v(xp.T) - v((xp - s).T)).T
+    assert torch.allclose(u, expected, atol=1e-6)
+    env = SwimmerEnv("bk_colored", num_envs=5, seed=0, observe=["separation", "relative_velocity"])
+    td = env.reset()
+    sigma = env._state["gradient"].permute(2, 0, 1)
+    assert torch.allclose(td["observation"][:, 2:], (sigma @ td["observation"][:, :2, None]).squeeze(-1))
