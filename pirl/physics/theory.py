@@ -98,6 +98,15 @@ def second_moment(t: Number, s2: Number, phi: Number, dt: float, kappa: float, d
     return s2 * torch.exp(-g * t) + d * kappa * t * phi1(g * t)
 
 
+def check_physicist(phi: float, beta: float, kappa: float, nu: float, dt: float, d: int) -> None:
+    r"""Raise ``ValueError`` naming the parameter unless :math:`V_φ` is defined:
+    2φ > D̃ (see :func:`check_gain`), β, κ, ν ≥ 0 and d ∈ {2, 3}."""
+    check_gain(phi, dt)
+    for name, value in (("beta", beta), ("kappa", kappa), ("nu", nu)):
+        check_real(name, value, low=0.0)
+    check_int("d", d, low=2, high=3)
+
+
 def value_coefficients(
     tau: Number, phi: float, beta: float, kappa: float, nu: float, dt: float, d: int
 ) -> tuple[Tensor, Tensor]:
@@ -109,13 +118,19 @@ def value_coefficients(
     :math:`C = dκ(β+φ^2)\, τ^2 [φ_1(ντ) − φ_1((ν+g)τ)]/(gτ)` so that ν → 0 and
     g → 0⁺ lose no precision.
     """
-    check_gain(phi, dt)
-    for name, value in (("beta", beta), ("kappa", kappa), ("nu", nu)):
-        check_real(name, value, low=0.0)
-    check_int("d", d, low=2, high=3)
+    check_physicist(phi, beta, kappa, nu, dt, d)
     tau = _as64(tau)
     if (tau < 0).any():
         raise ValueError("tau (time to go T - t) must be >= 0")
+    return value_coefficients_unchecked(tau, phi, beta, kappa, nu, dt, d)
+
+
+def value_coefficients_unchecked(
+    tau: Tensor, phi: Number, beta: Number, kappa: Number, nu: Number, dt: Number, d: int
+) -> tuple[Tensor, Tensor]:
+    r""":func:`value_coefficients` without the checks, for float64 tensor parameters
+    that broadcast with τ ≥ 0 (no data-dependent branch, so it runs under ``vmap``).
+    The caller validates the parameters once, with :func:`check_physicist`."""
     g = 2 * phi - dt
     weight = beta + phi * phi
     B = weight * tau * phi1((nu + g) * tau)
@@ -143,21 +158,32 @@ def stationary_tail_exponent(phi: float, D: float, d: int) -> float:
     return 2 * stationary_exponent(phi, D, d)
 
 
-def stationary_pdf(s: Number, phi: float, D: float, kappa: float, d: int) -> Tensor:
-    r"""Stationary density of the separation vector under the gain φ (eq. P-sw):
+def stationary_normalisation(phi: float, D: float, kappa: float, d: int) -> float:
+    r"""The normalisation of eq. (P-sw), :math:`N = \int_{\mathbb R^d} (1 + (d−1)D s^2/κ)^{−p}\, d^d s
+    = (πκ/((d−1)D))^{d/2}\, Γ(p − d/2)/Γ(p)`, p = φ/(D(d−1)).
 
-    :math:`P(\mathbf s|φ) = N^{−1} (1 + (d−1)D s^2/κ)^{−p}`, p = φ/(D(d−1)),
-    :math:`N = (πκ/((d−1)D))^{d/2}\, Γ(p − d/2)/Γ(p)`, normalised over
-    :math:`\mathbb R^d`. (The paper writes N with an extra 1/d because its shell
-    measure is the ball volume :math:`V_d s^{d−1}`; the radial density is the same.)
-    Requires 2φ > D̃ (a finite second moment), as the physicist does.
+    (The paper writes N with an extra 1/d because its shell measure is the ball
+    volume :math:`V_d s^{d−1}`; the radial density is the same.) Requires 2φ > D̃
+    (a finite second moment), as the physicist does.
     """
+    return math.exp(_log_stationary_normalisation(phi, D, kappa, d))
+
+
+def _log_stationary_normalisation(phi: float, D: float, kappa: float, d: int) -> float:
     check_gain(phi, dtilde(D, d))
     check_real("kappa", kappa, low=0.0, low_open=True)
     p = stationary_exponent(phi, D, d)
-    c = (d - 1) * D / kappa
-    log_norm = (d / 2) * math.log(math.pi / c) + math.lgamma(p - d / 2) - math.lgamma(p)
-    return torch.exp(-p * torch.log1p(c * _as64(s) ** 2) - log_norm)
+    return (d / 2) * math.log(math.pi * kappa / ((d - 1) * D)) + math.lgamma(p - d / 2) - math.lgamma(p)
+
+
+def stationary_pdf(s: Number, phi: float, D: float, kappa: float, d: int) -> Tensor:
+    r"""Stationary density of the separation vector under the gain φ (eq. P-sw):
+    :math:`P(\mathbf s|φ) = N^{−1} (1 + (d−1)D s^2/κ)^{−p}`, p = φ/(D(d−1)), with N
+    from :func:`stationary_normalisation`; normalised over :math:`\mathbb R^d`.
+    """
+    log_norm = _log_stationary_normalisation(phi, D, kappa, d)
+    p = stationary_exponent(phi, D, d)
+    return torch.exp(-p * torch.log1p((d - 1) * D / kappa * _as64(s) ** 2) - log_norm)
 
 
 def radial_pdf(s: Number, phi: float, D: float, kappa: float, d: int) -> Tensor:
