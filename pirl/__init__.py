@@ -2,6 +2,7 @@
 
 from pirl.envs import SwimmerEnv
 from pirl.envs.gym import register_gym_envs
+from pirl.modules import PhysicistValue
 from pirl.physics.config import ABCConfig, BKColoredConfig, BKConfig, FlowConfig, flow_config
 from pirl.physics.flows import make_flow
 
@@ -12,6 +13,7 @@ __all__ = [
     "BKColoredConfig",
     "BKConfig",
     "FlowConfig",
+    "PhysicistValue",
     "SwimmerEnv",
     "flow_config",
     "make_flow",

@@ -1,5 +1,6 @@
 """TorchRL modules: the physicist value and the policies."""
 
+from pirl.modules.physicist import PhysicistValue
 from pirl.modules.policies import optimal_control, prescribed_control
 
-__all__ = ["optimal_control", "prescribed_control"]
+__all__ = ["PhysicistValue", "optimal_control", "prescribed_control"]
