@@ -139,6 +139,9 @@ class PhysicistValue(TensorDictModule):
         core = _BKValue(phi, beta, kappa, nu, horizon, dtilde, d, dtype)
         super().__init__(core, in_keys=in_keys, out_keys=out_keys)
         self.delta = float(delta)
+        #: The per-step discount γ = e^{−νΔ} that matches the physicist (from the
+        #: constructor's ν and Δ, so float32 buffers do not round it).
+        self.gamma = math.exp(-nu * delta)
 
     @classmethod
     def from_config(
@@ -182,8 +185,3 @@ class PhysicistValue(TensorDictModule):
     def dtilde(self) -> float:
         """The growth rate D̃ of E|s|²."""
         return self.module.dtilde.item()
-
-    @property
-    def gamma(self) -> float:
-        """The per-step discount γ = e^{−νΔ} that matches the physicist."""
-        return math.exp(-self.module.nu.item() * self.delta)
