@@ -242,6 +242,24 @@ class ABCFlow(Flow):
         cyclic = torch.cat((x, x[:2]))
         return amp_sin * cyclic[2:5].sin() + amp_cos * cyclic[1:4].cos()
 
+    def velocity_gradient(self, x: Tensor, scale: float = 1.0) -> Tensor:
+        r"""``scale`` times :math:`∂v_i/∂x_j` at component-first positions ``x`` [3, ...],
+        shape [3, 3, ...] (traceless):
+
+        .. math::  ∇v = \begin{pmatrix} 0 & −C\sin y & A\cos z \\ B\cos x & 0 & −A\sin z \\
+                   −B\sin x & C\cos y & 0 \end{pmatrix}.
+        """
+        A, B, C = (scale * amp for amp in self._amp_sin)
+        sin, cos = x.sin(), x.cos()
+        zero = torch.zeros_like(x[0])
+        return torch.stack(
+            (
+                torch.stack((zero, -C * sin[1], A * cos[2])),
+                torch.stack((B * cos[0], zero, -A * sin[2])),
+                torch.stack((-B * sin[0], C * cos[1], zero)),
+            )
+        )
+
     def _pair_velocity(self, state: State, scale: float = 1.0) -> tuple[Tensor, Tensor]:
         """``scale`` times v(x_p) − v(x_a) and v(x_p), component-first [3, N] each."""
         xp = state["passive"]
