@@ -1,15 +1,22 @@
 # python -m pirl.evaluate flow=<bk|bk_colored|abc> agent=<pc|optimal> agent.phi=<phi> eval.episodes=<n> seed=<s>
+# A trained agent: python -m pirl.evaluate agent=a2c agent.checkpoint=<run dir>/checkpoint.pt (with its training config)
 defaults:
-  - evaluate_schema
+  - run_schema
   - flow: bk_colored
   - agent: pc
+  - baseline: physicist
+  - collector: default
+  - optim: default
+  - loss: default
+  - logger: csv
+  - train: default
   - eval: default
   - override hydra/job_logging: pirl
   - _self_
 
 hydra:
   run:
-    dir: outputs/evaluate/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    dir: outputs/evaluate/${flow.name}/${agent.name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
-    dir: outputs/multirun/evaluate/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    dir: outputs/multirun/evaluate/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}

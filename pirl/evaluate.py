@@ -7,7 +7,8 @@ Example::
 ``eval.json`` (a contract other tools read) holds, for each of ``return_paper`` (the
 paper's metric: the undiscounted sum of the step rewards) and ``return_discounted``
 (Σ γ^k r_k, γ = e^{−νΔ}), the keys ``mean``, ``sem`` and ``median``; and
-``episodes``, ``terminated_episodes``, ``flow``, ``agent``, ``phi``, ``seed``.
+``episodes``, ``terminated_episodes``, ``flow``, ``agent``, ``baseline``, ``phi`` (the
+prescribed gain, or the physicist baseline's), ``seed``; training adds ``train_seconds``.
 """
 
 from __future__ import annotations
@@ -20,36 +21,41 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from pirl.conf import agent_phi, flow_from, register_configs, validate_common
+from pirl.agents import baseline_phi, build_eval_policy, check_combination
+from pirl.conf import flow_from, register_configs, validate_common
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.evaluation import episode_returns, summary
 from pirl.io import write_json
-from pirl.modules.policies import optimal_control, prescribed_control
+from pirl.physics import theory
+from pirl.physics.config import FlowConfig
 
 log = logging.getLogger(__name__)
+#: Offset between the training and the evaluation seeds of one run.
+EVAL_SEED_OFFSET = 1_000_003
 register_configs()
 
 
-def build_fixed_policy(cfg: DictConfig, flow):
-    """The policy of a non-learning agent (``pc`` or ``optimal``) and its gain φ."""
-    if cfg.agent.name == "optimal":
-        return optimal_control(flow), None
-    phi = agent_phi(cfg, flow)
-    return prescribed_control(flow, phi), phi
+def evaluate_policy(cfg: DictConfig, flow: FlowConfig, policy, out_dir: Path, progress: bool = True, **extra) -> dict:
+    """Evaluate ``policy`` on ``cfg.eval.episodes`` episodes; write and return ``eval.json``.
 
-
-def run(cfg: DictConfig, out_dir: Path, progress: bool = True) -> dict:
-    """Evaluate ``cfg.agent`` on ``cfg.flow``; write and return the ``eval.json`` dict."""
-    flow = flow_from(cfg)
-    validate_common(cfg)
-    policy, phi = build_fixed_policy(cfg, flow)
-    torch.manual_seed(cfg.seed)
+    The evaluation env is seeded with ``seed + EVAL_SEED_OFFSET``, so a trained agent
+    is never evaluated on its training noise.
+    """
     env = SwimmerEnv(
-        flow, num_envs=min(cfg.eval.episodes, cfg.eval.num_envs), device=cfg.device, dtype=cfg.dtype, seed=cfg.seed
+        flow,
+        num_envs=min(cfg.eval.episodes, cfg.eval.num_envs),
+        device=cfg.device,
+        dtype=cfg.dtype,
+        seed=int(cfg.seed) + EVAL_SEED_OFFSET,
     )
     returns = episode_returns(
         env, policy.to(env.device), cfg.eval.episodes, deterministic=cfg.eval.deterministic, progress=progress
     )
+    phi = cfg.agent.get("phi") if cfg.agent.name == "pc" else baseline_phi(cfg, flow)
+    if cfg.agent.name == "pc" and phi is None:
+        phi = theory.optimal_gain(theory.dtilde(flow.D, flow.dim), flow.beta)
+    if cfg.agent.name == "optimal":
+        phi = None
     result = {
         "return_paper": summary(returns.paper),
         "return_discounted": summary(returns.discounted),
@@ -57,12 +63,23 @@ def run(cfg: DictConfig, out_dir: Path, progress: bool = True) -> dict:
         "terminated_episodes": int(returns.terminated.sum()),
         "flow": flow.name,
         "agent": cfg.agent.name,
+        "baseline": cfg.baseline.name,
         "phi": phi,
         "seed": int(cfg.seed),
+        **extra,
     }
     write_json(out_dir / "eval.json", result)
     log.info("wrote %s", out_dir / "eval.json")
     return result
+
+
+def run(cfg: DictConfig, out_dir: Path, progress: bool = True) -> dict:
+    """Evaluate ``cfg.agent`` (a fixed control, or a trained actor from ``agent.checkpoint``)."""
+    flow = flow_from(cfg)
+    validate_common(cfg)
+    check_combination(cfg, flow)
+    torch.manual_seed(cfg.seed)
+    return evaluate_policy(cfg, flow, build_eval_policy(cfg, flow), out_dir, progress)
 
 
 def summary_line(result: dict) -> str:

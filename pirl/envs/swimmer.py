@@ -74,6 +74,7 @@ class SwimmerEnv(EnvBase):
         self._make_specs()
         self._state: dict[str, torch.Tensor] | None = None
         self._steps = torch.zeros(num_envs, dtype=torch.int64, device=self.device)
+        self._limits = torch.full_like(self._steps, self.config.n_steps)
         if seed is None:
             seed = int(torch.empty((), dtype=torch.int64).random_().item())
         self.set_seed(seed)
@@ -107,8 +108,18 @@ class SwimmerEnv(EnvBase):
         if self._state is not None:
             self._state = {k: v.to(device) for k, v in self._state.items()}
         self._steps = self._steps.to(device)
+        self._limits = self._limits.to(device)
         self._set_seed(self._seed)
         return self
+
+    def desynchronize(self) -> None:
+        """Truncate the current episode of each env after a uniform random number of
+        steps in [1, T/Δ] (from the env's generator), so that the batch's later
+        episodes are spread over the horizon instead of starting together: a
+        training batch of consecutive steps then covers all times. The truncated
+        episodes stay valid data (truncation bootstraps); later ones run to T."""
+        n_steps = self.config.n_steps
+        self._limits = torch.randint(1, n_steps + 1, self._limits.shape, generator=self.rng, device=self.device)
 
     # ------------------------------------------------------------------ dynamics
     def _observe(self, done_shape: torch.Size) -> TensorDict:
@@ -128,12 +139,13 @@ class SwimmerEnv(EnvBase):
         fresh = self.flow.initial_state(self.num_envs, self.rng, self.device, self._float)
         mask = None if tensordict is None else tensordict.get("_reset", None)
         if self._state is None or mask is None:
+            mask = torch.ones_like(self._steps, dtype=torch.bool)
             self._state = fresh
-            self._steps = torch.zeros_like(self._steps)
         else:
             mask = mask.reshape(self.num_envs)
             self._state = {k: torch.where(mask, fresh[k], v) for k, v in self._state.items()}
-            self._steps = torch.where(mask, 0, self._steps)
+        self._steps = torch.where(mask, 0, self._steps)
+        self._limits = torch.where(mask, self.config.n_steps, self._limits)
         out = self._observe(self.batch_size)
         flag = torch.zeros((self.num_envs, 1), dtype=torch.bool, device=self.device)
         out.update({"done": flag, "terminated": flag.clone(), "truncated": flag.clone()})
@@ -152,7 +164,7 @@ class SwimmerEnv(EnvBase):
         out = self._observe(self.batch_size)
         separation = self.flow.separation(self._state)
         terminated = separation.square().sum(-1, keepdim=True) > self.config.max_separation**2
-        truncated = (self._steps >= self.config.n_steps).unsqueeze(-1)
+        truncated = (self._steps >= self._limits).unsqueeze(-1)
         out.update(
             {
                 "reward": (-cost).unsqueeze(-1),

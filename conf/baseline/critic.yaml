@@ -1,0 +1,4 @@
+# An MLP critic trained by the loss (A2C / PPO as usual).
+defaults:
+  - base_critic
+  - _self_

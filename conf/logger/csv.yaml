@@ -1,0 +1,3 @@
+defaults:
+  - base_logger
+  - _self_

@@ -1,0 +1,3 @@
+defaults:
+  - base_loss
+  - _self_

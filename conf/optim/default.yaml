@@ -1,0 +1,3 @@
+defaults:
+  - base_optim
+  - _self_

@@ -1,0 +1,3 @@
+defaults:
+  - base_train
+  - _self_

@@ -1,0 +1,174 @@
+"""From a composed Hydra config to TorchRL modules.
+
+``agent`` picks the algorithm (``a2c``, ``ppo``, ``hybrid``, ``ap_paper`` learn;
+``pc``, ``optimal`` do not), ``baseline`` the value in the advantage
+(``physicist``, ``critic``, ``none``): ``agent=a2c baseline=physicist`` is the
+actor-physicist.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig
+from tensordict.nn import TensorDictModuleBase
+from torchrl.objectives import A2CLoss, ClipPPOLoss, LossModule, ValueEstimators
+
+from pirl.conf import LEARNING_AGENTS
+from pirl.modules.actor import gain_actor
+from pirl.modules.baselines import mlp_critic, zero_value
+from pirl.modules.physicist import PhysicistValue
+from pirl.modules.policies import optimal_control, prescribed_control
+from pirl.physics import theory
+from pirl.physics.config import FlowConfig
+from pirl.validation import check_int, check_real
+
+
+def check_combination(cfg: DictConfig, flow: FlowConfig) -> None:
+    """Raise ``ValueError`` naming the conflict for an invalid flow × agent × baseline."""
+    agent, baseline = cfg.agent.name, cfg.baseline.name
+    if agent == "optimal" and flow.name != "bk":
+        raise ValueError(f"agent=optimal is the known optimum of flow=bk only, got flow={flow.name!r}")
+    if agent not in LEARNING_AGENTS and baseline != "physicist":
+        raise ValueError(
+            f"agent={agent} learns nothing, so baseline={baseline} has nothing to train; "
+            f"use one of agent={list(LEARNING_AGENTS)} or baseline=physicist"
+        )
+    if agent in ("hybrid", "ap_paper") and baseline != "physicist":
+        raise ValueError(f"agent={agent} needs the physicist's advantage: use baseline=physicist, got {baseline}")
+    if agent == "ap_paper" and flow.action_mode != "gain":
+        raise ValueError("agent=ap_paper acts with the scalar gain: flow.action_mode must be 'gain'")
+    if agent in LEARNING_AGENTS and agent != "ap_paper":
+        check_int("collector.num_envs", cfg.collector.num_envs, low=1, high=1_000_000)
+        check_int("collector.rollout_steps", cfg.collector.rollout_steps, low=1, high=flow.n_steps)
+        check_real("optim.lr", cfg.optim.lr, low=0.0, high=1.0, low_open=True)
+        check_real("optim.max_grad_norm", cfg.optim.max_grad_norm, low=0.0, low_open=True)
+        check_int("agent.updates_per_batch", cfg.agent.updates_per_batch, low=1, high=1000)
+    if cfg.loss.gamma is not None:
+        check_real("loss.gamma", cfg.loss.gamma, low=0.0, high=1.0, low_open=True)
+    check_real("loss.lmbda", cfg.loss.lmbda, low=0.0, high=1.0)
+    check_real("loss.entropy_coeff", cfg.loss.entropy_coeff, low=0.0)
+    check_int("train.episodes", cfg.train.episodes, low=1, high=10_000_000)
+    check_int("train.checkpoint_every", cfg.train.checkpoint_every, low=1)
+    if agent == "ppo":
+        check_real("agent.clip_epsilon", cfg.agent.clip_epsilon, low=0.0, high=1.0, low_open=True)
+        check_int("agent.epochs", cfg.agent.epochs, low=1, high=1000)
+        check_int("agent.minibatches", cfg.agent.minibatches, low=1, high=cfg.collector.num_envs)
+    if agent == "hybrid":
+        check_int("agent.window", cfg.agent.window, low=1, high=flow.n_steps)
+        check_real("agent.threshold", cfg.agent.threshold)
+    if baseline == "physicist":
+        baseline_phi(cfg, flow)
+
+
+def resolve_gamma(cfg: DictConfig, flow: FlowConfig) -> float:
+    """The per-step discount of the value estimator: ``loss.gamma`` or e^{−νΔ}."""
+    return flow.gamma if cfg.loss.gamma is None else float(cfg.loss.gamma)
+
+
+def _dtilde(cfg: DictConfig, flow: FlowConfig, cache_dir: Path | None) -> float:
+    value = cfg.baseline.get("dtilde")
+    if value is None:
+        return theory.dtilde(flow.D, flow.dim)
+    if value == "auto":
+        from pirl.physics.lyapunov import estimate_dtilde
+
+        return estimate_dtilde(flow, seed=int(cfg.seed), cache_dir=cache_dir)
+    return check_real("baseline.dtilde", value, low=0.0, low_open=True)
+
+
+def baseline_phi(cfg: DictConfig, flow: FlowConfig) -> float | None:
+    """φ of the physicist baseline (``baseline.phi``, null → φ* of the flow); None otherwise."""
+    if cfg.baseline.name != "physicist":
+        return None
+    if cfg.baseline.phi is None:
+        return theory.optimal_gain(theory.dtilde(flow.D, flow.dim), flow.beta)
+    return check_real("baseline.phi", cfg.baseline.phi, low=-5.0, high=5.0)
+
+
+def build_value(cfg: DictConfig, flow: FlowConfig, gamma: float, cache_dir: Path | None = None) -> TensorDictModuleBase:
+    """The baseline as a TorchRL value module writing ``state_value``.
+
+    The physicist's discount rate is the estimator's, −ln(γ)/Δ, so that V_φ is the
+    value of the return the advantage is computed for.
+    """
+    name = cfg.baseline.name
+    if name == "critic":
+        return mlp_critic(flow, cfg.baseline.hidden)
+    if name == "none":
+        return zero_value()
+    return PhysicistValue(
+        baseline_phi(cfg, flow),
+        beta=flow.beta,
+        kappa=flow.kappa,
+        nu=-math.log(gamma) / flow.delta,
+        horizon=flow.horizon,
+        delta=flow.delta,
+        d=flow.dim,
+        dtilde=_dtilde(cfg, flow, cache_dir),
+    )
+
+
+def build_actor(cfg: DictConfig, flow: FlowConfig) -> TensorDictModuleBase:
+    """The learned actor of ``cfg.agent`` (its initial gain defaults to the baseline's φ)."""
+    if cfg.agent.name == "ap_paper":
+        return gain_actor(flow, hidden=cfg.agent.hidden, activation="relu", observe_time=False, raw_inputs=True)
+    actor = cfg.agent.actor
+    init = actor.init_gain
+    if init is None:
+        init = baseline_phi(cfg, flow) or theory.optimal_gain(theory.dtilde(flow.D, flow.dim), flow.beta)
+    return gain_actor(
+        flow,
+        hidden=actor.hidden,
+        activation=actor.activation,
+        observe_time=actor.observe_time,
+        raw_inputs=actor.raw_inputs,
+        learn_scale=actor.learn_scale,
+        observe_separation=actor.observe_separation,
+        init_gain=check_real("agent.actor.init_gain", init, low=-4.99, high=4.99),
+        init_std=check_real("agent.actor.init_std", actor.init_std, low=0.0, high=5.0, low_open=True),
+    )
+
+
+def build_loss(cfg: DictConfig, actor: TensorDictModuleBase, value: TensorDictModuleBase, gamma: float) -> LossModule:
+    """TorchRL's ``A2CLoss`` or ``ClipPPOLoss`` with GAE(γ, λ) (λ = 0 is TD(0)).
+
+    A parameter-free value (physicist, zero) gets no critic loss.
+    """
+    learned_critic = cfg.baseline.name == "critic"
+    lmbda = 1.0 if cfg.baseline.name == "none" else float(cfg.loss.lmbda)
+    entropy = {"entropy_bonus": cfg.loss.entropy_coeff > 0, "entropy_coeff": float(cfg.loss.entropy_coeff)}
+    if cfg.agent.name == "ppo":
+        loss = ClipPPOLoss(
+            actor,
+            value,
+            clip_epsilon=float(cfg.agent.clip_epsilon),
+            critic_coeff=float(cfg.baseline.coeff) if learned_critic else 0.0,
+            normalize_advantage=bool(cfg.loss.normalize_advantage),
+            **entropy,
+        )
+    else:
+        loss = A2CLoss(actor, value, critic_coeff=float(cfg.baseline.coeff) if learned_critic else None, **entropy)
+    loss.make_value_estimator(ValueEstimators.GAE, gamma=gamma, lmbda=lmbda)
+    return loss
+
+
+def build_eval_policy(cfg: DictConfig, flow: FlowConfig, actor: TensorDictModuleBase | None = None):
+    """The policy evaluated for ``cfg.agent``: fixed controls, or the (trained) actor."""
+    name = cfg.agent.name
+    if name == "optimal":
+        return optimal_control(flow)
+    if name == "pc":
+        phi = cfg.agent.phi
+        if phi is None:
+            phi = theory.optimal_gain(theory.dtilde(flow.D, flow.dim), flow.beta)
+        return prescribed_control(flow, phi)
+    if actor is None:
+        actor = build_actor(cfg, flow)
+        if cfg.agent.checkpoint is None:
+            raise ValueError(f"agent={name} needs agent.checkpoint=<path> to be evaluated without training")
+        state = torch.load(cfg.agent.checkpoint, map_location="cpu", weights_only=False)
+        actor.load_state_dict(state["actor"])
+    return actor
