@@ -21,6 +21,7 @@ from pirl.modules.actor import gain_actor
 from pirl.modules.baselines import mlp_critic, zero_value
 from pirl.modules.physicist import PhysicistValue
 from pirl.modules.policies import optimal_control, prescribed_control
+from pirl.objectives import ActorPhysicistLoss, PhysicistPPOLoss
 from pirl.physics import theory
 from pirl.physics.config import FlowConfig
 from pirl.validation import check_int, check_real
@@ -133,24 +134,29 @@ def build_actor(cfg: DictConfig, flow: FlowConfig) -> TensorDictModuleBase:
 
 
 def build_loss(cfg: DictConfig, actor: TensorDictModuleBase, value: TensorDictModuleBase, gamma: float) -> LossModule:
-    """TorchRL's ``A2CLoss`` or ``ClipPPOLoss`` with GAE(γ, λ) (λ = 0 is TD(0)).
+    """The loss of ``cfg.agent`` with GAE(γ, λ) (λ = 0 is TD(0)).
 
-    A parameter-free value (physicist, zero) gets no critic loss.
+    With the physicist: :class:`~pirl.objectives.ActorPhysicistLoss` or
+    :class:`~pirl.objectives.PhysicistPPOLoss` (γ from the physicist); otherwise
+    TorchRL's ``A2CLoss`` / ``ClipPPOLoss``, with a critic loss only for a learned critic.
     """
-    learned_critic = cfg.baseline.name == "critic"
-    lmbda = 1.0 if cfg.baseline.name == "none" else float(cfg.loss.lmbda)
-    entropy = {"entropy_bonus": cfg.loss.entropy_coeff > 0, "entropy_coeff": float(cfg.loss.entropy_coeff)}
-    if cfg.agent.name == "ppo":
-        loss = ClipPPOLoss(
-            actor,
-            value,
-            clip_epsilon=float(cfg.agent.clip_epsilon),
-            critic_coeff=float(cfg.baseline.coeff) if learned_critic else 0.0,
-            normalize_advantage=bool(cfg.loss.normalize_advantage),
-            **entropy,
-        )
+    baseline = cfg.baseline.name
+    lmbda = 1.0 if baseline == "none" else float(cfg.loss.lmbda)
+    kwargs = {"entropy_bonus": cfg.loss.entropy_coeff > 0, "entropy_coeff": float(cfg.loss.entropy_coeff)}
+    ppo = cfg.agent.name == "ppo"
+    if ppo:
+        kwargs |= {
+            "clip_epsilon": float(cfg.agent.clip_epsilon),
+            "normalize_advantage": bool(cfg.loss.normalize_advantage),
+        }
+    if baseline == "physicist":
+        loss_class = PhysicistPPOLoss if ppo else ActorPhysicistLoss
+        return loss_class(actor, value, value_estimator="gae", lmbda=lmbda, **kwargs)
+    if baseline == "critic":
+        kwargs["critic_coeff"] = float(cfg.baseline.coeff)
     else:
-        loss = A2CLoss(actor, value, critic_coeff=float(cfg.baseline.coeff) if learned_critic else None, **entropy)
+        kwargs["critic_coeff"] = 0.0 if ppo else None
+    loss = (ClipPPOLoss if ppo else A2CLoss)(actor, value, **kwargs)
     loss.make_value_estimator(ValueEstimators.GAE, gamma=gamma, lmbda=lmbda)
     return loss
 
