@@ -231,12 +231,23 @@ class ABCFlow(Flow):
         super().__init__(config)
         self._amp_sin = (config.A, config.B, config.C)
         self._amp_cos = (config.C, config.A, config.B)
+        self._amplitudes: dict[tuple, tuple[Tensor, Tensor]] = {}
+
+    def _amplitude_tensors(self, x: Tensor, scale: float) -> tuple[Tensor, Tensor]:
+        """``scale`` times the sine and cosine amplitudes, shaped to broadcast over ``x``
+        (built once per device, dtype, rank and scale: the substep loop reuses them)."""
+        key = (x.device, x.dtype, x.dim(), scale)
+        if key not in self._amplitudes:
+            shape = (3,) + (1,) * (x.dim() - 1)
+            self._amplitudes[key] = tuple(
+                torch.tensor(amp, device=x.device, dtype=x.dtype).view(shape) * scale
+                for amp in (self._amp_sin, self._amp_cos)
+            )
+        return self._amplitudes[key]
 
     def velocity(self, x: Tensor, scale: float = 1.0) -> Tensor:
         """``scale`` times the ABC velocity at component-first positions ``x`` [3, ...]."""
-        shape = (3,) + (1,) * (x.dim() - 1)
-        amp_sin = torch.tensor(self._amp_sin, device=x.device, dtype=x.dtype).view(shape) * scale
-        amp_cos = torch.tensor(self._amp_cos, device=x.device, dtype=x.dtype).view(shape) * scale
+        amp_sin, amp_cos = self._amplitude_tensors(x, scale)
         # Rows (x, y, z, x, y): rows 2:5 are (z, x, y), the sine arguments of v,
         # and rows 1:4 are (y, z, x), its cosine arguments.
         cyclic = torch.cat((x, x[:2]))
