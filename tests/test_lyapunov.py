@@ -13,15 +13,6 @@ from pirl.physics.flows import make_flow
 Z = 4.0
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Small tensors over many steps: one thread is faster on a shared 2-core machine."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 def test_abc_velocity_gradient_is_the_jacobian_of_the_velocity():
     flow = make_flow("abc", A=1.0, B=0.7, C=0.43)
     x = (torch.rand(3, 6, dtype=torch.float64) * 2 - 1) * math.pi

@@ -26,6 +26,7 @@ import json
 import logging
 import math
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -143,6 +144,19 @@ def _reorthonormalise(W: Tensor) -> tuple[Tensor, Tensor]:
     return Q.permute(1, 2, 0).contiguous(), R.diagonal(dim1=-2, dim2=-1).abs().log().T
 
 
+@contextmanager
+def _one_cpu_thread():
+    """Run torch's CPU ops on one thread, then restore the setting. The tangent
+    dynamics is thousands of small ops: a second intra-op thread gains little and,
+    on a busy machine, stalls each op (10× slower measured on a shared 2-core box)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
+
+
 def tangent_exponents(
     flow: str | FlowConfig | Flow,
     samples: int,
@@ -153,7 +167,7 @@ def tangent_exponents(
 ) -> Tensor:
     r"""Finite-time Lyapunov exponents :math:`λ_i(t) = t^{−1}\sum \ln|R_{ii}|` of
     ``samples`` independent paths, [samples, d] in Gram–Schmidt order, computed in
-    float64 by the tangent dynamics :math:`W ← (I + ∫_{dt}∇v)\,W`.
+    float64 by the tangent dynamics :math:`W ← (I + ∫_{dt}∇v)\,W`, on one CPU thread.
 
     Args:
         flow: a flow name, config or built flow (the control settings are ignored).
@@ -171,15 +185,16 @@ def tangent_exponents(
         raise ValueError(f"time must be a multiple of flow.dt={cfg.dt!r}, got {time!r}")
     every = max(1, round(REORTHONORMALISATION_TIME / cfg.dt))
     generator = torch.Generator(device=device if device is not None else "cpu").manual_seed(seed)
-    W = _random_frames(samples, flow.dim, generator, device)
-    log_growth = torch.zeros((flow.dim, samples), device=device, dtype=torch.float64)
-    path = _gradient_path(flow, samples, generator, device)
-    for j in range(1, n_substeps + 1):
-        dA = next(path)
-        W = W + sum(dA[:, k].unsqueeze(1) * W[k].unsqueeze(0) for k in range(flow.dim))
-        if j % every == 0 or j == n_substeps:
-            W, log_r = _reorthonormalise(W)
-            log_growth += log_r
+    with _one_cpu_thread():
+        W = _random_frames(samples, flow.dim, generator, device)
+        log_growth = torch.zeros((flow.dim, samples), device=device, dtype=torch.float64)
+        path = _gradient_path(flow, samples, generator, device)
+        for j in range(1, n_substeps + 1):
+            dA = next(path)
+            W = W + sum(dA[:, k].unsqueeze(1) * W[k].unsqueeze(0) for k in range(flow.dim))
+            if j % every == 0 or j == n_substeps:
+                W, log_r = _reorthonormalise(W)
+                log_growth += log_r
     return (log_growth / time).T
 
 
