@@ -20,10 +20,12 @@ import hydra
 import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
+from torchrl.envs import TransformedEnv
 
 from pirl.agents import baseline_phi, build_eval_policy, check_combination
 from pirl.conf import flow_from, register_configs, validate_common
 from pirl.envs.swimmer import SwimmerEnv
+from pirl.envs.transforms import PreviousReward
 from pirl.evaluation import episode_returns, summary
 from pirl.io import write_json
 from pirl.physics import theory
@@ -48,6 +50,8 @@ def evaluate_policy(cfg: DictConfig, flow: FlowConfig, policy, out_dir: Path, pr
         dtype=cfg.dtype,
         seed=int(cfg.seed) + EVAL_SEED_OFFSET,
     )
+    if "previous_reward" in policy.in_keys:
+        env = TransformedEnv(env, PreviousReward())
     returns = episode_returns(
         env, policy.to(env.device), cfg.eval.episodes, deterministic=cfg.eval.deterministic, progress=progress
     )

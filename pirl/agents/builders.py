@@ -19,6 +19,7 @@ from torchrl.objectives import A2CLoss, ClipPPOLoss, LossModule, ValueEstimators
 from pirl.conf import LEARNING_AGENTS
 from pirl.modules.actor import gain_actor
 from pirl.modules.baselines import mlp_critic, zero_value
+from pirl.modules.hybrid import HybridPolicy
 from pirl.modules.physicist import PhysicistValue
 from pirl.modules.policies import optimal_control, prescribed_control
 from pirl.objectives import ActorPhysicistLoss, PhysicistPPOLoss
@@ -177,4 +178,13 @@ def build_eval_policy(cfg: DictConfig, flow: FlowConfig, actor: TensorDictModule
             raise ValueError(f"agent={name} needs agent.checkpoint=<path> to be evaluated without training")
         state = torch.load(cfg.agent.checkpoint, map_location="cpu", weights_only=False)
         actor.load_state_dict(state["actor"])
+    if name == "hybrid":
+        phi = baseline_phi(cfg, flow) if cfg.agent.phi is None else cfg.agent.phi
+        return HybridPolicy(
+            actor,
+            prescribed_control(flow, phi),
+            build_value(cfg, flow, resolve_gamma(cfg, flow)),
+            window=cfg.agent.window,
+            threshold=cfg.agent.threshold,
+        )
     return actor
