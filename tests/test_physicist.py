@@ -128,15 +128,6 @@ PATHS = 8192
 Z = 4.0
 
 
-@pytest.fixture
-def one_thread():
-    """Run the rollouts on one thread: on a shared 2-core machine two threads stall."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 def _return_to_go_bins(flow: str, phi: float, dtilde: float | None = None, seed: int = 0):
     """Roll out prescribed control, bin the states by (t_k, |s|), and return per bin the
     mean discounted return-to-go G, the mean physicist value V and the standard error
@@ -171,7 +162,7 @@ def _return_to_go_bins(flow: str, phi: float, dtilde: float | None = None, seed:
     return rows
 
 
-def test_monte_carlo_return_matches_the_physicist_on_white_bk(one_thread):
+def test_monte_carlo_return_matches_the_physicist_on_white_bk():
     """Fig. return_val (a, c, e): exact on white BK, so every bin agrees within 4 SE."""
     rows = _return_to_go_bins("bk", 0.574)
     assert len(rows) >= 20 and min(r["n"] for r in rows) >= PATHS // BINS_PER_STEP - 1
@@ -182,7 +173,7 @@ def test_monte_carlo_return_matches_the_physicist_on_white_bk(one_thread):
 
 
 @pytest.mark.parametrize("flow, phi", [("bk_colored", 0.574), ("abc", 1.1)])
-def test_monte_carlo_discrepancy_on_the_other_flows_is_reported(flow, phi, record_property, one_thread):
+def test_monte_carlo_discrepancy_on_the_other_flows_is_reported(flow, phi, record_property):
     """Fig. return_val (f): the physicist is an approximation here; the relative
     discrepancy (G − V)/|V| per bin is reported (``-o log_cli=true``), not asserted."""
     rows = _return_to_go_bins(flow, phi)
