@@ -105,9 +105,9 @@ class PhysicistValue(TensorDictModule):
             cannot restore digits already rounded to float32.
 
     Example:
-        >>> value = PhysicistValue.from_config(flow_config("bk"))
-        >>> value(env.reset())["state_value"].shape
-        torch.Size([N, 1])
+        >>> value = PhysicistValue.from_config(flow_config("bk"))  # φ* = 0.574, D̃ = 0.4
+        >>> value(SwimmerEnv("bk", num_envs=8).reset())["state_value"].shape
+        torch.Size([8, 1])
     """
 
     def __init__(
