@@ -1,0 +1,4 @@
+# Local processes through hydra-joblib-launcher: hydra/launcher=local
+defaults:
+  - joblib
+n_jobs: 2

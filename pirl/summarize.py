@@ -1,0 +1,128 @@
+"""``python -m pirl.summarize <multirun dir>``: one table of a Hydra sweep.
+
+Reads every job's ``eval.json`` and ``.hydra/overrides.yaml``, writes
+``summary.csv`` (one row per job) and ``summary.md`` (grouped by the swept keys other
+than ``seed``: mean over seeds ± SE across seeds) into the sweep directory, and
+prints the markdown. A job without ``eval.json`` is listed as failed, with the
+error its log recorded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import yaml
+
+from pirl.io import atomic_write_bytes
+
+METRICS = ("return_paper", "return_discounted")
+
+
+def _overrides(job: Path) -> dict[str, str]:
+    path = job / ".hydra" / "overrides.yaml"
+    items = yaml.safe_load(path.read_text()) if path.exists() else []
+    return dict(item.split("=", 1) for item in items or [] if "=" in item)
+
+
+def _error(job: Path) -> str:
+    for log in sorted(job.glob("*.log")):
+        lines = [line for line in log.read_text(errors="replace").splitlines() if "Error" in line]
+        if lines:
+            return lines[-1].strip()
+    return "no eval.json and no error in the job log"
+
+
+def collect(sweep_dir: str | Path) -> tuple[list[dict], list[dict], list[str]]:
+    """Rows of finished jobs, failed jobs, and the swept keys."""
+    sweep_dir = Path(sweep_dir)
+    jobs = sorted({p.parent.parent for p in sweep_dir.rglob(".hydra/overrides.yaml")})
+    rows, failed = [], []
+    for job in jobs:
+        overrides = _overrides(job)
+        if (job / "eval.json").exists():
+            result = json.loads((job / "eval.json").read_text())
+            rows.append({"job": str(job.relative_to(sweep_dir)), **overrides, "result": result})
+        else:
+            failed.append({"job": str(job.relative_to(sweep_dir)), **overrides, "error": _error(job)})
+    keys = sorted({k for r in rows + failed for k in r if k not in ("job", "result", "error")})
+    swept = [k for k in keys if len({r.get(k) for r in rows + failed}) > 1 or k == "seed"]
+    return rows, failed, swept
+
+
+def _mean_se(values: list[float]) -> tuple[float, float]:
+    n = len(values)
+    mean = sum(values) / n
+    if n < 2:
+        return mean, float("nan")
+    var = sum((v - mean) ** 2 for v in values) / (n - 1)
+    return mean, math.sqrt(var / n)
+
+
+def markdown(rows: list[dict], failed: list[dict], swept: list[str]) -> str:
+    """The grouped table (mean over seeds ± SE), then the failed jobs."""
+    group_keys = [k for k in swept if k != "seed"]
+    groups: dict[tuple, list[dict]] = defaultdict(list)
+    for row in rows:
+        groups[tuple(row.get(k, "") for k in group_keys)].append(row)
+    header = [*group_keys, "seeds", *(f"{m} (mean ± SE)" for m in METRICS), "terminated"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for key in sorted(groups):
+        members = groups[key]
+        cells = [*key, str(len(members))]
+        for metric in METRICS:
+            mean, se = _mean_se([m["result"][metric]["mean"] for m in members])
+            cells.append(f"{mean:.5f} ± {se:.5f}")
+        cells.append(str(sum(m["result"]["terminated_episodes"] for m in members)))
+        lines.append("| " + " | ".join(cells) + " |")
+    if failed:
+        lines += ["", "Failed jobs:", ""]
+        lines += [f"- `{f['job']}` ({', '.join(f'{k}={f[k]}' for k in swept if k in f)}): {f['error']}" for f in failed]
+    return "\n".join(lines) + "\n"
+
+
+def write_csv(rows: list[dict], swept: list[str]) -> str:
+    buffer = io.StringIO()
+    fields = ["job", *swept, *(f"{m}_{s}" for m in METRICS for s in ("mean", "sem", "median"))]
+    fields += ["episodes", "terminated_episodes", "flow", "agent", "baseline", "phi"]
+    writer = csv.DictWriter(buffer, fieldnames=fields)
+    writer.writeheader()
+    for row in rows:
+        result = row["result"]
+        out = {"job": row["job"], **{k: row.get(k, "") for k in swept}}
+        out |= {f"{m}_{s}": result[m][s] for m in METRICS for s in ("mean", "sem", "median")}
+        out |= {k: result.get(k) for k in ("episodes", "terminated_episodes", "flow", "agent", "baseline", "phi")}
+        writer.writerow(out)
+    return buffer.getvalue()
+
+
+def summarize(sweep_dir: str | Path) -> str:
+    """Write ``summary.csv`` and ``summary.md`` into ``sweep_dir``; return the markdown."""
+    sweep_dir = Path(sweep_dir)
+    rows, failed, swept = collect(sweep_dir)
+    if not rows and not failed:
+        raise ValueError(f"no Hydra jobs (.hydra/overrides.yaml) under {sweep_dir}")
+    text = markdown(rows, failed, swept)
+    atomic_write_bytes(sweep_dir / "summary.csv", write_csv(rows, swept).encode())
+    atomic_write_bytes(sweep_dir / "summary.md", text.encode())
+    return text
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("sweep_dir", help="a Hydra multirun directory")
+    args = parser.parse_args(argv)
+    try:
+        sys.stdout.write(summarize(args.sweep_dir))
+    except ValueError as err:
+        parser.exit(2, f"error: {err}\n")
+
+
+if __name__ == "__main__":
+    main()

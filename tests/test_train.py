@@ -1,0 +1,124 @@
+"""Training end to end through Hydra's compose API, sweeps through the launchers."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from pirl.conf import CONF_DIR
+from pirl.evaluate import run as evaluate
+from pirl.summarize import summarize
+from pirl.train import run as train
+
+TINY = [
+    "train.episodes=4",
+    "collector.num_envs=4",
+    "collector.rollout_steps=20",
+    "eval.episodes=8",
+    "train.checkpoint_every=1",
+    "flow.horizon=2.0",
+]
+
+
+def _compose(*overrides, config="train"):
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        return compose(config_name=config, overrides=[*TINY, *overrides])
+
+
+VALID = [
+    (flow, agent, baseline)
+    for flow in ("bk", "bk_colored", "abc")
+    for agent, baselines in {
+        "a2c": ("physicist", "critic", "none"),
+        "ppo": ("physicist", "critic", "none"),
+        "pc": ("physicist",),
+        "optimal": ("physicist",),
+        "hybrid": ("physicist",),
+        "ap_paper": ("physicist",),
+    }.items()
+    for baseline in baselines
+    if not (agent == "optimal" and flow != "bk")
+]
+
+
+@pytest.mark.parametrize(("flow", "agent", "baseline"), VALID)
+def test_every_valid_combination_trains_and_evaluates(tmp_path, flow, agent, baseline):
+    cfg = _compose(f"flow={flow}", f"agent={agent}", f"baseline={baseline}")
+    result = train(cfg, tmp_path, progress=False)
+    assert result["episodes"] == 8 and result["flow"] == flow and result["agent"] == agent
+    assert json.loads((tmp_path / "eval.json").read_text()) == result
+    for metric in ("return_paper", "return_discounted"):
+        assert result[metric]["mean"] < 0 and result[metric]["sem"] > 0
+    if agent in ("a2c", "ppo", "hybrid", "ap_paper"):
+        assert (tmp_path / "learning_curve.png").stat().st_size > 1000
+        state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+        assert {"actor", "optim", "iteration", "torch_rng"} <= set(state)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (["flow=abc", "agent=optimal"], "agent=optimal is the known optimum of flow=bk only, got flow='abc'"),
+        (["agent=pc", "baseline=critic"], "agent=pc learns nothing, so baseline=critic has nothing to train"),
+        (["agent=optimal", "flow=bk", "baseline=none"], "agent=optimal learns nothing, so baseline=none"),
+        (["agent=hybrid", "baseline=critic"], "agent=hybrid needs the physicist's advantage"),
+        (["agent=ap_paper", "baseline=none"], "agent=ap_paper needs the physicist's advantage"),
+        (["agent=ap_paper", "flow.action_mode=vector"], "agent=ap_paper acts with the scalar gain"),
+        (["baseline.phi=0.1"], r"phi must satisfy 2\*phi > dtilde \(phi > 0.2\)"),
+        (["collector.num_envs=0"], r"collector.num_envs must be an integer in \[1, 1000000\], got 0"),
+        (["optim.lr=-1"], r"optim.lr must be in \(0, 1\], got -1.0"),
+        (["loss.lmbda=1.5"], r"loss.lmbda must be in \[0, 1\], got 1.5"),
+        (["loss.gamma=0"], r"loss.gamma must be in \(0, 1\], got 0.0"),
+        (["agent=ppo", "agent.clip_epsilon=0"], r"agent.clip_epsilon must be in \(0, 1\], got 0.0"),
+        (["train.episodes=0"], r"train.episodes must be an integer in \[1, 10000000\], got 0"),
+    ],
+)
+def test_invalid_configurations_fail_at_start(tmp_path, overrides, message):
+    with pytest.raises(ValueError, match=message):
+        train(_compose(*overrides), tmp_path, progress=False)
+    assert not (tmp_path / "checkpoint.pt").exists()
+
+
+def test_evaluate_loads_a_checkpoint(tmp_path):
+    trained = train(_compose("agent=a2c", "seed=3"), tmp_path / "run", progress=False)
+    cfg = _compose("agent=a2c", "seed=3", f"agent.checkpoint={tmp_path / 'run' / 'checkpoint.pt'}", config="evaluate")
+    again = evaluate(cfg, tmp_path / "eval", progress=False)
+    assert again["return_paper"] == trained["return_paper"]  # same actor, same evaluation seed
+
+
+def _sweep(tmp_path, launcher):
+    sweep = tmp_path / launcher
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pirl.train",
+            "-m",
+            *TINY,
+            "baseline.phi=0.6,1.1",
+            "seed=0,1",
+            f"hydra/launcher={launcher}",
+            f"hydra.sweep.dir={sweep}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    evals = sorted(sweep.rglob("eval.json"))
+    assert len(evals) == 4
+    table = summarize(sweep)
+    assert "| baseline.phi | seeds |" in table
+    assert "| 0.6 | 2 |" in table and "| 1.1 | 2 |" in table
+    assert (sweep / "summary.csv").read_text().count("\n") == 5
+
+
+def test_joblib_multirun_and_summary(tmp_path):
+    _sweep(tmp_path, "joblib")
+
+
+def test_submitit_local_multirun_and_summary(tmp_path):
+    _sweep(tmp_path, "submitit_local")
