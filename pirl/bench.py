@@ -129,7 +129,45 @@ def numpy_single_env_substeps_per_s(name: str, min_time: float) -> float:
     return _rate(lambda: [step(1.0) for _ in range(steps)], steps * config.n_substeps, min_time)
 
 
-def run_benchmarks(flows=("bk", "bk_colored", "abc"), batch_sizes=BATCH_SIZES, min_time: float = 0.5) -> dict:
+def training_steps_per_s(overrides: list[str], episodes: int) -> float:
+    """Env steps per second of ``pirl.train`` (collection plus updates, no evaluation)
+    at the default config with ``overrides``, over ``episodes`` episodes."""
+    import tempfile
+    from pathlib import Path
+
+    from hydra import compose, initialize_config_dir
+
+    from pirl.conf import CONF_DIR, flow_from, validate_common
+    from pirl.train import train_batched
+
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        cfg = compose("train", overrides=[*overrides, f"train.episodes={episodes}", "logger=none"])
+    flow = flow_from(cfg)
+    validate_common(cfg)
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        train_batched(cfg, flow, Path(out), progress=False)
+        elapsed = time.perf_counter() - start
+    frames_per_batch = cfg.collector.num_envs * cfg.collector.rollout_steps
+    frames = math.ceil(episodes * flow.n_steps / frames_per_batch) * frames_per_batch
+    return frames / elapsed
+
+
+def bench_training(episodes: int = 250, single_env_episodes: int = 5) -> dict:
+    """The default actor-physicist training against the same algorithm run one
+    environment at a time (``collector.num_envs=1``), in the same run."""
+    batched = training_steps_per_s([], episodes)
+    single = training_steps_per_s(["collector.num_envs=1"], single_env_episodes)
+    return {"steps_per_s": batched, "single_env_steps_per_s": single, "speedup": batched / single}
+
+
+def run_benchmarks(
+    flows=("bk", "bk_colored", "abc"),
+    batch_sizes=BATCH_SIZES,
+    min_time: float = 0.5,
+    training_episodes: int = 250,
+    gym: bool = True,
+) -> dict:
     """All measurements, as the JSON object ``python -m pirl.bench --json`` prints."""
     result = {"threads": torch.get_num_threads(), "torch_version": torch.__version__, "flows": {}}
     for name in flows:
@@ -138,6 +176,12 @@ def run_benchmarks(flows=("bk", "bk_colored", "abc"), batch_sizes=BATCH_SIZES, m
             "randn_floor_substeps_per_s": randn_floor_substeps_per_s(name, max(batch_sizes), min_time),
             "numpy_single_env_substeps_per_s": numpy_single_env_substeps_per_s(name, min_time),
         }
+    if gym:
+        from pirl.envs.gym import bench_gym
+
+        result["gym"] = bench_gym(min_time=min_time)
+    if training_episodes:
+        result["train"] = bench_training(training_episodes, max(1, training_episodes // 50))
     return result
 
 
@@ -156,6 +200,18 @@ def format_table(result: dict) -> str:
         cells = [f"{rates[n]:.3g}" for n in sizes]
         cells += [f"{floor:.3g}", f"{rates[top] / floor:.2f}", f"{numpy_rate:.3g}", f"{rates[top] / numpy_rate:.0f}×"]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    if "gym" in result:
+        g = result["gym"]
+        lines.append(
+            f"\ngymnasium ABC: make_vec(64) {g['vector_64_steps_per_s']:.3g} steps/s, "
+            f"single env {g['single_env_steps_per_s']:.3g} steps/s: {g['speedup']:.0f}×"
+        )
+    if "train" in result:
+        t = result["train"]
+        lines.append(
+            f"training (default a2c + physicist): {t['steps_per_s']:.3g} env steps/s, "
+            f"one env at a time {t['single_env_steps_per_s']:.3g}: {t['speedup']:.0f}×"
+        )
     return "\n".join(lines)
 
 
@@ -163,8 +219,9 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--min-time", type=float, default=0.5, help="seconds per measurement (best of 3)")
+    parser.add_argument("--training-episodes", type=int, default=250, help="budget of the training entry (0: skip)")
     args = parser.parse_args(argv)
-    result = run_benchmarks(min_time=args.min_time)
+    result = run_benchmarks(min_time=args.min_time, training_episodes=args.training_episodes)
     sys.stdout.write((json.dumps(result, indent=2) if args.json else format_table(result)) + "\n")
 
 
