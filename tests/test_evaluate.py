@@ -22,7 +22,8 @@ PAPER_PC = [
     ("abc", 1.6, -0.40041),
     ("abc", 2.1, -0.49141),
 ]
-KEYS = {"return_paper", "return_discounted", "episodes", "terminated_episodes", "flow", "agent", "baseline", "phi", "seed"}
+KEYS = {"return_paper", "return_discounted", "episodes", "terminated_episodes"}
+KEYS |= {"flow", "agent", "baseline", "phi", "seed"}
 
 
 def _compose(*overrides):

@@ -144,6 +144,9 @@ def build_loss(cfg: DictConfig, actor: TensorDictModuleBase, value: TensorDictMo
     baseline = cfg.baseline.name
     lmbda = 1.0 if baseline == "none" else float(cfg.loss.lmbda)
     kwargs = {"entropy_bonus": cfg.loss.entropy_coeff > 0, "entropy_coeff": float(cfg.loss.entropy_coeff)}
+    # functional=False: the loss calls the modules as they are (no parameter swap per
+    # call, a large share of a small batch's cost); nothing here needs a functional copy.
+    kwargs["functional"] = False
     ppo = cfg.agent.name == "ppo"
     if ppo:
         kwargs |= {

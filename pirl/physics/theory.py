@@ -72,21 +72,35 @@ def phi1(x: Number) -> Tensor:
     return torch.where(small, 1 - x / 2, -torch.expm1(-safe) / safe)
 
 
-def _exp_moment(n: int, a: Tensor) -> Tensor:
-    r""":math:`M_n(a) = \int_0^1 t^n e^{−a t} dt` for a ≥ 0 (series below 1, else γ(n+1, a))."""
-    series = sum((-a) ** k / float(math.factorial(k) * (n + k + 1)) for k in range(20))
-    big = torch.where(a < 1, torch.ones_like(a), a)
-    closed = torch.special.gammainc(torch.full_like(a, n + 1.0), big) * math.factorial(n) / big ** (n + 1)
-    return torch.where(a < 1, series, closed)
+_SERIES_TERMS = 20
+
+
+def _exp_moments(a: Tensor, orders: range) -> Tensor:
+    r""":math:`M_n(a) = \int_0^1 t^n e^{−a t} dt` for a ≥ 0 and each n in ``orders``,
+    stacked on a last axis: the series :math:`\sum_k (−a)^k/(k!(n+k+1))` below a = 1
+    (its powers shared by every order), else :math:`n!\,γ(n+1, a)/a^{n+1}`."""
+    powers = [torch.ones_like(a)]
+    for k in range(1, _SERIES_TERMS):
+        powers.append(powers[-1] * (-a / k))
+    weights = torch.tensor(
+        [[1.0 / (n + k + 1) for n in orders] for k in range(_SERIES_TERMS)], dtype=a.dtype, device=a.device
+    )
+    series = torch.stack(powers, -1) @ weights
+    big = torch.where(a < 1, torch.ones_like(a), a).unsqueeze(-1)
+    n = torch.tensor([float(n) for n in orders], dtype=a.dtype, device=a.device)
+    closed = torch.special.gammainc(n + 1, big) * torch.exp(torch.lgamma(n + 1)) / big ** (n + 1)
+    return torch.where((a < 1).unsqueeze(-1), series, closed)
 
 
 def _phi1_difference(a: Tensor, h: Tensor) -> Tensor:
     r""":math:`[φ_1(a) − φ_1(a + h)]/h` for a ≥ 0, h > 0, without cancellation as h → 0
     (there the Taylor series :math:`\sum_n (−h)^n M_{n+1}(a)/(n+1)!` is used)."""
+    a, h = torch.broadcast_tensors(a, h)
     small = h < 1e-3
     safe = torch.where(small, torch.ones_like(h), h)
     direct = (phi1(a) - phi1(a + safe)) / safe
-    series = sum((-h) ** n * _exp_moment(n + 1, a) / math.factorial(n + 1) for n in range(5))
+    coefficients = torch.stack([(-h) ** n / math.factorial(n + 1) for n in range(5)], -1)
+    series = (coefficients * _exp_moments(a, range(1, 6))).sum(-1)
     return torch.where(small, series, direct)
 
 
