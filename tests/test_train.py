@@ -122,3 +122,12 @@ def test_joblib_multirun_and_summary(tmp_path):
 
 def test_submitit_local_multirun_and_summary(tmp_path):
     _sweep(tmp_path, "submitit_local")
+
+
+def test_physicist_dtilde_auto_is_estimated_and_cached(tmp_path):
+    cfg = _compose("flow=abc", "baseline.dtilde=auto", "baseline.phi=1.1")
+    train(cfg, tmp_path, progress=False)
+    cached = list(tmp_path.glob("dtilde-*.json"))
+    assert len(cached) == 1
+    estimate = json.loads(cached[0].read_text())
+    assert 0 < estimate["dtilde"] < 2 * 1.1  # the physicist needs 2φ > D̃
