@@ -101,15 +101,8 @@ def build_value(cfg: DictConfig, flow: FlowConfig, gamma: float, cache_dir: Path
         return mlp_critic(flow, cfg.baseline.hidden)
     if name == "none":
         return zero_value()
-    return PhysicistValue(
-        baseline_phi(cfg, flow),
-        beta=flow.beta,
-        kappa=flow.kappa,
-        nu=-math.log(gamma) / flow.delta,
-        horizon=flow.horizon,
-        delta=flow.delta,
-        d=flow.dim,
-        dtilde=_dtilde(cfg, flow, cache_dir),
+    return PhysicistValue.from_config(
+        flow, baseline_phi(cfg, flow), _dtilde(cfg, flow, cache_dir), nu=-math.log(gamma) / flow.delta
     )
 
 

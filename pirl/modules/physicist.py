@@ -150,13 +150,15 @@ class PhysicistValue(TensorDictModule):
         phi: float | None = None,
         dtilde: float | None = None,
         *,
+        nu: float | None = None,
         in_keys: Sequence[NestedKey] = ("observation", "time"),
         out_keys: Sequence[NestedKey] = ("state_value",),
         dtype: torch.dtype | None = None,
     ) -> PhysicistValue:
         r"""The physicist of a flow configuration: β, κ, ν, T, Δ and d from ``flow``,
-        D̃ = D(d+2)(d−1) unless ``dtilde`` is given and
-        :math:`φ = φ^* = (\tilde D + \sqrt{\tilde D^2 + 4β})/2` unless ``phi`` is."""
+        D̃ = D(d+2)(d−1) unless ``dtilde`` is given,
+        :math:`φ = φ^* = (\tilde D + \sqrt{\tilde D^2 + 4β})/2` unless ``phi`` is, and
+        the flow's ν unless ``nu`` is (the discount rate of the return it values)."""
         flow = flow.validate()
         if dtilde is None:
             dtilde = theory.dtilde(flow.D, flow.dim)
@@ -166,7 +168,7 @@ class PhysicistValue(TensorDictModule):
             phi,
             beta=flow.beta,
             kappa=flow.kappa,
-            nu=flow.nu,
+            nu=flow.nu if nu is None else nu,
             horizon=flow.horizon,
             delta=flow.delta,
             d=flow.dim,

@@ -48,13 +48,24 @@ def _estimator_hyperparams(value_estimator: ValueEstimators | str, lmbda: float 
 
 
 class _PhysicistCritic:
-    """What both losses share: γ from the physicist and TD(0) as the default estimator."""
+    """What both losses share: the physicist as a fixed critic (``critic_coeff`` set
+    by the subclass to switch its loss off), γ from the physicist and TD(0) as the
+    default estimator."""
 
     default_value_estimator = ValueEstimators.TD0
+    _critic_off: float | None
 
-    def _set_physicist_estimator(
-        self, physicist: PhysicistValue, value_estimator: ValueEstimators | str, lmbda: float | None
-    ) -> None:
+    def __init__(
+        self,
+        actor_network,
+        physicist: PhysicistValue,
+        *,
+        value_estimator: ValueEstimators | str = ValueEstimators.TD0,
+        lmbda: float | None = None,
+        **kwargs,
+    ):
+        _check_physicist(physicist, kwargs)
+        super().__init__(actor_network, physicist, critic_coeff=self._critic_off, **kwargs)
         # LossModule.make_value_estimator defaults γ to ``self.gamma`` when it exists,
         # so a later ``loss.make_value_estimator(...)`` keeps the physicist's discount.
         self.gamma = physicist.gamma
@@ -79,18 +90,7 @@ class ActorPhysicistLoss(_PhysicistCritic, A2CLoss):
             (``entropy_coeff``, ``functional``, ``reduction``, …) but ``critic_coeff``.
     """
 
-    def __init__(
-        self,
-        actor_network,
-        physicist: PhysicistValue,
-        *,
-        value_estimator: ValueEstimators | str = ValueEstimators.TD0,
-        lmbda: float | None = None,
-        **kwargs,
-    ):
-        _check_physicist(physicist, kwargs)
-        super().__init__(actor_network, physicist, critic_coeff=None, **kwargs)
-        self._set_physicist_estimator(physicist, value_estimator, lmbda)
+    _critic_off = None  # A2CLoss: None switches the critic loss off
 
 
 class PhysicistPPOLoss(_PhysicistCritic, ClipPPOLoss):
@@ -107,15 +107,4 @@ class PhysicistPPOLoss(_PhysicistCritic, ClipPPOLoss):
             (``clip_epsilon``, ``entropy_coeff``, ``normalize_advantage``, …) but ``critic_coeff``.
     """
 
-    def __init__(
-        self,
-        actor_network,
-        physicist: PhysicistValue,
-        *,
-        value_estimator: ValueEstimators | str = ValueEstimators.TD0,
-        lmbda: float | None = None,
-        **kwargs,
-    ):
-        _check_physicist(physicist, kwargs)
-        super().__init__(actor_network, physicist, critic_coeff=0.0, **kwargs)
-        self._set_physicist_estimator(physicist, value_estimator, lmbda)
+    _critic_off = 0.0  # ClipPPOLoss: None would mean 1.0
