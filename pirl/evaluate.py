@@ -23,6 +23,7 @@ from omegaconf import DictConfig
 from torchrl.envs import TransformedEnv
 
 from pirl.agents import baseline_phi, build_eval_policy, check_combination
+from pirl.cli import report_errors
 from pirl.conf import flow_from, register_configs, validate_common
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.envs.transforms import PreviousReward
@@ -99,6 +100,7 @@ def summary_line(result: dict) -> str:
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="evaluate")
+@report_errors
 def main(cfg: DictConfig) -> None:
     result = run(cfg, Path(HydraConfig.get().runtime.output_dir))
     print(summary_line(result))

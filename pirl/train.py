@@ -38,6 +38,7 @@ from pirl.agents import (
     check_combination,
     resolve_gamma,
 )
+from pirl.cli import report_errors
 from pirl.conf import LEARNING_AGENTS, flow_from, register_configs, validate_common
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.evaluate import evaluate_policy, summary_line
@@ -240,6 +241,7 @@ def run(cfg: DictConfig, out_dir: Path, progress: bool = True) -> dict:
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="train")
+@report_errors
 def main(cfg: DictConfig) -> None:
     result = run(cfg, Path(HydraConfig.get().runtime.output_dir))
     print(summary_line(result))

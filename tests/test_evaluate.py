@@ -88,6 +88,7 @@ def test_cli_bad_value_names_the_key(tmp_path):
         capture_output=True,
         text=True,
     )
-    assert out.returncode != 0
-    assert "flow.kappa must be in [0, inf), got -1.0" in out.stderr
+    assert out.returncode == 1
+    assert out.stderr.strip().splitlines()[-1] == "error: flow.kappa must be in [0, inf), got -1.0"
+    assert "Traceback" not in out.stderr
     assert not (tmp_path / "eval.json").exists()
