@@ -146,12 +146,14 @@ class BaselineConfig:
 
 @dataclass
 class PhysicistBaselineConfig(BaselineConfig):
-    """The BK closed form V_φ at a fixed φ (null: the flow's φ*); ``dtilde`` null is the
-    flow's D(d+2)(d−1), a number is taken as given, ``auto`` estimates it from the flow."""
+    """The BK closed form V_φ at a fixed φ (null: the flow's φ*). ``dtilde``: ``auto``
+    (default) is 2λ̄₁(1 + 2/d) from the flow's own finite-time Lyapunov exponent
+    (cached in the run directory; 0.29 on bk_colored, 0.45 on abc), null the flow's
+    D(d+2)(d−1) (the paper's choice: 0.4 and 1.0), a number is taken as given."""
 
     name: str = "physicist"
     phi: float | None = None
-    dtilde: Any = None
+    dtilde: Any = "auto"
 
 
 @dataclass
@@ -200,15 +202,16 @@ class OptimConfig:
 class LossConfig:
     """Value estimator and loss weights."""
 
-    #: discount per env step; null is e^{−νΔ}
-    gamma: float | None = None
-    #: GAE λ (0 is TD(0))
-    lmbda: float = 0.0
+    #: discount per env step; null is e^{−νΔ}. The default 1 optimises the paper's
+    #: metric, the undiscounted sum of the (internally discounted) step rewards.
+    gamma: float | None = 1.0
+    #: GAE λ (0 is TD(0), the one-step improvement of the physicist's policy)
+    lmbda: float = 0.8
     entropy_coeff: float = 0.0
     normalize_advantage: bool = False
     #: with the physicist baseline, divide the advantage by |V_φ(s)| (a scale-free
     #: advantage: each state weighs the same whatever its separation)
-    relative_advantage: bool = True
+    relative_advantage: bool = False
 
 
 @dataclass

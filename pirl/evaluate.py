@@ -84,7 +84,7 @@ def run(cfg: DictConfig, out_dir: Path, progress: bool = True) -> dict:
     validate_common(cfg)
     check_combination(cfg, flow)
     torch.manual_seed(cfg.seed)
-    return evaluate_policy(cfg, flow, build_eval_policy(cfg, flow), out_dir, progress)
+    return evaluate_policy(cfg, flow, build_eval_policy(cfg, flow, cache_dir=out_dir), out_dir, progress)
 
 
 def summary_line(result: dict) -> str:

@@ -235,7 +235,7 @@ def run(cfg: DictConfig, out_dir: Path, progress: bool = True) -> dict:
         plot_curve(curve, out_dir / "learning_curve.png", title)
     train_seconds = time.perf_counter() - start
     OmegaConf.save(cfg, out_dir / "resolved_config.yaml")
-    policy = build_eval_policy(cfg, flow, actor)
+    policy = build_eval_policy(cfg, flow, actor, cache_dir=out_dir)
     extra = {"train_seconds": train_seconds} if actor is not None else {}
     return evaluate_policy(cfg, flow, policy, out_dir, progress, **extra)
 

@@ -46,7 +46,8 @@ VALID = [
 
 @pytest.mark.parametrize(("flow", "agent", "baseline"), VALID)
 def test_every_valid_combination_trains_and_evaluates(tmp_path, flow, agent, baseline):
-    cfg = _compose(f"flow={flow}", f"agent={agent}", f"baseline={baseline}")
+    fixed = ["baseline.dtilde=null"] if baseline == "physicist" else []  # no Lyapunov estimate per test
+    cfg = _compose(f"flow={flow}", f"agent={agent}", f"baseline={baseline}", *fixed)
     result = train(cfg, tmp_path, progress=False)
     assert result["episodes"] == 8 and result["flow"] == flow and result["agent"] == agent
     assert json.loads((tmp_path / "eval.json").read_text()) == result
@@ -67,7 +68,7 @@ def test_every_valid_combination_trains_and_evaluates(tmp_path, flow, agent, bas
         (["agent=hybrid", "baseline=critic"], "agent=hybrid needs the physicist's advantage"),
         (["agent=ap_paper", "baseline=none"], "agent=ap_paper needs the physicist's advantage"),
         (["agent=ap_paper", "flow.action_mode=vector"], "agent=ap_paper acts with the scalar gain"),
-        (["baseline.phi=0.1"], r"phi must satisfy 2\*phi > dtilde \(phi > 0.2\)"),
+        (["baseline.phi=0.1", "baseline.dtilde=null"], r"phi must satisfy 2\*phi > dtilde \(phi > 0.2\)"),
         (["collector.num_envs=0"], r"collector.num_envs must be an integer in \[1, 1000000\], got 0"),
         (["optim.lr=-1"], r"optim.lr must be in \(0, 1\], got -1.0"),
         (["loss.lmbda=1.5"], r"loss.lmbda must be in \[0, 1\], got 1.5"),
@@ -83,8 +84,14 @@ def test_invalid_configurations_fail_at_start(tmp_path, overrides, message):
 
 
 def test_evaluate_loads_a_checkpoint(tmp_path):
-    trained = train(_compose("agent=a2c", "seed=3"), tmp_path / "run", progress=False)
-    cfg = _compose("agent=a2c", "seed=3", f"agent.checkpoint={tmp_path / 'run' / 'checkpoint.pt'}", config="evaluate")
+    trained = train(_compose("agent=a2c", "seed=3", "baseline.dtilde=0.4"), tmp_path / "run", progress=False)
+    cfg = _compose(
+        "agent=a2c",
+        "seed=3",
+        "baseline.dtilde=0.4",
+        f"agent.checkpoint={tmp_path / 'run' / 'checkpoint.pt'}",
+        config="evaluate",
+    )
     again = evaluate(cfg, tmp_path / "eval", progress=False)
     assert again["return_paper"] == trained["return_paper"]  # same actor, same evaluation seed
 
@@ -99,6 +106,7 @@ def _sweep(tmp_path, launcher):
             "-m",
             *TINY,
             "baseline.phi=0.6,1.1",
+            "baseline.dtilde=null",
             "seed=0,1",
             f"hydra/launcher={launcher}",
             f"hydra.sweep.dir={sweep}",

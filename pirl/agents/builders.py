@@ -158,7 +158,9 @@ def build_loss(cfg: DictConfig, actor: TensorDictModuleBase, value: TensorDictMo
     return loss
 
 
-def build_eval_policy(cfg: DictConfig, flow: FlowConfig, actor: TensorDictModuleBase | None = None):
+def build_eval_policy(
+    cfg: DictConfig, flow: FlowConfig, actor: TensorDictModuleBase | None = None, cache_dir: Path | None = None
+):
     """The policy evaluated for ``cfg.agent``: fixed controls, or the (trained) actor."""
     name = cfg.agent.name
     if name == "optimal":
@@ -179,7 +181,7 @@ def build_eval_policy(cfg: DictConfig, flow: FlowConfig, actor: TensorDictModule
         return HybridPolicy(
             actor,
             prescribed_control(flow, phi),
-            build_value(cfg, flow, resolve_gamma(cfg, flow)),
+            build_value(cfg, flow, resolve_gamma(cfg, flow), cache_dir),
             window=cfg.agent.window,
             threshold=cfg.agent.threshold,
         )
