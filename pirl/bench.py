@@ -43,9 +43,10 @@ def _rate(fn: Callable[[], None], work: float, min_time: float) -> float:
     return best
 
 
-def env_substeps_per_s(name: str, num_envs: int, min_time: float) -> float:
-    """Substeps per second (summed over the batch) of ``SwimmerEnv.step`` at gain φ = 1."""
-    env = SwimmerEnv(name, num_envs=num_envs, seed=0)
+def env_substeps_per_s(name: str, num_envs: int, min_time: float, compile: bool = False) -> float:
+    """Substeps per second (summed over the batch) of ``SwimmerEnv.step`` at gain φ = 1
+    (with ``compile``, of the ``torch.compile``-d substep loop, after its compile)."""
+    env = SwimmerEnv(name, num_envs=num_envs, seed=0, compile=compile)
     td = env.reset()
     td["action"] = torch.ones(num_envs, 1)
     steps = 20
@@ -167,6 +168,7 @@ def run_benchmarks(
     min_time: float = 0.5,
     training_episodes: int = 250,
     gym: bool = True,
+    compiled: bool = True,
 ) -> dict:
     """All measurements, as the JSON object ``python -m pirl.bench --json`` prints."""
     result = {"threads": torch.get_num_threads(), "torch_version": torch.__version__, "flows": {}}
@@ -176,6 +178,10 @@ def run_benchmarks(
             "randn_floor_substeps_per_s": randn_floor_substeps_per_s(name, max(batch_sizes), min_time),
             "numpy_single_env_substeps_per_s": numpy_single_env_substeps_per_s(name, min_time),
         }
+        if compiled:
+            top = max(batch_sizes)
+            rate = env_substeps_per_s(name, top, min_time, compile=True)
+            result["flows"][name]["substeps_per_s_compiled"] = {str(top): rate}
     if gym:
         from pirl.envs.gym import bench_gym
 
@@ -191,14 +197,16 @@ def format_table(result: dict) -> str:
     top = sizes[-1]
     lines = [
         "| flow | " + " | ".join(f"substeps/s @ {n}" for n in sizes) + f" | randn floor | @{top} / floor | numpy 1-env"
-        f" | @{top} / numpy |",
-        "|---" * (len(sizes) + 5) + "|",
+        f" | @{top} / numpy | compiled @{top} (/ floor) |",
+        "|---" * (len(sizes) + 6) + "|",
     ]
     for name, r in result["flows"].items():
         rates, floor = r["substeps_per_s"], r["randn_floor_substeps_per_s"]
         numpy_rate = r["numpy_single_env_substeps_per_s"]
         cells = [f"{rates[n]:.3g}" for n in sizes]
         cells += [f"{floor:.3g}", f"{rates[top] / floor:.2f}", f"{numpy_rate:.3g}", f"{rates[top] / numpy_rate:.0f}×"]
+        compiled = r.get("substeps_per_s_compiled", {}).get(top)
+        cells += [f"{compiled:.3g} ({compiled / floor:.2f})" if compiled else "—"]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     if "gym" in result:
         g = result["gym"]

@@ -243,6 +243,8 @@ class RunConfig:
     dtype: str = "float32"
     #: torch intra-op threads (small batches run fastest on one; null keeps torch's)
     threads: int | None = 1
+    #: torch.compile the flows' substep loop (pays off at thousands of envs)
+    compile: bool = False
     collector: CollectorConfig = field(default_factory=CollectorConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     loss: LossConfig = field(default_factory=LossConfig)

@@ -117,7 +117,14 @@ def _checkpoint(path: Path, actor, loss_module, optim, curve: Curve, iteration: 
 def train_batched(cfg: DictConfig, flow: FlowConfig, out_dir: Path, progress: bool = True):
     """A2C / PPO / hybrid: TorchRL's Collector over one batched env."""
     gamma = resolve_gamma(cfg, flow)
-    base = SwimmerEnv(flow, num_envs=cfg.collector.num_envs, device=cfg.device, dtype=cfg.dtype, seed=int(cfg.seed))
+    base = SwimmerEnv(
+        flow,
+        num_envs=cfg.collector.num_envs,
+        device=cfg.device,
+        dtype=cfg.dtype,
+        seed=int(cfg.seed),
+        compile=cfg.compile,
+    )
     env = TransformedEnv(base, RewardSum())
     actor = build_actor(cfg, flow).to(env.device)
     value = build_value(cfg, flow, gamma, cache_dir=out_dir).to(env.device)
@@ -164,7 +171,7 @@ def train_ap_paper(cfg: DictConfig, flow: FlowConfig, out_dir: Path, progress: b
     """The authors' algorithm: one env; after every env step, one Adam update of the
     actor on the episode so far, with the advantage r + V_φ(s') − V_φ(s) (no γ in
     the TD error, the physicist discounted at the flow's ν, as in their code)."""
-    env = SwimmerEnv(flow, num_envs=1, device=cfg.device, dtype=cfg.dtype, seed=int(cfg.seed))
+    env = SwimmerEnv(flow, num_envs=1, device=cfg.device, dtype=cfg.dtype, seed=int(cfg.seed), compile=cfg.compile)
     actor = build_actor(cfg, flow).to(env.device)
     value = build_value(cfg, flow, gamma=flow.gamma).to(env.device)
     loss_module = build_loss(cfg, actor, value, gamma=flow.gamma)

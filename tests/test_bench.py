@@ -6,7 +6,7 @@ from pirl import bench
 
 
 def test_bench_json_layout(capsys):
-    result = bench.run_benchmarks(batch_sizes=(1, 8), min_time=0.01, training_episodes=2)
+    result = bench.run_benchmarks(batch_sizes=(1, 8), min_time=0.01, training_episodes=2, compiled=False)
     assert set(result) >= {"flows", "threads", "torch_version", "gym", "train"}
     assert set(result["gym"]) == {"single_env_steps_per_s", "vector_64_steps_per_s", "speedup"}
     assert set(result["train"]) == {"steps_per_s", "single_env_steps_per_s", "speedup"}

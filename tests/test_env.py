@@ -142,3 +142,12 @@ def test_relative_velocity_observations():
     td = env.reset()
     sigma = env._state["gradient"].permute(2, 0, 1)
     assert torch.allclose(td["observation"][:, 2:], (sigma @ td["observation"][:, :2, None]).squeeze(-1))
+
+
+def test_compiled_substeps_match_eager():
+    eager = SwimmerEnv("bk_colored", num_envs=8, seed=5)
+    compiled = SwimmerEnv("bk_colored", num_envs=8, seed=5, compile=True)
+    policy = prescribed_control(eager.config, 0.8)
+    a, b = eager.rollout(20, policy), compiled.rollout(20, policy)
+    assert torch.allclose(a["next", "observation"], b["next", "observation"], rtol=1e-5, atol=1e-7)
+    assert torch.allclose(a["next", "reward"], b["next", "reward"], rtol=1e-5, atol=1e-9)

@@ -42,6 +42,8 @@ class SwimmerEnv(EnvBase):
         device: where the state lives and the noise is drawn.
         dtype: ``float32`` (default) or ``float64``.
         seed: seed of the environment's own ``torch.Generator``.
+        compile: ``torch.compile`` the flow's substep loop (faster at large batches;
+            the first step pays the compile).
         **overrides: flow parameters (``kappa=0.0``, ``observe=[...]``, …).
 
     Example:
@@ -59,6 +61,7 @@ class SwimmerEnv(EnvBase):
         device: torch.device | str | None = None,
         dtype: str | torch.dtype = torch.float32,
         seed: int | None = None,
+        compile: bool = False,
         **overrides,
     ):
         check_int("num_envs", num_envs, low=1)
@@ -68,6 +71,8 @@ class SwimmerEnv(EnvBase):
             else make_flow(flow.config if isinstance(flow, Flow) else flow, **overrides)
         )
         self.config = self.flow.config
+        if compile:
+            self.flow = make_flow(self.config).compile()
         self.num_envs = num_envs
         self._float = resolve_dtype(dtype)
         super().__init__(device=device if device is not None else "cpu", batch_size=torch.Size([num_envs]))

@@ -82,6 +82,14 @@ class Flow(ABC):
         """Hook applied once per environment step (none by default)."""
         return state
 
+    def compile(self, **options) -> Flow:
+        """Compile the deterministic part of :meth:`step` with ``torch.compile`` (the
+        noise stays outside, drawn by torch's own generator, so a seed gives the same
+        normals; results agree with eager to float rounding). The first step then
+        costs the compile, seconds to tens of seconds."""
+        self._advance = torch.compile(self._advance, dynamic=False, **options)
+        return self
+
     def separation(self, state: State) -> Tensor:
         """The separation s = x_passive − x_active, shape [N, d]."""
         return state["separation"].T
@@ -94,13 +102,18 @@ class Flow(ABC):
         """Advance every environment by Δ under ``action`` [N, 1] (gain) or [N, d]
         (force); return the new state and the step's cost, shape [N]."""
         s = state["separation"]
-        dt = self.config.dt
         noise = torch.randn(
             (len(self.cost_weights), self.normals_per_substep, s.shape[-1]),
             generator=generator,
             device=s.device,
             dtype=s.dtype,
         )
+        return self._advance(state, action, noise)
+
+    def _advance(self, state: State, action: Tensor, noise: Tensor) -> tuple[State, Tensor]:
+        """The deterministic part of :meth:`step`, given the step's normals."""
+        s = state["separation"]
+        dt = self.config.dt
         increments = self._increments(noise)
         if self.gain_mode:
             minus_gain_dt = action.squeeze(-1) * -dt
@@ -207,7 +220,7 @@ class ColoredBK(_BKBase):
         state = dict(
             state,
             separation=s + moved + control + thermal,
-            gradient=sigma * (1 - cfg.dt / cfg.tau) + dsigma_over_tau,
+            gradient=torch.add(dsigma_over_tau, sigma, alpha=1 - cfg.dt / cfg.tau),
         )
         return state, moved
 
