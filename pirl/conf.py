@@ -227,7 +227,6 @@ class TrainConfig:
 
     episodes: int = 250
     checkpoint_every: int = 10
-    resume: bool = False
 
 
 @dataclass
