@@ -1,13 +1,19 @@
-"""What the Hydra entry points share: a bad input is one line on stderr, not a traceback."""
+"""What the Hydra entry points share: the ``@hydra.main`` wrapper, one summary line on
+stdout, and a bad input as one line on stderr rather than a traceback."""
 
 from __future__ import annotations
 
 import functools
 import os
 from collections.abc import Callable
+from pathlib import Path
 
+import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
+from omegaconf import DictConfig
+
+from pirl.conf import CONF_DIR
 
 
 def report_errors(task: Callable) -> Callable:
@@ -26,3 +32,27 @@ def report_errors(task: Callable) -> Callable:
             raise SystemExit(f"error: {err}") from None
 
     return wrapper
+
+
+def summary_line(result: dict) -> str:
+    """The one line the CLI prints."""
+    p, d = result["return_paper"], result["return_discounted"]
+    phi = "" if result["phi"] is None else f" phi={result['phi']:.4g}"
+    return (
+        f"{result['flow']} {result['agent']}{phi} seed={result['seed']}: "
+        f"return_paper={p['mean']:.5f} ± {p['sem']:.5f} (median {p['median']:.5f}), "
+        f"return_discounted={d['mean']:.5f} ± {d['sem']:.5f}, "
+        f"{result['episodes']} episodes, {result['terminated_episodes']} terminated"
+    )
+
+
+def hydra_main(run: Callable[[DictConfig, Path], dict], config_name: str) -> Callable[[], None]:
+    """The CLI of ``run(cfg, out_dir) -> eval.json dict`` over ``conf/<config_name>.yaml``:
+    the job runs in Hydra's output directory and prints :func:`summary_line`."""
+
+    @hydra.main(version_base="1.3", config_path=CONF_DIR, config_name=config_name)
+    @report_errors
+    def main(cfg: DictConfig) -> None:
+        print(summary_line(run(cfg, Path(HydraConfig.get().runtime.output_dir))))
+
+    return main

@@ -16,14 +16,12 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-import hydra
 import torch
-from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 from torchrl.envs import TransformedEnv
 
 from pirl.agents import baseline_phi, build_eval_policy, check_combination
-from pirl.cli import report_errors
+from pirl.cli import hydra_main
 from pirl.conf import flow_from, register_configs, validate_common
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.envs.transforms import PreviousReward
@@ -88,24 +86,7 @@ def run(cfg: DictConfig, out_dir: Path, progress: bool = True) -> dict:
     return evaluate_policy(cfg, flow, build_eval_policy(cfg, flow, cache_dir=out_dir), out_dir, progress)
 
 
-def summary_line(result: dict) -> str:
-    """The one line the CLI prints."""
-    p, d = result["return_paper"], result["return_discounted"]
-    phi = "" if result["phi"] is None else f" phi={result['phi']:.4g}"
-    return (
-        f"{result['flow']} {result['agent']}{phi} seed={result['seed']}: "
-        f"return_paper={p['mean']:.5f} ± {p['sem']:.5f} (median {p['median']:.5f}), "
-        f"return_discounted={d['mean']:.5f} ± {d['sem']:.5f}, "
-        f"{result['episodes']} episodes, {result['terminated_episodes']} terminated"
-    )
-
-
-@hydra.main(version_base="1.3", config_path="../conf", config_name="evaluate")
-@report_errors
-def main(cfg: DictConfig) -> None:
-    result = run(cfg, Path(HydraConfig.get().runtime.output_dir))
-    print(summary_line(result))
-
+main = hydra_main(run, "evaluate")
 
 if __name__ == "__main__":
     main()

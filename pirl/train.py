@@ -19,9 +19,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import hydra
 import torch
-from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
@@ -38,10 +36,10 @@ from pirl.agents import (
     check_combination,
     resolve_gamma,
 )
-from pirl.cli import report_errors
+from pirl.cli import hydra_main
 from pirl.conf import LEARNING_AGENTS, flow_from, register_configs, validate_common
 from pirl.envs.swimmer import SwimmerEnv
-from pirl.evaluate import evaluate_policy, summary_line
+from pirl.evaluate import evaluate_policy
 from pirl.io import atomic_write_bytes
 from pirl.physics.config import FlowConfig
 
@@ -247,12 +245,7 @@ def run(cfg: DictConfig, out_dir: Path, progress: bool = True) -> dict:
     return evaluate_policy(cfg, flow, policy, out_dir, progress, **extra)
 
 
-@hydra.main(version_base="1.3", config_path="../conf", config_name="train")
-@report_errors
-def main(cfg: DictConfig) -> None:
-    result = run(cfg, Path(HydraConfig.get().runtime.output_dir))
-    print(summary_line(result))
-
+main = hydra_main(run, "train")
 
 if __name__ == "__main__":
     main()
