@@ -20,14 +20,13 @@ import torch
 from omegaconf import DictConfig
 from torchrl.envs import TransformedEnv
 
-from pirl.agents import baseline_phi, build_eval_policy, check_combination
+from pirl.agents import build_eval_policy, check_combination, prescribed_gain
 from pirl.cli import hydra_main
 from pirl.conf import flow_from, register_configs, validate_common
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.envs.transforms import PreviousReward
 from pirl.evaluation import episode_returns, summary
 from pirl.io import write_json
-from pirl.physics import theory
 from pirl.physics.config import FlowConfig
 
 log = logging.getLogger(__name__)
@@ -55,11 +54,6 @@ def evaluate_policy(cfg: DictConfig, flow: FlowConfig, policy, out_dir: Path, pr
     returns = episode_returns(
         env, policy.to(env.device), cfg.eval.episodes, deterministic=cfg.eval.deterministic, progress=progress
     )
-    phi = cfg.agent.get("phi") if cfg.agent.name == "pc" else baseline_phi(cfg, flow)
-    if cfg.agent.name == "pc" and phi is None:
-        phi = theory.optimal_gain(theory.dtilde(flow.D, flow.dim), flow.beta)
-    if cfg.agent.name == "optimal":
-        phi = None
     result = {
         "return_paper": summary(returns.paper),
         "return_discounted": summary(returns.discounted),
@@ -68,7 +62,7 @@ def evaluate_policy(cfg: DictConfig, flow: FlowConfig, policy, out_dir: Path, pr
         "flow": flow.name,
         "agent": cfg.agent.name,
         "baseline": cfg.baseline.name,
-        "phi": phi,
+        "phi": prescribed_gain(cfg, flow),
         "seed": int(cfg.seed),
         **extra,
     }

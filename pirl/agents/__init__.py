@@ -7,6 +7,7 @@ from pirl.agents.builders import (
     build_loss,
     build_value,
     check_combination,
+    prescribed_gain,
     resolve_gamma,
 )
 
@@ -17,5 +18,6 @@ __all__ = [
     "build_loss",
     "build_value",
     "check_combination",
+    "prescribed_gain",
     "resolve_gamma",
 ]

@@ -81,12 +81,27 @@ def _dtilde(cfg: DictConfig, flow: FlowConfig, cache_dir: Path | None) -> float:
     return check_real("baseline.dtilde", value, low=0.0, low_open=True)
 
 
+def flow_optimal_gain(flow: FlowConfig) -> float:
+    """φ* of the flow, from its own D̃ = D(d+2)(d−1) and β."""
+    return theory.optimal_gain(theory.dtilde(flow.D, flow.dim), flow.beta)
+
+
+def prescribed_gain(cfg: DictConfig, flow: FlowConfig) -> float | None:
+    """The gain reported in eval.json: ``agent.phi`` of ``pc`` (null → φ*), the
+    physicist baseline's φ for the learning agents, None for ``optimal``."""
+    if cfg.agent.name == "pc":
+        return flow_optimal_gain(flow) if cfg.agent.phi is None else cfg.agent.phi
+    if cfg.agent.name == "optimal":
+        return None
+    return baseline_phi(cfg, flow)
+
+
 def baseline_phi(cfg: DictConfig, flow: FlowConfig) -> float | None:
     """φ of the physicist baseline (``baseline.phi``, null → φ* of the flow); None otherwise."""
     if cfg.baseline.name != "physicist":
         return None
     if cfg.baseline.phi is None:
-        return theory.optimal_gain(theory.dtilde(flow.D, flow.dim), flow.beta)
+        return flow_optimal_gain(flow)
     return check_real("baseline.phi", cfg.baseline.phi, low=-5.0, high=5.0)
 
 
@@ -113,7 +128,7 @@ def build_actor(cfg: DictConfig, flow: FlowConfig) -> TensorDictModuleBase:
     actor = cfg.agent.actor
     init = actor.init_gain
     if init is None:
-        init = baseline_phi(cfg, flow) or theory.optimal_gain(theory.dtilde(flow.D, flow.dim), flow.beta)
+        init = baseline_phi(cfg, flow) or flow_optimal_gain(flow)
     return gain_actor(
         flow,
         hidden=actor.hidden,
@@ -166,10 +181,7 @@ def build_eval_policy(
     if name == "optimal":
         return optimal_control(flow)
     if name == "pc":
-        phi = cfg.agent.phi
-        if phi is None:
-            phi = theory.optimal_gain(theory.dtilde(flow.D, flow.dim), flow.beta)
-        return prescribed_control(flow, phi)
+        return prescribed_control(flow, prescribed_gain(cfg, flow))
     if actor is None:
         actor = build_actor(cfg, flow)
         if cfg.agent.checkpoint is None:
