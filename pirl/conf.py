@@ -154,6 +154,9 @@ class PhysicistBaselineConfig(BaselineConfig):
     name: str = "physicist"
     phi: float | None = None
     dtilde: Any = "auto"
+    #: where ``dtilde=auto`` caches its estimate (null: the run directory); a sweep
+    #: that shares one directory estimates D̃ once per flow and seed
+    cache_dir: str | None = None
 
 
 @dataclass

@@ -77,7 +77,7 @@ def _dtilde(cfg: DictConfig, flow: FlowConfig, cache_dir: Path | None) -> float:
     if value == "auto":
         from pirl.physics.lyapunov import estimate_dtilde
 
-        return estimate_dtilde(flow, seed=int(cfg.seed), cache_dir=cache_dir)
+        return estimate_dtilde(flow, seed=int(cfg.seed), cache_dir=cfg.baseline.get("cache_dir") or cache_dir)
     return check_real("baseline.dtilde", value, low=0.0, low_open=True)
 
 

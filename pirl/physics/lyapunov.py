@@ -33,6 +33,7 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
+from pirl.io import write_json
 from pirl.physics import theory
 from pirl.physics.config import FlowConfig
 from pirl.physics.flows import ABCFlow, ColoredBK, Flow, _gradient_increments, make_flow
@@ -301,6 +302,5 @@ def estimate_dtilde(
         estimate.dtilde_se,
     )
     if path is not None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps({"key": json.loads(key), **result}, indent=2))
+        write_json(path, {"key": json.loads(key), **result})
     return result["dtilde"]
