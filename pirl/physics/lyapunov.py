@@ -87,6 +87,35 @@ class LyapunovEstimate:
         rate = self.time * self.curvature
         return math.sqrt(rate / (2 * math.pi)) * torch.exp(-rate * (lam - self.lambda1) ** 2 / 2)
 
+    @classmethod
+    def from_exponents(cls, exponents: Tensor, time: float) -> LyapunovEstimate:
+        """The estimate from sampled exponents λ_i(t), [samples, d], by :func:`fit_cramer` of λ₁."""
+        lam, lam_se, curvature, curvature_se = fit_cramer(exponents[:, 0], time)
+        return cls(time, exponents.shape[1], exponents, lam, lam_se, curvature, curvature_se)
+
+    def _equivalent_bk(self, phi: float) -> tuple[float, float]:
+        r"""The gain and D of the white BK flow whose stationary law (eq. P-sw) has this
+        flow's tail and diffusive scale: :math:`D' = 1/((d−1)S''_1)` (so its S'' is
+        this one) and :math:`φ' = φ − \bar λ_1 + d/(2S''_1)` (so its φ' − λ̄'₁ is φ − λ̄₁).
+        On white BK itself, :math:`(φ', D') = (φ, D)`."""
+        return phi - self.lambda1 + self.dim / (2 * self.curvature), 1 / ((self.dim - 1) * self.curvature)
+
+    def separation_tail_exponent(self, phi: float) -> float:
+        r"""α of the stationary law of |s| under the gain φ, :math:`P(|s|) ∝ |s|^{−α}` for
+        :math:`|s| ≫ s_d`: eq. (s_dist), :math:`α = 1 + 2(φ − \bar λ_1) S''_1(\bar λ_1)`."""
+        phi_bk, D_bk = self._equivalent_bk(phi)
+        return theory.stationary_tail_exponent(phi_bk, D_bk, self.dim) - (self.dim - 1)
+
+    def separation_pdf(self, s: Tensor, phi: float, kappa: float) -> Tensor:
+        r"""Density of |s| under the gain φ: eq. (s_dist)'s tail joined to the diffusive
+        core :math:`s_d^2 = κ S''_1` as in eq. (P-sw), :math:`∝ s^{d−1}(1 + s^2/s_d^2)^{−q}`,
+        :math:`q = d/2 + (φ − \bar λ_1) S''_1`, normalised (the radial law of the
+        equivalent white BK flow, :func:`pirl.physics.theory.radial_pdf`). ``kappa`` is
+        the separation's diffusivity (2κ on ABC, where both particles diffuse). Needs
+        :math:`φ − \bar λ_1 > 1/S''_1` (a finite second moment)."""
+        phi_bk, D_bk = self._equivalent_bk(phi)
+        return theory.radial_pdf(s, phi_bk, D_bk, kappa, self.dim)
+
     def summary(self) -> dict[str, float]:
         """The scalar results, for logs and the cache."""
         return {
@@ -260,8 +289,7 @@ def estimate_lyapunov(
     flow = flow if isinstance(flow, Flow) else make_flow(flow)
     time = flow.config.horizon if time is None else time
     exponents = tangent_exponents(flow, samples, seed=seed, time=time, device=device).cpu()
-    lam, lam_se, curvature, curvature_se = fit_cramer(exponents[:, 0], time)
-    return LyapunovEstimate(time, flow.dim, exponents, lam, lam_se, curvature, curvature_se)
+    return LyapunovEstimate.from_exponents(exponents, time)
 
 
 def estimate_dtilde(

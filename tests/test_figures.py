@@ -1,0 +1,170 @@
+"""pirl.figures: every figure in quick mode from tiny jobs, its cache, and the library
+pieces the figures rely on (recorded trajectories, the separation law and its fit)."""
+
+import json
+
+import matplotlib.image
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from scipy import stats
+from torchrl.objectives.value.functional import reward2go
+
+from pirl import SwimmerEnv, figures
+from pirl.conf import CONF_DIR
+from pirl.evaluation import episode_returns, record_trajectories
+from pirl.io import write_json
+from pirl.modules.policies import prescribed_control
+from pirl.physics import theory
+from pirl.physics.lyapunov import LyapunovEstimate
+from pirl.train import run as train
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+#: A tiny actor-physicist on ABC; the short horizon (40 steps) also checks that the
+#: figures evaluate with the job's own flow overrides.
+TINY_AP = [
+    "flow=abc",
+    "flow.horizon=2.0",
+    "agent=a2c",
+    "baseline=physicist",
+    "baseline.phi=1.1",
+    "baseline.dtilde=null",
+    "train.episodes=4",
+    "collector.num_envs=4",
+    "eval.episodes=8",
+    "logger=none",
+]
+
+
+@pytest.fixture(scope="module")
+def ap_job(tmp_path_factory):
+    job = tmp_path_factory.mktemp("ap_job")
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        cfg = compose("train", overrides=TINY_AP)
+    train(cfg, job, progress=False)
+    return job
+
+
+def _fake_job(path, mean, curve):
+    """A finished job as Fig. sep reads it: eval.json and a checkpoint with a curve."""
+    path.mkdir(parents=True)
+    write_json(path / "eval.json", {"return_paper": {"mean": mean, "sem": 0.01, "median": mean}, "episodes": 500})
+    torch.save({"curve": {"episodes": list(range(1, len(curve) + 1)), "mean_return": curve}}, path / "checkpoint.pt")
+    return path
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory, ap_job):
+    root = tmp_path_factory.mktemp("sep_jobs")
+    return {
+        "abc": {
+            "actor-physicist": [ap_job, _fake_job(root / "ap1", -0.33, [-0.5, -0.4, -0.36, -0.34])],
+            "A2C": [_fake_job(root / f"a2c{i}", -2.0 - i, [-3.0, -2.5, -2.2, -2.0 - i]) for i in range(2)],
+            "PPO": [_fake_job(root / "ppo0", -1.5, [-2.0, -1.8, -1.6, -1.5, -1.5, -1.5])],
+        }
+    }
+
+
+@pytest.fixture(scope="module")
+def out_dir(tmp_path_factory):
+    """One report directory for all figures, so that they share their caches as in a report."""
+    return tmp_path_factory.mktemp("report")
+
+
+def _calls(ap_job, runs):
+    return {
+        "ABC": lambda out: figures.make_abc(out, quick=True),
+        "s_dist": lambda out: figures.make_s_dist(out, quick=True),
+        "return_val": lambda out: figures.make_return_val(out, quick=True),
+        "sep": lambda out: figures.make_sep(out, quick=True, runs=runs),
+        "return": lambda out: figures.make_return(out, quick=True, job=ap_job),
+        "short": lambda out: figures.make_short(out, quick=True, jobs={1.1: ap_job, 1.6: ap_job}),
+        "pen_n_sep": lambda out: figures.make_pen_n_sep(out, quick=True, job=ap_job, phi=1.1),
+    }
+
+
+def _recomputing(*args, **kwargs):
+    raise AssertionError("a cached figure recomputed its data")
+
+
+@pytest.mark.parametrize("name", ["ABC", "s_dist", "return_val", "sep", "return", "short", "pen_n_sep"])
+def test_figure_in_quick_mode_and_from_its_cache(name, out_dir, ap_job, runs, monkeypatch):
+    make = _calls(ap_job, runs)[name]
+    figure = make(out_dir)
+    stamps = {path: path.stat().st_mtime_ns for path in out_dir.joinpath("data").rglob("*.npz")}
+    assert figure.name == name and figure.path == out_dir / f"{name}.png"
+    assert figure.path.read_bytes()[:8] == PNG_SIGNATURE
+    image = matplotlib.image.imread(figure.path)
+    assert image.ndim == 3 and min(image.shape[:2]) > 200 and image.std() > 0
+    assert len(figure.caption) > 200 and "\n" not in figure.caption and any(c.isdigit() for c in figure.caption)
+    assert stamps
+    for target in ("record_trajectories", "tangent_exponents", "build_eval_policy"):
+        monkeypatch.setattr(figures, target, _recomputing)
+    monkeypatch.setattr(torch, "load", _recomputing)
+    again = make(out_dir)
+    assert again.caption == figure.caption
+    assert {path: path.stat().st_mtime_ns for path in out_dir.joinpath("data").rglob("*.npz")} == stamps
+
+
+def test_job_figures_evaluate_with_the_jobs_flow(out_dir, ap_job):
+    """The AP/PC/hybrid rollouts run the job's 2-unit horizon (40 steps), not the default T."""
+    figures.make_return(out_dir, quick=True, job=ap_job)
+    rollouts = sorted(out_dir.joinpath("data", "rollouts").glob("abc-*.npz"))
+    assert {p.name.split("-")[1] for p in rollouts} >= {"a2c", "pc", "hybrid"}
+    for path in rollouts:
+        with np.load(path) as stored:
+            assert stored["reward"].shape == (figures.QUICK.episodes, 40)
+            assert stored["distance"].shape == (figures.QUICK.episodes, 41)
+            assert json.loads(str(stored["key"]))["cfg"]["flow"]["horizon"] == 2.0
+
+
+def test_sep_caption_has_each_methods_mean(out_dir, runs):
+    caption = figures.make_sep(out_dir, quick=True, runs=runs).caption
+    assert "A2C -2.5000 ± 0.5000 (2 seeds)" in caption and "PPO -1.5000 ± 0.0100 (1 seed)" in caption
+
+
+# ---------------------------------------------------------------- library pieces
+def test_recorded_trajectories_are_the_evaluated_episodes():
+    """Same draws as episode_returns (terminations included); the return-to-go is
+    TorchRL's reward2go, and at t = 0 it is the discounted return."""
+    env_kwargs = dict(num_envs=16, seed=4, max_separation=0.7)
+    policy = prescribed_control(SwimmerEnv("bk", **env_kwargs).config, 0.3)
+    returns = episode_returns(SwimmerEnv("bk", **env_kwargs), policy, 40, progress=False)
+    paths = record_trajectories(SwimmerEnv("bk", **env_kwargs), policy, 40)
+    assert paths.separation.shape == (40, 201, 2) and paths.reward.shape == (40, 200)
+    assert returns.terminated.any() and torch.equal(paths.terminated, returns.terminated)
+    assert torch.equal(paths.accumulated(discounted=False)[:, -1], returns.paper)
+    assert torch.equal(paths.accumulated()[:, -1], returns.discounted)
+    torch.testing.assert_close(paths.return_to_go()[:, 0], returns.discounted, rtol=1e-12, atol=1e-15)
+    done = torch.zeros_like(paths.alive)
+    done[:, -1] = True
+    expected = reward2go(paths.reward.unsqueeze(-1), done.unsqueeze(-1), paths.gamma, time_dim=-2)[..., 0]
+    torch.testing.assert_close(paths.return_to_go(), expected, rtol=1e-12, atol=1e-15)
+    assert (~paths.alive[returns.terminated].all(-1)).any() and paths.alive[~returns.terminated].all()
+    torch.testing.assert_close(paths.distance[:, 0], torch.full((40,), paths.distance[0, 0].item()))
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_separation_law_is_eq_psw_with_the_bk_lyapunov_statistics(d):
+    lam, curvature = theory.lyapunov_bk(0.1, d)
+    estimate = LyapunovEstimate(10.0, d, torch.zeros(4, d), lam, 0.0, curvature, 0.0)
+    s = torch.logspace(-3, 0, 13, dtype=torch.float64)
+    for phi in (0.6, 1.1):
+        expected = theory.radial_pdf(s, phi, 0.1, 1e-3, d)
+        torch.testing.assert_close(estimate.separation_pdf(s, phi, 1e-3), expected, rtol=1e-12, atol=0)
+        alpha = theory.stationary_tail_exponent(phi, 0.1, d) - (d - 1)
+        assert estimate.separation_tail_exponent(phi) == pytest.approx(alpha)
+        assert estimate.separation_tail_exponent(phi) == pytest.approx(1 + 2 * (phi - lam) * curvature)
+
+
+@pytest.mark.parametrize(("d", "b"), [(2, 5.0), (3, 3.0)])
+def test_fit_of_the_separation_law_recovers_its_tail_exponent(d, b):
+    """On exact samples (|s|²/a² beta-prime), α = 2b + 1 within 4 standard errors;
+    repeating each path's sample adds no information, and the clustered error says so."""
+    rng = np.random.default_rng(1)
+    s = np.sqrt(stats.betaprime.rvs(d / 2, b, scale=0.01, size=(4000, 1), random_state=rng))
+    alpha, se = figures.fit_separation_law(s, d)
+    assert abs(alpha - (2 * b + 1)) < 4 * se and 0 < se < 0.1 * alpha
+    _, clustered = figures.fit_separation_law(np.repeat(s, 4, axis=1), d)
+    assert clustered == pytest.approx(se, rel=1e-4)
