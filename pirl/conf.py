@@ -1,8 +1,9 @@
 """Structured configs: the schemas behind the YAML files under ``conf/``.
 
 Hydra checks every key and type against these dataclasses at start-up (a typo or a
-wrong type is Hydra's own error); :func:`validate` then checks the ranges and raises
-``ValueError`` naming the full key, before any compute.
+wrong type is Hydra's own error); :func:`flow_from` and :func:`validate_common` then
+check the ranges, each group with its dataclass's ``validate(prefix)``, and raise
+``ValueError`` naming the full key, the value and the allowed range, before any compute.
 """
 
 from __future__ import annotations
@@ -15,8 +16,9 @@ import torch
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
-from pirl.physics.config import FLOW_CONFIGS, FlowConfig
-from pirl.validation import check_choice, check_int
+from pirl.modules.actor import ACTIVATIONS
+from pirl.physics.config import ACTION_BOUND, FLOW_CONFIGS, FlowConfig
+from pirl.validation import check_choice, check_int, check_layers, check_real
 
 #: The repository's ``conf/`` directory (Hydra's primary config path).
 CONF_DIR = str(Path(__file__).resolve().parent.parent / "conf")
@@ -37,11 +39,32 @@ class EvalConfig:
         return self
 
 
+def _check_optional_gain(name: str, value: float | None) -> None:
+    if value is not None:
+        check_real(name, value, low=-ACTION_BOUND, high=ACTION_BOUND)
+
+
+def _check_schema(group: str, node: Any, schemas: dict[str, type]) -> None:
+    """Raise unless ``node.name`` is the option whose schema ``node`` is (a changed
+    ``<group>.name`` would run one agent with another's parameters)."""
+    check_choice(f"{group}.name", node.name, schemas)
+    if type(node) is not schemas[node.name]:
+        raise ValueError(
+            f"{group}.name={node.name!r} does not match the {type(node).__name__} parameters: "
+            f"choose the option with {group}={node.name}, not {group}.name"
+        )
+
+
 @dataclass
 class AgentConfig:
     """Common to every agent."""
 
     name: str = MISSING
+
+    def validate(self, prefix: str = "agent") -> AgentConfig:
+        """Check every field; raise ``ValueError`` naming ``prefix.field``."""
+        _check_schema(prefix, self, AGENT_CONFIGS)
+        return self
 
 
 @dataclass
@@ -50,6 +73,10 @@ class PrescribedAgentConfig(AgentConfig):
 
     name: str = "pc"
     phi: float | None = None
+
+    def validate(self, prefix: str = "agent") -> PrescribedAgentConfig:
+        _check_optional_gain(f"{prefix}.phi", self.phi)
+        return super().validate(prefix)
 
 
 @dataclass
@@ -78,6 +105,17 @@ class ActorConfig:
     #: learn the exploration scale per state (false: fixed at init_std)
     learn_scale: bool = False
 
+    def validate(self, prefix: str = "agent.actor") -> ActorConfig:
+        """Check every field; raise ``ValueError`` naming ``prefix.field``."""
+        check_layers(f"{prefix}.hidden", self.hidden)
+        check_choice(f"{prefix}.activation", self.activation, ACTIVATIONS)
+        if self.init_gain is not None:
+            # strictly inside the TanhNormal's (−5, 5): its mean starts at atanh(init_gain/5)
+            check_real(f"{prefix}.init_gain", self.init_gain, low=-4.99, high=4.99)
+        # a smaller scale is a deterministic policy whose log-probabilities overflow float32
+        check_real(f"{prefix}.init_std", self.init_std, low=1e-3, high=ACTION_BOUND)
+        return self
+
 
 @dataclass
 class A2CAgentConfig(AgentConfig):
@@ -90,6 +128,11 @@ class A2CAgentConfig(AgentConfig):
     #: path of a checkpoint to load the actor from (``pirl.evaluate``)
     checkpoint: str | None = None
 
+    def validate(self, prefix: str = "agent") -> A2CAgentConfig:
+        self.actor.validate(f"{prefix}.actor")
+        check_int(f"{prefix}.updates_per_batch", self.updates_per_batch, low=1, high=1000)
+        return super().validate(prefix)
+
 
 @dataclass
 class PPOAgentConfig(A2CAgentConfig):
@@ -99,6 +142,12 @@ class PPOAgentConfig(A2CAgentConfig):
     clip_epsilon: float = 0.2
     epochs: int = 4
     minibatches: int = 4
+
+    def validate(self, prefix: str = "agent") -> PPOAgentConfig:
+        check_real(f"{prefix}.clip_epsilon", self.clip_epsilon, low=0.0, high=1.0, low_open=True)
+        check_int(f"{prefix}.epochs", self.epochs, low=1, high=1000)
+        check_int(f"{prefix}.minibatches", self.minibatches, low=1, high=1_000_000)
+        return super().validate(prefix)
 
 
 @dataclass
@@ -111,6 +160,12 @@ class HybridAgentConfig(A2CAgentConfig):
     threshold: float = 0.0
     #: fallback gain; null is the baseline's φ
     phi: float | None = None
+
+    def validate(self, prefix: str = "agent") -> HybridAgentConfig:
+        check_int(f"{prefix}.window", self.window, low=1, high=1_000_000)
+        check_real(f"{prefix}.threshold", self.threshold)
+        _check_optional_gain(f"{prefix}.phi", self.phi)
+        return super().validate(prefix)
 
 
 @dataclass
@@ -143,6 +198,11 @@ class BaselineConfig:
 
     name: str = MISSING
 
+    def validate(self, prefix: str = "baseline") -> BaselineConfig:
+        """Check every field; raise ``ValueError`` naming ``prefix.field``."""
+        _check_schema(prefix, self, BASELINE_CONFIGS)
+        return self
+
 
 @dataclass
 class PhysicistBaselineConfig(BaselineConfig):
@@ -158,6 +218,15 @@ class PhysicistBaselineConfig(BaselineConfig):
     #: that shares one directory estimates D̃ once per flow and seed
     cache_dir: str | None = None
 
+    def validate(self, prefix: str = "baseline") -> PhysicistBaselineConfig:
+        _check_optional_gain(f"{prefix}.phi", self.phi)
+        if self.dtilde is not None and self.dtilde != "auto":
+            allowed = "'auto', null or a real number in (0, 100]"
+            if isinstance(self.dtilde, bool) or not isinstance(self.dtilde, (int, float)):
+                raise ValueError(f"{prefix}.dtilde must be {allowed}, got {self.dtilde!r}")
+            check_real(f"{prefix}.dtilde", self.dtilde, low=0.0, high=100.0, low_open=True)
+        return super().validate(prefix)
+
 
 @dataclass
 class CriticBaselineConfig(BaselineConfig):
@@ -166,6 +235,11 @@ class CriticBaselineConfig(BaselineConfig):
     name: str = "critic"
     hidden: list[int] = field(default_factory=lambda: [64, 64])
     coeff: float = 1.0
+
+    def validate(self, prefix: str = "baseline") -> CriticBaselineConfig:
+        check_layers(f"{prefix}.hidden", self.hidden)
+        check_real(f"{prefix}.coeff", self.coeff, low=0.0, low_open=True)
+        return super().validate(prefix)
 
 
 @dataclass
@@ -192,6 +266,12 @@ class CollectorConfig:
     #: cut each env's first episode at a random step so that batches cover all times
     desynchronize: bool = True
 
+    def validate(self, prefix: str = "collector") -> CollectorConfig:
+        """Check every field; raise ``ValueError`` naming ``prefix.field``."""
+        check_int(f"{prefix}.num_envs", self.num_envs, low=1, high=1_000_000)
+        check_int(f"{prefix}.rollout_steps", self.rollout_steps, low=1, high=1_000_000)
+        return self
+
 
 @dataclass
 class OptimConfig:
@@ -199,6 +279,12 @@ class OptimConfig:
 
     lr: float = 3e-3
     max_grad_norm: float = 1.0
+
+    def validate(self, prefix: str = "optim") -> OptimConfig:
+        """Check every field; raise ``ValueError`` naming ``prefix.field``."""
+        check_real(f"{prefix}.lr", self.lr, low=0.0, high=1.0, low_open=True)
+        check_real(f"{prefix}.max_grad_norm", self.max_grad_norm, low=0.0, low_open=True)
+        return self
 
 
 @dataclass
@@ -216,12 +302,25 @@ class LossConfig:
     #: advantage: each state weighs the same whatever its separation)
     relative_advantage: bool = False
 
+    def validate(self, prefix: str = "loss") -> LossConfig:
+        """Check every field; raise ``ValueError`` naming ``prefix.field``."""
+        if self.gamma is not None:
+            check_real(f"{prefix}.gamma", self.gamma, low=0.0, high=1.0, low_open=True)
+        check_real(f"{prefix}.lmbda", self.lmbda, low=0.0, high=1.0)
+        check_real(f"{prefix}.entropy_coeff", self.entropy_coeff, low=0.0)
+        return self
+
 
 @dataclass
 class LoggerConfig:
     """TorchRL logger: ``csv`` (default), ``tensorboard``, ``wandb`` or ``none``."""
 
     backend: str = "csv"
+
+    def validate(self, prefix: str = "logger") -> LoggerConfig:
+        """Check every field; raise ``ValueError`` naming ``prefix.field``."""
+        check_choice(f"{prefix}.backend", self.backend, ("csv", "tensorboard", "wandb", "none"))
+        return self
 
 
 @dataclass
@@ -278,12 +377,23 @@ def flow_from(cfg: DictConfig) -> FlowConfig:
     return flow.validate("flow")
 
 
+#: The groups whose dataclass checks itself with ``validate(prefix)``.
+VALIDATED_GROUPS = ("agent", "baseline", "collector", "optim", "loss", "logger", "eval")
+
+
 def validate_common(cfg: DictConfig) -> None:
-    """Range checks of the keys every entry point shares."""
+    """Range checks of every key but the flow's (:func:`flow_from`): the run's own
+    keys, then every group; the cross-group ones are ``pirl.agents.check_combination``."""
     check_int("seed", cfg.seed, low=0, high=2**63 - 1)
     check_choice("dtype", cfg.dtype, ("float32", "float64"))
     if not str(cfg.device).startswith(("cpu", "cuda")):
         raise ValueError(f"device must be 'cpu' or 'cuda[:N]', got {cfg.device!r}")
-    OmegaConf.to_object(cfg.eval).validate("eval")
+    for group in VALIDATED_GROUPS:
+        OmegaConf.to_object(cfg[group]).validate(group)
+    if cfg.agent.name == "ap_paper":
+        check_layers("agent.hidden", cfg.agent.hidden)
+        check_real("agent.lr", cfg.agent.lr, low=0.0, high=1.0, low_open=True)
+    check_int("train.episodes", cfg.train.episodes, low=1, high=10_000_000)
+    check_int("train.checkpoint_every", cfg.train.checkpoint_every, low=1, high=10_000_000)
     if cfg.threads is not None:
         torch.set_num_threads(check_int("threads", cfg.threads, low=1, high=1024))

@@ -7,7 +7,7 @@ the allowed range, so that a bad input fails before any compute starts.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from typing import Any
 
 
@@ -56,3 +56,17 @@ def check_choice(name: str, value: Any, choices: Iterable[Any]) -> Any:
     if value not in choices:
         raise ValueError(f"{name} must be one of {list(choices)}, got {value!r}")
     return value
+
+
+def check_layers(name: str, value: Any, *, high: int = 4096) -> list[int]:
+    """Return ``value`` as a list of layer widths, or raise unless it is a non-empty
+    sequence of integers in ``[1, high]``."""
+    if (
+        isinstance(value, str)
+        or not isinstance(value, Sequence)
+        or not value
+        or not all(isinstance(width, int) and not isinstance(width, bool) and 1 <= width <= high for width in value)
+    ):
+        shown = list(value) if isinstance(value, Sequence) and not isinstance(value, str) else value
+        raise ValueError(f"{name} must be a non-empty list of integers in [1, {high}], got {shown!r}")
+    return list(value)

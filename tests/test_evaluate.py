@@ -89,6 +89,6 @@ def test_cli_bad_value_names_the_key(tmp_path):
         text=True,
     )
     assert out.returncode == 1
-    assert out.stderr.strip().splitlines()[-1] == "error: flow.kappa must be in [0, inf), got -1.0"
+    assert out.stderr.strip().splitlines()[-1] == "error: flow.kappa must be in [0, 100], got -1.0"
     assert "Traceback" not in out.stderr
     assert not (tmp_path / "eval.json").exists()

@@ -24,13 +24,18 @@ from pirl.modules.physicist import PhysicistValue
 from pirl.modules.policies import optimal_control, prescribed_control
 from pirl.objectives import ActorPhysicistLoss, PhysicistPPOLoss
 from pirl.physics import theory
-from pirl.physics.config import FlowConfig
+from pirl.physics.config import ACTION_BOUND, FlowConfig
 from pirl.validation import check_int, check_real
 
 
 def check_combination(cfg: DictConfig, flow: FlowConfig) -> None:
     """Raise ``ValueError`` naming the conflict for an invalid flow × agent × baseline."""
     agent, baseline = cfg.agent.name, cfg.baseline.name
+    if flow.observe[0] != "separation":
+        raise ValueError(
+            f"flow.observe must include 'separation': every agent and baseline reads it from the observation, "
+            f"got {list(flow.observe)}"
+        )
     if agent == "optimal" and flow.name != "bk":
         raise ValueError(f"agent=optimal is the known optimum of flow=bk only, got flow={flow.name!r}")
     if agent not in LEARNING_AGENTS and baseline != "physicist":
@@ -43,26 +48,19 @@ def check_combination(cfg: DictConfig, flow: FlowConfig) -> None:
     if agent == "ap_paper" and flow.action_mode != "gain":
         raise ValueError("agent=ap_paper acts with the scalar gain: flow.action_mode must be 'gain'")
     if agent in LEARNING_AGENTS and agent != "ap_paper":
-        check_int("collector.num_envs", cfg.collector.num_envs, low=1, high=1_000_000)
         check_int("collector.rollout_steps", cfg.collector.rollout_steps, low=1, high=flow.n_steps)
-        check_real("optim.lr", cfg.optim.lr, low=0.0, high=1.0, low_open=True)
-        check_real("optim.max_grad_norm", cfg.optim.max_grad_norm, low=0.0, low_open=True)
-        check_int("agent.updates_per_batch", cfg.agent.updates_per_batch, low=1, high=1000)
-    if cfg.loss.gamma is not None:
-        check_real("loss.gamma", cfg.loss.gamma, low=0.0, high=1.0, low_open=True)
-    check_real("loss.lmbda", cfg.loss.lmbda, low=0.0, high=1.0)
-    check_real("loss.entropy_coeff", cfg.loss.entropy_coeff, low=0.0)
-    check_int("train.episodes", cfg.train.episodes, low=1, high=10_000_000)
-    check_int("train.checkpoint_every", cfg.train.checkpoint_every, low=1)
+        initial_gain(cfg, flow)
     if agent == "ppo":
-        check_real("agent.clip_epsilon", cfg.agent.clip_epsilon, low=0.0, high=1.0, low_open=True)
-        check_int("agent.epochs", cfg.agent.epochs, low=1, high=1000)
         check_int("agent.minibatches", cfg.agent.minibatches, low=1, high=cfg.collector.num_envs)
     if agent == "hybrid":
         check_int("agent.window", cfg.agent.window, low=1, high=flow.n_steps)
-        check_real("agent.threshold", cfg.agent.threshold)
-    if baseline == "physicist":
-        baseline_phi(cfg, flow)
+    if agent == "pc" and cfg.agent.phi is None:  # an explicit agent.phi is checked by its schema
+        check_real("agent.phi (null: the phi*)", prescribed_gain(cfg, flow), low=-ACTION_BOUND, high=ACTION_BOUND)
+    if agent == "hybrid" and cfg.agent.phi is None:
+        check_real("agent.phi (null: the baseline phi)", fallback_gain(cfg, flow), low=-ACTION_BOUND, high=ACTION_BOUND)
+    if baseline == "physicist" and agent in LEARNING_AGENTS and cfg.baseline.dtilde != "auto":
+        # with dtilde=auto the bound is known after the Lyapunov estimate only
+        theory.check_gain(baseline_phi(cfg, flow), _dtilde(cfg, flow, None), name="baseline.phi")
 
 
 def resolve_gamma(cfg: DictConfig, flow: FlowConfig) -> float:
@@ -78,7 +76,21 @@ def _dtilde(cfg: DictConfig, flow: FlowConfig, cache_dir: Path | None) -> float:
         from pirl.physics.lyapunov import estimate_dtilde
 
         return estimate_dtilde(flow, seed=int(cfg.seed), cache_dir=cfg.baseline.get("cache_dir") or cache_dir)
-    return check_real("baseline.dtilde", value, low=0.0, low_open=True)
+    return float(value)  # checked by PhysicistBaselineConfig.validate
+
+
+def fallback_gain(cfg: DictConfig, flow: FlowConfig) -> float:
+    """The hybrid's fixed-φ control: ``agent.phi``, null → the baseline's φ."""
+    return baseline_phi(cfg, flow) if cfg.agent.phi is None else cfg.agent.phi
+
+
+def initial_gain(cfg: DictConfig, flow: FlowConfig) -> float:
+    """The actor's initial mean gain: ``agent.actor.init_gain``, null → the baseline's φ
+    (φ* without a physicist), strictly inside the action bounds."""
+    init, name = cfg.agent.actor.init_gain, "agent.actor.init_gain"
+    if init is None:
+        init, name = baseline_phi(cfg, flow) or flow_optimal_gain(flow), f"{name} (null: the baseline phi or phi*)"
+    return check_real(name, init, low=-4.99, high=4.99)
 
 
 def flow_optimal_gain(flow: FlowConfig) -> float:
@@ -126,9 +138,6 @@ def build_actor(cfg: DictConfig, flow: FlowConfig) -> TensorDictModuleBase:
     if cfg.agent.name == "ap_paper":
         return gain_actor(flow, hidden=cfg.agent.hidden, activation="relu", observe_time=False, raw_inputs=True)
     actor = cfg.agent.actor
-    init = actor.init_gain
-    if init is None:
-        init = baseline_phi(cfg, flow) or flow_optimal_gain(flow)
     return gain_actor(
         flow,
         hidden=actor.hidden,
@@ -137,8 +146,8 @@ def build_actor(cfg: DictConfig, flow: FlowConfig) -> TensorDictModuleBase:
         raw_inputs=actor.raw_inputs,
         learn_scale=actor.learn_scale,
         observe_separation=actor.observe_separation,
-        init_gain=check_real("agent.actor.init_gain", init, low=-4.99, high=4.99),
-        init_std=check_real("agent.actor.init_std", actor.init_std, low=0.0, high=5.0, low_open=True),
+        init_gain=initial_gain(cfg, flow),
+        init_std=actor.init_std,
     )
 
 
@@ -189,10 +198,9 @@ def build_eval_policy(
         state = torch.load(cfg.agent.checkpoint, map_location="cpu", weights_only=False)
         actor.load_state_dict(state["actor"])
     if name == "hybrid":
-        phi = baseline_phi(cfg, flow) if cfg.agent.phi is None else cfg.agent.phi
         return HybridPolicy(
             actor,
-            prescribed_control(flow, phi),
+            prescribed_control(flow, fallback_gain(cfg, flow)),
             build_value(cfg, flow, resolve_gamma(cfg, flow), cache_dir),
             window=cfg.agent.window,
             threshold=cfg.agent.threshold,

@@ -133,7 +133,7 @@ class SwimmerEnv(EnvBase):
             "relative_velocity": self.flow.relative_velocity,
         }
         obs = [parts[name](self._state) for name in self.config.observe]
-        time = (self._steps.unsqueeze(-1) * self.config.delta).to(self._float)
+        time = self._steps.unsqueeze(-1).to(self._float) * self.config.delta  # k Δ in the env's dtype
         return TensorDict(
             {"observation": torch.cat(obs, -1) if len(obs) > 1 else obs[0].contiguous(), "time": time},
             batch_size=self.batch_size,

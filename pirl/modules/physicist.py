@@ -160,6 +160,8 @@ class PhysicistValue(TensorDictModule):
         :math:`φ = φ^* = (\tilde D + \sqrt{\tilde D^2 + 4β})/2` unless ``phi`` is, and
         the flow's ν unless ``nu`` is (the discount rate of the return it values)."""
         flow = flow.validate()
+        if flow.observe[0] != "separation":
+            raise ValueError(f"the physicist reads the separation: flow.observe must include it, got {flow.observe}")
         if dtilde is None:
             dtilde = theory.dtilde(flow.D, flow.dim)
         if phi is None:

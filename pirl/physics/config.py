@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import Any, ClassVar
 
 from pirl.validation import check_choice, check_int, check_real
 
@@ -17,6 +18,14 @@ OBSERVABLES = ("separation", "relative_velocity")
 ACTION_MODES = ("gain", "vector")
 #: Bound of the gain φ and of each component of the vector force.
 ACTION_BOUND = 5.0
+#: Largest substep dt: 1 − φ dt ≥ 3/4 for every gain, D̃ dt ≤ 1/2 for every D.
+MAX_DT = 0.05
+#: Longest horizon T.
+MAX_HORIZON = 1e4
+#: Smallest initial separation s0 (s0² stays a normal float32).
+MIN_SEPARATION = 1e-6
+#: Largest separation an episode may reach before it terminates.
+MAX_SEPARATION = 1e6
 
 
 @dataclass
@@ -37,7 +46,8 @@ class FlowConfig:
         s0: length of the initial separation (random direction).
         max_separation: an episode terminates when |s| exceeds it.
         action_mode: ``gain`` (scalar φ, force φ s) or ``vector`` (force in R^d).
-        observe: observation parts, from ``separation`` and ``relative_velocity``.
+        observe: observation parts, from ``separation`` and ``relative_velocity``, in
+            that order (the physicist and the policies read s from the first d components).
     """
 
     name: str = "bk"
@@ -53,6 +63,20 @@ class FlowConfig:
     max_separation: float = 100.0
     action_mode: str = "gain"
     observe: list[str] = field(default_factory=lambda: ["separation"])
+
+    #: Fixed ranges of the real parameters (``check_real`` keywords), read by
+    #: :meth:`validate`; dt, horizon and max_separation are also bounded by delta and
+    #: s0. The upper bounds keep a float32 episode finite: over one step Δ ≤ 1, |s|²
+    #: grows on average by e^{(2·5 + D̃)Δ} ≤ e^{20} under any gain, from at most
+    #: MAX_SEPARATION².
+    RANGES: ClassVar[dict[str, dict[str, Any]]] = {
+        "delta": {"low": 0.0, "high": 1.0, "low_open": True},
+        "beta": {"low": 0.0, "high": 100.0},
+        "kappa": {"low": 0.0, "high": 100.0},
+        "D": {"low": 0.0, "high": 1.0},
+        "nu": {"low": 0.0, "high": 100.0},
+        "s0": {"low": MIN_SEPARATION, "high": MAX_SEPARATION, "high_open": True},
+    }
 
     @property
     def n_substeps(self) -> int:
@@ -75,24 +99,20 @@ class FlowConfig:
         check_choice(p + "name", self.name, FLOW_CONFIGS)
         if not isinstance(self, FLOW_CONFIGS[self.name]):
             raise ValueError(f"{p}name={self.name!r} does not match the {type(self).__name__} parameters")
-        check_real(p + "delta", self.delta, low=0.0, low_open=True)
-        check_real(p + "dt", self.dt, low=0.0, high=self.delta, low_open=True)
+        for key, bounds in self.RANGES.items():
+            check_real(p + key, getattr(self, key), **bounds)
+        check_real(p + "dt", self.dt, low=0.0, high=min(self.delta, MAX_DT), low_open=True)
         ratio = self.delta / self.dt
         if abs(ratio - round(ratio)) > 1e-9 * ratio:
             raise ValueError(f"{p}delta must be an integer multiple of {p}dt, got delta={self.delta!r}, dt={self.dt!r}")
-        check_real(p + "horizon", self.horizon, low=self.delta)
+        check_real(p + "horizon", self.horizon, low=self.delta, high=MAX_HORIZON)
         steps = self.horizon / self.delta
         if abs(steps - round(steps)) > 1e-9 * steps:
             raise ValueError(
                 f"{p}horizon must be an integer multiple of {p}delta, "
                 f"got horizon={self.horizon!r}, delta={self.delta!r}"
             )
-        check_real(p + "beta", self.beta, low=0.0)
-        check_real(p + "kappa", self.kappa, low=0.0)
-        check_real(p + "D", self.D, low=0.0)
-        check_real(p + "nu", self.nu, low=0.0)
-        check_real(p + "s0", self.s0, low=0.0, low_open=True)
-        check_real(p + "max_separation", self.max_separation, low=self.s0, low_open=True, high=1e6)
+        check_real(p + "max_separation", self.max_separation, low=self.s0, low_open=True, high=MAX_SEPARATION)
         check_choice(p + "action_mode", self.action_mode, ACTION_MODES)
         observe = list(self.observe)
         if not observe or len(set(observe)) != len(observe):
@@ -101,6 +121,11 @@ class FlowConfig:
             )
         for item in observe:
             check_choice(p + "observe[]", item, OBSERVABLES)
+        if observe != sorted(observe, key=OBSERVABLES.index):
+            raise ValueError(
+                f"{p}observe must list its items in the order of {list(OBSERVABLES)} "
+                f"(the separation first when observed), got {observe!r}"
+            )
         return self
 
     def replace(self, **changes) -> FlowConfig:
@@ -145,10 +170,13 @@ class ABCConfig(FlowConfig):
     B: float = 0.7
     C: float = 0.43
 
+    RANGES: ClassVar[dict[str, dict[str, Any]]] = {
+        **FlowConfig.RANGES,
+        **{key: {"low": -100.0, "high": 100.0} for key in ("A", "B", "C")},
+    }
+
     def validate(self, prefix: str = "flow") -> ABCConfig:
         check_int(f"{prefix}.dim", self.dim, low=3, high=3)
-        for key in ("A", "B", "C"):
-            check_real(f"{prefix}.{key}", getattr(self, key), low=-100.0, high=100.0)
         return super().validate(prefix)
 
 

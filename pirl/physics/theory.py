@@ -52,14 +52,15 @@ def optimal_gain(dt: float, beta: float) -> float:
     return (dt + math.sqrt(dt * dt + 4 * beta)) / 2
 
 
-def check_gain(phi: float, dt: float) -> float:
-    r"""Raise unless :math:`2φ > \tilde D`, the regime where |s|² is stationary."""
+def check_gain(phi: float, dt: float, name: str = "phi") -> float:
+    r"""Raise unless :math:`2φ > \tilde D`, the regime where |s|² is stationary
+    (``name`` is the gain's name in the message)."""
     check_real("dtilde", dt, low=0.0)
-    phi = check_real("phi", phi)
+    phi = check_real(name, phi)
     if not 2 * phi > dt:
         raise ValueError(
-            f"phi must satisfy 2*phi > dtilde (phi > {dt / 2:g}) for a stationary separation; "
-            f"got phi={phi!r} with dtilde={dt!r}"
+            f"{name} must satisfy 2*phi > dtilde (phi > {dt / 2:g}) for a stationary separation; "
+            f"got {name}={phi!r} with dtilde={dt!r}"
         )
     return phi
 
