@@ -170,14 +170,30 @@ class HybridAgentConfig(A2CAgentConfig):
 
 @dataclass
 class APPaperAgentConfig(AgentConfig):
-    """The authors' actor-physicist: one env, actor 3×32 ReLU on the raw observation,
-    Adam at ``lr``, one update per env step over the episode so far, advantage
-    r + V(s') − V(s) with the physicist at a fixed φ."""
+    """The authors' actor-physicist: one env per learner, actor 3×32 ReLU on the raw
+    observation, Adam at ``lr``, one update per env step over the episode so far,
+    advantage r + V(s') − V(s) with the physicist at a fixed φ.
+
+    ``learners`` independent learners (the seeds) train per physicist gain of
+    ``phis`` (null: ``[baseline.phi]``), all in one process (:mod:`pirl.agents.ap_paper`)."""
 
     name: str = "ap_paper"
     hidden: list[int] = field(default_factory=lambda: [32, 32, 32])
     lr: float = 1e-5
     checkpoint: str | None = None
+    #: independent learners per physicist gain
+    learners: int = 1
+    #: the physicists' gains, one group of ``learners`` learners each; null: [baseline.phi]
+    phis: list[float] | None = None
+
+    def validate(self, prefix: str = "agent") -> APPaperAgentConfig:
+        check_int(f"{prefix}.learners", self.learners, low=1, high=100_000)
+        if self.phis is not None:
+            if not self.phis:
+                raise ValueError(f"{prefix}.phis must be null or a non-empty list of gains, got []")
+            for j, phi in enumerate(self.phis):
+                _check_optional_gain(f"{prefix}.phis[{j}]", phi)
+        return super().validate(prefix)
 
 
 AGENT_CONFIGS: dict[str, type[AgentConfig]] = {

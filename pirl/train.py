@@ -24,8 +24,6 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.envs import RewardSum, TransformedEnv
-from torchrl.envs.utils import ExplorationType, set_exploration_type
-from torchrl.objectives import ValueEstimators
 from tqdm.auto import tqdm
 
 from pirl.agents import (
@@ -36,6 +34,7 @@ from pirl.agents import (
     check_combination,
     resolve_gamma,
 )
+from pirl.agents.ap_paper import evaluate_learners, train_ap_paper
 from pirl.cli import hydra_main
 from pirl.conf import LEARNING_AGENTS, flow_from, register_configs, validate_common
 from pirl.envs.swimmer import SwimmerEnv
@@ -165,45 +164,6 @@ def train_batched(cfg: DictConfig, flow: FlowConfig, out_dir: Path, progress: bo
     return actor, curve
 
 
-def train_ap_paper(cfg: DictConfig, flow: FlowConfig, out_dir: Path, progress: bool = True):
-    """The authors' algorithm: one env; after every env step, one Adam update of the
-    actor on the episode so far, with the advantage r + V_φ(s') − V_φ(s) (no γ in
-    the TD error, the physicist discounted at the flow's ν, as in their code)."""
-    env = SwimmerEnv(flow, num_envs=1, device=cfg.device, dtype=cfg.dtype, seed=int(cfg.seed), compile=cfg.compile)
-    actor = build_actor(cfg, flow).to(env.device)
-    value = build_value(cfg, flow, gamma=flow.gamma).to(env.device)
-    loss_module = build_loss(cfg, actor, value, gamma=flow.gamma)
-    loss_module.make_value_estimator(ValueEstimators.TD0, gamma=1.0)
-    optim = torch.optim.Adam(loss_module.parameters(), lr=cfg.agent.lr)
-    curve = Curve()
-    bar = tqdm(total=cfg.train.episodes, desc="training", unit="ep", disable=not progress)
-    for episode in range(1, cfg.train.episodes + 1):
-        td, episode_steps = env.reset(), None
-        for k in range(flow.n_steps):
-            with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
-                td = actor(td)
-            td, td_next = env.step_and_maybe_reset(td)
-            with torch.no_grad():  # the physicist is fixed: each step's advantage is final
-                loss_module.value_estimator(td)
-            if episode_steps is None:
-                episode_steps = td.expand(flow.n_steps, *td.shape).clone()
-            episode_steps[k] = td
-            optim.zero_grad()
-            _total_loss(loss_module(episode_steps[: k + 1].reshape(-1))).backward()
-            optim.step()
-            td = td_next
-            if episode_steps[k]["next", "done"].all():
-                break
-        curve.episodes.append(episode)
-        curve.mean_return.append(episode_steps[: k + 1]["next", "reward"].sum().item())
-        bar.update(1)
-        if episode % cfg.train.checkpoint_every == 0:
-            _checkpoint(out_dir / "checkpoint.pt", actor, loss_module, optim, curve, episode)
-    bar.close()
-    _checkpoint(out_dir / "checkpoint.pt", actor, loss_module, optim, curve, cfg.train.episodes)
-    return actor, curve
-
-
 def plot_curve(curve: Curve, path: Path, title: str) -> None:
     """The learning curve as a PNG."""
     import matplotlib
@@ -242,7 +202,8 @@ def run(cfg: DictConfig, out_dir: Path, progress: bool = True) -> dict:
     OmegaConf.save(cfg, out_dir / "resolved_config.yaml")
     policy = build_eval_policy(cfg, flow, actor, cache_dir=out_dir)
     extra = {"train_seconds": train_seconds} if actor is not None else {}
-    return evaluate_policy(cfg, flow, policy, out_dir, progress, **extra)
+    evaluate = evaluate_learners if cfg.agent.name == "ap_paper" else evaluate_policy
+    return evaluate(cfg, flow, policy, out_dir, progress, **extra)
 
 
 main = hydra_main(run, "train")

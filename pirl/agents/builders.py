@@ -9,6 +9,7 @@ actor-physicist.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import torch
@@ -17,7 +18,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.objectives import A2CLoss, ClipPPOLoss, LossModule, ValueEstimators
 
 from pirl.conf import LEARNING_AGENTS
-from pirl.modules.actor import gain_actor
+from pirl.modules.actor import gain_actor, learner_actor
 from pirl.modules.baselines import mlp_critic, zero_value
 from pirl.modules.hybrid import HybridPolicy
 from pirl.modules.physicist import PhysicistValue
@@ -117,11 +118,18 @@ def baseline_phi(cfg: DictConfig, flow: FlowConfig) -> float | None:
     return check_real("baseline.phi", cfg.baseline.phi, low=-5.0, high=5.0)
 
 
-def build_value(cfg: DictConfig, flow: FlowConfig, gamma: float, cache_dir: Path | None = None) -> TensorDictModuleBase:
+def build_value(
+    cfg: DictConfig,
+    flow: FlowConfig,
+    gamma: float,
+    cache_dir: Path | None = None,
+    phi: Sequence[float] | None = None,
+) -> TensorDictModuleBase:
     """The baseline as a TorchRL value module writing ``state_value``.
 
     The physicist's discount rate is the estimator's, −ln(γ)/Δ, so that V_φ is the
-    value of the return the advantage is computed for.
+    value of the return the advantage is computed for; its gain is the baseline's φ,
+    or ``phi``, one gain per env (``agent=ap_paper``'s learners).
     """
     name = cfg.baseline.name
     if name == "critic":
@@ -129,14 +137,20 @@ def build_value(cfg: DictConfig, flow: FlowConfig, gamma: float, cache_dir: Path
     if name == "none":
         return zero_value()
     return PhysicistValue.from_config(
-        flow, baseline_phi(cfg, flow), _dtilde(cfg, flow, cache_dir), nu=-math.log(gamma) / flow.delta
+        flow,
+        baseline_phi(cfg, flow) if phi is None else phi,
+        _dtilde(cfg, flow, cache_dir),
+        nu=-math.log(gamma) / flow.delta,
     )
 
 
-def build_actor(cfg: DictConfig, flow: FlowConfig) -> TensorDictModuleBase:
-    """The learned actor of ``cfg.agent`` (its initial gain defaults to the baseline's φ)."""
+def build_actor(cfg: DictConfig, flow: FlowConfig, learners: int | None = None) -> TensorDictModuleBase:
+    """The learned actor of ``cfg.agent`` (its initial gain defaults to the baseline's φ);
+    ``learners=L`` (``agent=ap_paper``) makes L independent actors in one module."""
     if cfg.agent.name == "ap_paper":
-        return gain_actor(flow, hidden=cfg.agent.hidden, activation="relu", observe_time=False, raw_inputs=True)
+        return gain_actor(
+            flow, hidden=cfg.agent.hidden, activation="relu", observe_time=False, raw_inputs=True, learners=learners
+        )
     actor = cfg.agent.actor
     return gain_actor(
         flow,
@@ -164,6 +178,12 @@ def build_loss(cfg: DictConfig, actor: TensorDictModuleBase, value: TensorDictMo
     # functional=False: the loss calls the modules as they are (no parameter swap per
     # call, a large share of a small batch's cost); nothing here needs a functional copy.
     kwargs["functional"] = False
+    if cfg.agent.name == "ap_paper":
+        # the authors' TD(0) advantage r + V(s') − V(s) (γ = 1 in the TD error), and the
+        # loss per element: pirl.agents.ap_paper averages it per learner
+        loss = ActorPhysicistLoss(actor, value, reduction="none", **kwargs)
+        loss.make_value_estimator(ValueEstimators.TD0, gamma=1.0)
+        return loss
     ppo = cfg.agent.name == "ppo"
     if ppo:
         kwargs |= {
@@ -182,6 +202,18 @@ def build_loss(cfg: DictConfig, actor: TensorDictModuleBase, value: TensorDictMo
     return loss
 
 
+def _load_learner(cfg: DictConfig, flow: FlowConfig, state: dict, actor: TensorDictModuleBase) -> None:
+    """Load the one learner of an ``agent=ap_paper`` job checkpoint into ``actor``."""
+    if state["learners"] != 1:
+        raise ValueError(
+            f"{cfg.agent.checkpoint} holds {state['learners']} ap_paper learners: "
+            "evaluate one of them, agent.checkpoint=<run dir>/learners/<i>/checkpoint.pt"
+        )
+    learners = build_actor(cfg, flow, learners=1)
+    learners.load_state_dict(state["actor"])
+    learner_actor(learners, 0, actor)
+
+
 def build_eval_policy(
     cfg: DictConfig, flow: FlowConfig, actor: TensorDictModuleBase | None = None, cache_dir: Path | None = None
 ):
@@ -196,7 +228,10 @@ def build_eval_policy(
         if cfg.agent.checkpoint is None:
             raise ValueError(f"agent={name} needs agent.checkpoint=<path> to be evaluated without training")
         state = torch.load(cfg.agent.checkpoint, map_location="cpu", weights_only=False)
-        actor.load_state_dict(state["actor"])
+        if name == "ap_paper" and "learners" in state:
+            _load_learner(cfg, flow, state, actor)
+        else:
+            actor.load_state_dict(state["actor"])
     if name == "hybrid":
         return HybridPolicy(
             actor,

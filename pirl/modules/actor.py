@@ -1,15 +1,19 @@
-"""The learned actor: an MLP over swimmer features → TanhNormal over the action."""
+"""The learned actor: an MLP over swimmer features → TanhNormal over the action,
+or ``L`` independent such actors in one module (one per env of a batched env)."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import torch
-from tensordict.nn import NormalParamExtractor, TensorDictModule
+from tensordict import TensorDictBase
+from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictModuleBase
 from torch import nn
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal
 
 from pirl.physics.config import ACTION_BOUND, FlowConfig
+from pirl.validation import check_int
 
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}
 
@@ -52,6 +56,56 @@ class SwimmerFeatures(nn.Module):
         return torch.cat(parts, -1)
 
 
+class _StackedLinear(nn.Module):
+    """L affine maps at once: ``weight`` [L, out, in], ``bias`` [L, out]; [L, B, in] → [L, B, out]."""
+
+    def __init__(self, layers: Sequence[nn.Linear]):
+        super().__init__()
+        self.weight = nn.Parameter(torch.stack([layer.weight.detach() for layer in layers]))
+        self.bias = nn.Parameter(torch.stack([layer.bias.detach() for layer in layers]))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.baddbmm(self.bias.unsqueeze(-2), x, self.weight.transpose(-1, -2))
+
+
+class StackedMLP(nn.Sequential):
+    """L independent MLPs of one architecture, evaluated at once: ``[..., L, in]`` →
+    ``[..., L, out]``, MLP i on the slice i of the last batch dimension.
+
+    Built from L MLPs of ``Linear`` and parameter-free layers (TorchRL's ``MLP``): each
+    ``Linear`` becomes one with stacked parameters (a batched matmul over the L, its
+    state-dict keys the MLP's with a leading dimension L), so one optimiser over it is
+    L optimisers of the L MLPs when the optimiser is elementwise (Adam).
+    """
+
+    def __init__(self, mlps: Sequence[nn.Sequential]):
+        first = mlps[0]
+        layers = []
+        for j, layer in enumerate(first):
+            if isinstance(layer, nn.Linear):
+                layers.append(_StackedLinear([mlp[j] for mlp in mlps]))
+            elif next(layer.parameters(), None) is None:
+                layers.append(layer)
+            else:
+                raise ValueError(f"StackedMLP stacks Linear and parameter-free layers, got {type(layer).__name__}")
+        super().__init__(*layers)
+        self.learners = len(mlps)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.ndim < 2 or x.shape[-2] != self.learners:
+            raise ValueError(f"input must be of shape [..., {self.learners}, features], got {tuple(x.shape)}")
+        batch = x.shape[:-2]
+        h = x.reshape(-1, self.learners, x.shape[-1]).transpose(0, 1)
+        for layer in self:
+            h = layer(h)
+        return h.transpose(0, 1).reshape(*batch, self.learners, h.shape[-1])
+
+    def learner_state_dict(self, learner: int) -> dict[str, torch.Tensor]:
+        """The state dict of MLP ``learner`` (the keys of the MLPs it was built from)."""
+        check_int("learner", learner, low=0, high=self.learners - 1)
+        return {key: value[learner].clone() for key, value in self.state_dict().items()}
+
+
 class _ActorNet(nn.Module):
     """features → MLP → (loc, scale): the scale is learned per state, or a fixed buffer."""
 
@@ -78,6 +132,7 @@ def gain_actor(
     raw_inputs: bool = False,
     learn_scale: bool = True,
     observe_separation: bool = True,
+    learners: int | None = None,
 ) -> ProbabilisticActor:
     """A stochastic actor over φ ∈ [−5, 5] (or the force in [−5, 5]^d).
 
@@ -88,6 +143,12 @@ def gain_actor(
     ``learn_scale=False`` keeps the exploration scale fixed at its initial value, so
     the deterministic policy (the TanhNormal's ``ACTION_BOUND · tanh(loc)``) is the
     policy that was trained, rather than a loc left behind by a widening scale.
+
+    ``learners=L`` makes L independent actors in one module (a :class:`StackedMLP`),
+    the last batch dimension being the learner's: inputs of batch ``[..., L]`` give
+    one TanhNormal per learner, learner i acting on env i. Learner i starts as the
+    i-th of L successive single actors would (they draw from torch's generator in
+    turn); :func:`learner_actor` takes one out as a single actor.
     """
     if activation not in ACTIVATIONS:
         raise ValueError(f"agent.actor.activation must be one of {list(ACTIVATIONS)}, got {activation!r}")
@@ -96,14 +157,15 @@ def gain_actor(
         features = _RawInputs(config, observe_time)
     else:
         features = SwimmerFeatures(config, observe_time, observe_separation)
-    mlp = MLP(
-        in_features=features.size,
-        out_features=(2 if learn_scale else 1) * action_dim,
-        num_cells=list(hidden),
-        activation_class=ACTIVATIONS[activation],
-    )
-    last = mlp[-1]
-    nn.init.zeros_(last.weight)
+    mlps = [
+        MLP(
+            in_features=features.size,
+            out_features=(2 if learn_scale else 1) * action_dim,
+            num_cells=list(hidden),
+            activation_class=ACTIVATIONS[activation],
+        )
+        for _ in range(1 if learners is None else check_int("learners", learners, low=1))
+    ]
     mean = init_gain / ACTION_BOUND if action_dim == 1 else 0.0
     if not -1 < mean < 1:
         raise ValueError(f"initial gain must be in (-{ACTION_BOUND:g}, {ACTION_BOUND:g}), got {init_gain!r}")
@@ -111,8 +173,11 @@ def gain_actor(
     # ACTION_BOUND (1 − mean²) scale at small scale.
     scale = init_std / (ACTION_BOUND * (1 - mean**2))
     with torch.no_grad():
-        last.bias[:action_dim] = math.atanh(mean)
-        last.bias[action_dim:] = 0.0
+        for mlp in mlps:
+            nn.init.zeros_(mlp[-1].weight)
+            mlp[-1].bias[:action_dim] = math.atanh(mean)
+            mlp[-1].bias[action_dim:] = 0.0
+    mlp = mlps[0] if learners is None else StackedMLP(mlps)
     extractor = NormalParamExtractor(scale_mapping=f"biased_softplus_{scale:.6g}_1e-4") if learn_scale else None
     net = _ActorNet(features, mlp, extractor, scale)
     module = TensorDictModule(net, in_keys=["observation", "time"], out_keys=["loc", "scale"])
@@ -123,6 +188,37 @@ def gain_actor(
         distribution_kwargs={"low": -ACTION_BOUND, "high": ACTION_BOUND},
         return_log_prob=True,
     )
+
+
+def learner_actor(actor: ProbabilisticActor, learner: int, into: ProbabilisticActor) -> ProbabilisticActor:
+    """Copy learner ``learner`` of ``actor`` (a ``gain_actor(..., learners=L)``) into
+    ``into``, the single actor of the same arguments without ``learners``; return it."""
+    net, single = actor.module[0].module, into.module[0].module
+    if not isinstance(net.mlp, StackedMLP):
+        raise ValueError("actor must be a gain_actor(..., learners=L)")
+    single.mlp.load_state_dict(net.mlp.learner_state_dict(learner))
+    single.scale.copy_(net.scale)
+    return into
+
+
+class LearnerPool(TensorDictModuleBase):
+    """The L learners of ``actor`` (a ``gain_actor(..., learners=L)``) as one policy
+    over any batch of envs ``[..., N]``, N a multiple of L: env j acts with learner
+    j mod L (a pooled evaluation of all learners)."""
+
+    def __init__(self, actor: ProbabilisticActor):
+        super().__init__()
+        mlp = actor.module[0].module.mlp
+        if not isinstance(mlp, StackedMLP):
+            raise ValueError("actor must be a gain_actor(..., learners=L)")
+        self.actor, self.learners = actor, mlp.learners
+        self.in_keys, self.out_keys = actor.in_keys, actor.out_keys
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        shape = tensordict.shape
+        if not shape or shape[-1] % self.learners:
+            raise ValueError(f"the batch {tuple(shape)} is not of a multiple of {self.learners} envs (one per learner)")
+        return self.actor(tensordict.reshape(*shape[:-1], -1, self.learners)).reshape(shape)
 
 
 class _RawInputs(nn.Module):

@@ -8,11 +8,12 @@ with B and C from :func:`pirl.physics.theory.value_coefficients` (eq. b-BK-1 of 
 paper). It is the exact expected discounted return-to-go of prescribed control on
 white BK and the paper's approximation elsewhere. Nothing in it is learned: the
 module holds buffers only, so it drops into TorchRL's estimators and losses as a
-fixed critic.
+fixed critic. φ may differ per batch element (one physicist per env of a batch).
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 
@@ -31,7 +32,7 @@ class _BKValue(nn.Module):
 
     def __init__(
         self,
-        phi: float,
+        phi: Tensor,
         beta: float,
         kappa: float,
         nu: float,
@@ -42,8 +43,8 @@ class _BKValue(nn.Module):
     ):
         super().__init__()
         self.d = d
+        self.register_buffer("phi", phi.to(dtype))
         for name, value in (
-            ("phi", phi),
             ("beta", beta),
             ("kappa", kappa),
             ("nu", nu),
@@ -73,6 +74,25 @@ class _BKValue(nn.Module):
         return (-(B * s2 + C)).to(self.phi.dtype)
 
 
+def _gains(phi: float | Sequence[float] | Tensor, dtilde: float) -> Tensor:
+    """φ as a float64 tensor (a per-element φ gains a trailing 1, to broadcast with the
+    [..., 1] value), each gain checked against 2φ > D̃, its index named."""
+    if isinstance(phi, str) or not isinstance(phi, (Tensor, Sequence)):
+        return torch.tensor(theory.check_gain(phi, dtilde), dtype=torch.float64)
+    gains = torch.as_tensor(phi, dtype=torch.float64).detach().cpu()
+    if gains.ndim == 0:
+        theory.check_gain(gains.item(), dtilde)
+        return gains
+    if gains.numel() == 0:
+        raise ValueError("phi must hold at least one gain, got an empty tensor")
+    for index in itertools.product(*map(range, gains.shape)):
+        try:
+            theory.check_gain(gains[index].item(), dtilde)
+        except ValueError as err:
+            raise ValueError(f"phi{list(index)}: {err}") from None
+    return gains.unsqueeze(-1)
+
+
 class PhysicistValue(TensorDictModule):
     r"""The analytic critic :math:`V_φ(t, \mathbf s) = −(B(τ)|\mathbf s|^2 + C(τ))`, τ = T − t.
 
@@ -90,7 +110,10 @@ class PhysicistValue(TensorDictModule):
     discount :attr:`gamma` = e^{−νΔ}; :mod:`pirl.objectives` presets both losses.
 
     Args:
-        phi: the prescribed gain φ; needs 2φ > D̃.
+        phi: the prescribed gain φ; needs 2φ > D̃. A sequence or tensor gives one
+            gain per batch element: its shape must broadcast with the trailing batch
+            dimensions of the input (``[N]`` for a batch ``[T, N]`` of ``N`` envs);
+            each gain is checked and a bad one named by its index.
         beta: weight β ≥ 0 of |s|² in the cost.
         kappa: separation diffusivity κ ≥ 0.
         nu: discount rate ν ≥ 0.
@@ -112,7 +135,7 @@ class PhysicistValue(TensorDictModule):
 
     def __init__(
         self,
-        phi: float,
+        phi: float | Sequence[float] | Tensor,
         *,
         beta: float,
         kappa: float,
@@ -125,7 +148,9 @@ class PhysicistValue(TensorDictModule):
         out_keys: Sequence[NestedKey] = ("state_value",),
         dtype: torch.dtype | None = None,
     ):
-        theory.check_physicist(phi, beta, kappa, nu, dtilde, d)
+        gains = _gains(phi, dtilde)
+        # every gain is checked by now: the first stands for them in the other checks
+        theory.check_physicist(gains.flatten()[0].item(), beta, kappa, nu, dtilde, d)
         check_real("horizon", horizon, low=0.0, low_open=True)
         check_real("delta", delta, low=0.0, low_open=True, high=horizon)
         in_keys, out_keys = list(in_keys), list(out_keys)
@@ -136,7 +161,7 @@ class PhysicistValue(TensorDictModule):
         dtype = torch.get_default_dtype() if dtype is None else dtype
         if not dtype.is_floating_point:
             raise ValueError(f"dtype must be a floating-point dtype, got {dtype}")
-        core = _BKValue(phi, beta, kappa, nu, horizon, dtilde, d, dtype)
+        core = _BKValue(gains, beta, kappa, nu, horizon, dtilde, d, dtype)
         super().__init__(core, in_keys=in_keys, out_keys=out_keys)
         self.delta = float(delta)
         #: The per-step discount γ = e^{−νΔ} that matches the physicist (from the
@@ -147,7 +172,7 @@ class PhysicistValue(TensorDictModule):
     def from_config(
         cls,
         flow: FlowConfig,
-        phi: float | None = None,
+        phi: float | Sequence[float] | Tensor | None = None,
         dtilde: float | None = None,
         *,
         nu: float | None = None,
@@ -181,9 +206,10 @@ class PhysicistValue(TensorDictModule):
         )
 
     @property
-    def phi(self) -> float:
-        """The prescribed gain φ."""
-        return self.module.phi.item()
+    def phi(self) -> float | Tensor:
+        """The prescribed gain φ: a float, or the per-element gains in the shape given."""
+        phi = self.module.phi
+        return phi.item() if phi.ndim == 0 else phi.squeeze(-1)
 
     @property
     def dtilde(self) -> float:
