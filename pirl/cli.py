@@ -4,6 +4,7 @@ stdout, and a bad input as one line on stderr rather than a traceback."""
 from __future__ import annotations
 
 import functools
+import logging
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -15,19 +16,29 @@ from omegaconf import DictConfig
 
 from pirl.conf import CONF_DIR
 
+log = logging.getLogger(__name__)
+#: How a multirun job's log line of its error starts.
+JOB_FAILED = "job failed: "
+
 
 def report_errors(task: Callable) -> Callable:
     """Run ``task``; in a single run, turn a ``ValueError`` (a bad config) into
-    ``error: <message>`` on stderr and exit status 1. ``HYDRA_FULL_ERROR=1`` keeps the
-    traceback, and in a multirun the error goes to Hydra, which records the job's
-    failure without stopping the others' results."""
+    ``error: <message>`` on stderr and exit status 1 (``HYDRA_FULL_ERROR=1`` keeps the
+    traceback). In a multirun, any error is first logged to the job's log as
+    ``job failed: <type>: <message>`` (with the traceback unless it is a
+    ``ValueError``), the line ``pirl.summarize`` reports for the job, then goes to
+    Hydra, which lets the other jobs finish and exits with status 1 at the end."""
 
     @functools.wraps(task)
     def wrapper(*args, **kwargs):
         try:
             return task(*args, **kwargs)
-        except ValueError as err:
-            if os.environ.get("HYDRA_FULL_ERROR") == "1" or HydraConfig.get().mode == RunMode.MULTIRUN:
+        except Exception as err:
+            if HydraConfig.get().mode == RunMode.MULTIRUN:
+                bug = not isinstance(err, ValueError)
+                log.error("%s%s: %s", JOB_FAILED, type(err).__name__, err, exc_info=bug)
+                raise
+            if not isinstance(err, ValueError) or os.environ.get("HYDRA_FULL_ERROR") == "1":
                 raise
             raise SystemExit(f"error: {err}") from None
 

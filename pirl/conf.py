@@ -345,6 +345,8 @@ class TrainConfig:
 
     episodes: int = 250
     checkpoint_every: int = 10
+    #: continue from the run directory's checkpoint.pt (give it: hydra.run.dir=<dir>)
+    resume: bool = False
 
 
 @dataclass

@@ -1,16 +1,29 @@
-"""Result files, written atomically: a reader finds the old file or the new one."""
+"""Result files, written atomically: a reader finds the old file or the new one.
+
+Every result (``eval.json``, ``checkpoint.pt``, ``summary.csv``/``summary.md``,
+``learning_curve.png``, ``resolved_config.yaml``) goes through :func:`atomic_write_bytes`:
+the bytes go to a hidden temporary file beside the target (``.<name>.<random>.tmp``),
+are fsynced, and the file is renamed over the target, which is atomic on POSIX. A
+writer killed before the rename leaves the target as it was and, at worst, its hidden
+temporary file: readers only ever open the target's own name, so they ignore it (it
+is not deleted later, since it might be another writer's file in progress).
+"""
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import tempfile
 from pathlib import Path
 from typing import Any
 
+import torch
+
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write ``data`` to a temporary file beside ``path``, fsync it, rename it over."""
+    """Write ``data`` to a temporary file beside ``path``, fsync it, rename it over
+    ``path`` and fsync the directory (so the rename itself survives a crash)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -23,9 +36,28 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    directory = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(directory)
+    finally:
+        os.close(directory)
     return path
 
 
 def write_json(path: str | os.PathLike, obj: Any) -> Path:
     """Atomically write ``obj`` as indented JSON."""
     return atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
+
+
+def save_checkpoint(path: str | os.PathLike, **state: Any) -> Path:
+    """Atomically write ``state`` (tensors, state dicts, tensordicts, plain values)
+    with ``torch.save``."""
+    buffer = io.BytesIO()
+    torch.save(state, buffer)
+    return atomic_write_bytes(path, buffer.getvalue())
+
+
+def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
+    """The state :func:`save_checkpoint` wrote, on the CPU. It unpickles (a
+    checkpoint holds tensordicts), so load only checkpoints you wrote."""
+    return torch.load(path, map_location="cpu", weights_only=False)

@@ -3,7 +3,7 @@
 Reads every job's ``eval.json`` and ``.hydra/overrides.yaml``, writes
 ``summary.csv`` (one row per job) and ``summary.md`` (grouped by the swept keys other
 than ``seed``: mean over seeds ± SE across seeds) into the sweep directory, and
-prints the markdown. A job without ``eval.json`` is listed as failed, with the
+prints the markdown. A job without a readable ``eval.json`` is listed as failed, with the
 error its log recorded.
 """
 
@@ -20,6 +20,7 @@ from pathlib import Path
 
 import yaml
 
+from pirl.cli import JOB_FAILED
 from pirl.io import atomic_write_bytes
 
 METRICS = ("return_paper", "return_discounted")
@@ -32,11 +33,28 @@ def _overrides(job: Path) -> dict[str, str]:
 
 
 def _error(job: Path) -> str:
+    """The error the job's log recorded: its last ``job failed:`` line (see
+    :func:`pirl.cli.report_errors`), else its last line naming an ``Error``."""
+    failures, mentions = [], []
     for log in sorted(job.glob("*.log")):
-        lines = [line for line in log.read_text(errors="replace").splitlines() if "Error" in line]
-        if lines:
-            return lines[-1].strip()
-    return "no eval.json and no error in the job log"
+        for line in log.read_text(errors="replace").splitlines():
+            if JOB_FAILED in line:
+                failures.append(line.split(JOB_FAILED, 1)[1].strip())
+            elif "Error" in line:
+                mentions.append(line.strip())
+    if failures or mentions:
+        return (failures or mentions)[-1]
+    return "no eval.json and no error in the job log (still running, or killed)"
+
+
+def _result(path: Path) -> dict | str:
+    """``eval.json`` as a dict, or why it cannot be read."""
+    try:
+        result = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        return f"unreadable {path.name}: {err}"
+    missing = [m for m in (*METRICS, "terminated_episodes") if m not in result]
+    return f"{path.name} lacks {', '.join(missing)}" if missing else result
 
 
 def collect(sweep_dir: str | Path) -> tuple[list[dict], list[dict], list[str]]:
@@ -45,18 +63,19 @@ def collect(sweep_dir: str | Path) -> tuple[list[dict], list[dict], list[str]]:
     jobs = sorted({p.parent.parent for p in sweep_dir.rglob(".hydra/overrides.yaml")})
     rows, failed = [], []
     for job in jobs:
-        overrides = _overrides(job)
-        if (job / "eval.json").exists():
-            result = json.loads((job / "eval.json").read_text())
-            rows.append({"job": str(job.relative_to(sweep_dir)), **overrides, "result": result})
+        name, overrides = str(job.relative_to(sweep_dir)), _overrides(job)
+        result = _result(job / "eval.json") if (job / "eval.json").exists() else _error(job)
+        if isinstance(result, dict):
+            rows.append({"job": name, **overrides, "result": result})
         else:
-            failed.append({"job": str(job.relative_to(sweep_dir)), **overrides, "error": _error(job)})
+            failed.append({"job": name, **overrides, "error": result})
     keys = sorted({k for r in rows + failed for k in r if k not in ("job", "result", "error")})
     swept = [k for k in keys if len({r.get(k) for r in rows + failed}) > 1 or k == "seed"]
     return rows, failed, swept
 
 
-def _mean_se(values: list[float]) -> tuple[float, float]:
+def mean_se(values: list[float]) -> tuple[float, float]:
+    """Mean of per-seed values and its standard error (NaN for a single value)."""
     n = len(values)
     mean = sum(values) / n
     if n < 2:
@@ -77,7 +96,7 @@ def markdown(rows: list[dict], failed: list[dict], swept: list[str]) -> str:
         members = groups[key]
         cells = [*key, str(len(members))]
         for metric in METRICS:
-            mean, se = _mean_se([m["result"][metric]["mean"] for m in members])
+            mean, se = mean_se([m["result"][metric]["mean"] for m in members])
             cells.append(f"{mean:.5f} ± {se:.5f}")
         cells.append(str(sum(m["result"]["terminated_episodes"] for m in members)))
         lines.append("| " + " | ".join(cells) + " |")

@@ -8,6 +8,24 @@ Examples::
 
 Writes into the Hydra run directory: ``eval.json`` (the layout of ``pirl.evaluate``),
 ``checkpoint.pt``, the CSV log under ``train/`` and ``learning_curve.png``.
+
+Resuming. ``checkpoint.pt`` is rewritten every ``train.checkpoint_every`` iterations
+and at the end, and holds everything the continuation needs: actor, loss, optimiser,
+the torch RNG, the env's internal state and generator, the collector's position and
+carried tensordict, the episode count and the learning curve. A killed run goes on
+from its last checkpoint, bit for bit on the CPU, with ``train.resume=true`` and
+*its own directory* (the default one has a timestamp, so name it)::
+
+    python -m pirl.train flow=abc hydra.run.dir=runs/abc0                  # killed
+    python -m pirl.train flow=abc hydra.run.dir=runs/abc0 train.resume=true
+
+With the same overrides otherwise: a checkpoint written under a different config is
+refused, naming the keys that differ (``eval.*``, ``logger.*`` may change). With
+no checkpoint in the directory the run starts from scratch (a warning says so);
+with the checkpoint of a finished run, training is skipped and the actor is
+evaluated again. A sweep resumes the same way: the same ``-m`` command with
+``hydra.sweep.dir=<its dir> train.resume=true``. The CSV log of a resumed run
+repeats the rows logged between the last checkpoint and the kill.
 """
 
 from __future__ import annotations
@@ -39,7 +57,7 @@ from pirl.cli import hydra_main
 from pirl.conf import LEARNING_AGENTS, flow_from, register_configs, validate_common
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.evaluate import evaluate_policy
-from pirl.io import atomic_write_bytes
+from pirl.io import atomic_write_bytes, load_checkpoint, save_checkpoint
 from pirl.physics.config import FlowConfig
 
 log = logging.getLogger(__name__)
@@ -52,25 +70,75 @@ class Curve:
 
     episodes: list[int] = field(default_factory=list)
     mean_return: list[float] = field(default_factory=list)
+    #: training seconds of the earlier sessions of a resumed run
+    earlier_seconds: float = 0.0
 
 
-def _total_loss(losses: TensorDictBase) -> torch.Tensor:
+#: The batch entries a loss is computed from, in causal order: a non-finite batch is
+#: blamed on the first of them that holds a non-finite value.
+LOSS_INPUTS = (
+    "observation",
+    "time",
+    "loc",
+    "scale",
+    "action",
+    "action_log_prob",
+    ("next", "reward"),
+    ("next", "observation"),
+    "state_value",
+    ("next", "state_value"),
+    "advantage",
+    "value_target",
+)
+
+
+def nonfinite_source(batch: TensorDictBase) -> str | None:
+    """The first of :data:`LOSS_INPUTS` in ``batch`` with a NaN or an infinity."""
+    for key in LOSS_INPUTS:
+        value = batch.get(key, None)
+        if value is not None and not torch.isfinite(value).all():
+            return "/".join(key) if isinstance(key, tuple) else key
+    return None
+
+
+def _total_loss(losses: TensorDictBase, iteration: int) -> torch.Tensor:
+    """Sum of the ``loss_*`` entries of a loss computed on a finite batch; a
+    non-finite one raises ``FloatingPointError`` naming the loss and the iteration."""
     total = 0.0
     for key, value in losses.items():
         if key.startswith("loss_"):
             if not torch.isfinite(value).all():
-                raise FloatingPointError(f"{key} is {value.item()}: a non-finite loss reached the optimiser")
+                raise FloatingPointError(
+                    f"iteration {iteration}: {key} is {value.item()} on a finite batch: "
+                    "a non-finite loss reached the optimiser"
+                )
             total = total + value
     return total
 
 
-def _optimise(loss_module, optim, data: TensorDictBase, cfg: DictConfig) -> None:
+def _step(loss_module, optim, params: list, batch: TensorDictBase, max_norm: float, iteration: int) -> None:
+    """One clipped gradient step; a non-finite gradient raises before it reaches the
+    parameters, naming the first parameter it reached."""
+    total = _total_loss(loss_module(batch), iteration)
+    optim.zero_grad()
+    total.backward()
+    norm = torch.nn.utils.clip_grad_norm_(params, max_norm)
+    if not torch.isfinite(norm):
+        name = next(n for n, p in loss_module.named_parameters() if p.grad is not None and not p.grad.isfinite().all())
+        raise FloatingPointError(f"iteration {iteration}: the gradient of {name} is not finite (loss {total.item()})")
+    optim.step()
+
+
+def _optimise(loss_module, optim, data: TensorDictBase, cfg: DictConfig, iteration: int) -> None:
     """Gradient steps on one batch: A2C steps on the whole batch, PPO epochs of minibatches."""
     with torch.no_grad():
         loss_module.value_estimator(data)
         if cfg.loss.relative_advantage and cfg.baseline.name == "physicist":
             scale = data["state_value"].abs().clamp_min(torch.finfo(data["state_value"].dtype).tiny)
             data["advantage"] = data["advantage"] / scale
+    source = nonfinite_source(data)
+    if source is not None:
+        raise FloatingPointError(f"iteration {iteration}: the batch's {source!r} is not finite (before the loss)")
     flat = data.reshape(-1)
     if cfg.agent.name == "ppo":
         schedule = [torch.randperm(flat.numel()).chunk(cfg.agent.minibatches) for _ in range(cfg.agent.epochs)]
@@ -79,11 +147,7 @@ def _optimise(loss_module, optim, data: TensorDictBase, cfg: DictConfig) -> None
         batches = [flat] * cfg.agent.updates_per_batch
     params = list(loss_module.parameters())
     for batch in batches:
-        total = _total_loss(loss_module(batch))
-        optim.zero_grad()
-        total.backward()
-        torch.nn.utils.clip_grad_norm_(params, cfg.optim.max_grad_norm)
-        optim.step()
+        _step(loss_module, optim, params, batch, cfg.optim.max_grad_norm, iteration)
 
 
 def _make_logger(cfg: DictConfig, out_dir: Path):
@@ -95,24 +159,59 @@ def _make_logger(cfg: DictConfig, out_dir: Path):
     return get_logger(backend, logger_name=str(out_dir), experiment_name="train")
 
 
-def _checkpoint(path: Path, actor, loss_module, optim, curve: Curve, iteration: int) -> None:
-    buffer = io.BytesIO()
-    torch.save(
-        {
-            "actor": actor.state_dict(),
-            "loss": loss_module.state_dict(),
-            "optim": optim.state_dict(),
-            "iteration": iteration,
-            "curve": curve.__dict__,
-            "torch_rng": torch.get_rng_state(),
-        },
-        buffer,
-    )
-    atomic_write_bytes(path, buffer.getvalue())
+#: Config keys that may differ between a run and its resumption.
+RESUMABLE_CHANGES = ("train.resume", "eval.", "logger.")
+
+
+def _flat(node, prefix: str = "") -> dict:
+    if isinstance(node, dict):
+        return {k: v for key, value in node.items() for k, v in _flat(value, f"{prefix}{key}.").items()}
+    return {prefix[:-1]: node}
+
+
+def training_config(cfg: DictConfig) -> dict:
+    """The resolved config, flattened, without the keys a resumption may change."""
+    flat = _flat(OmegaConf.to_container(cfg, resolve=True))
+    return {k: v for k, v in flat.items() if not k.startswith(RESUMABLE_CHANGES)}
+
+
+def resume_checkpoint(cfg: DictConfig, path: Path) -> dict | None:
+    """The checkpoint at ``path`` to continue from with ``train.resume=true``, checked
+    against ``cfg``; None (train from scratch) without ``train.resume`` or a checkpoint."""
+    if not cfg.train.resume:
+        return None
+    if not path.exists():
+        log.warning(
+            "train.resume=true but there is no %s: training from scratch "
+            "(to resume a run, give its directory: hydra.run.dir=<run dir>)",
+            path,
+        )
+        return None
+    state = load_checkpoint(path)
+    saved, now = state["config"], training_config(cfg)
+    changed = [
+        f"{k}: {saved.get(k)!r} in the checkpoint, {now.get(k)!r} now"
+        for k in sorted(saved.keys() | now.keys())
+        if saved.get(k) != now.get(k)
+    ]
+    if changed:
+        raise ValueError(f"train.resume: {path} was written under another config ({'; '.join(changed)})")
+    log.info("resuming from %s (iteration %d, %d episodes)", path, state["iteration"], state["episodes"])
+    return state
+
+
+def _restored_curve(state: dict) -> Curve:
+    curve = Curve(**state["curve"])
+    curve.earlier_seconds = state["train_seconds"]
+    return curve
 
 
 def train_batched(cfg: DictConfig, flow: FlowConfig, out_dir: Path, progress: bool = True):
-    """A2C / PPO / hybrid: TorchRL's Collector over one batched env."""
+    """A2C / PPO / hybrid: TorchRL's Collector over one batched env. With
+    ``train.resume`` it continues from ``out_dir``'s checkpoint (see the module doc)."""
+    started = time.perf_counter()
+    path = out_dir / "checkpoint.pt"
+    state = resume_checkpoint(cfg, path)
     gamma = resolve_gamma(cfg, flow)
     base = SwimmerEnv(
         flow,
@@ -127,6 +226,10 @@ def train_batched(cfg: DictConfig, flow: FlowConfig, out_dir: Path, progress: bo
     value = build_value(cfg, flow, gamma, cache_dir=out_dir).to(env.device)
     loss_module = build_loss(cfg, actor, value, gamma)
     optim = torch.optim.Adam(loss_module.parameters(), lr=cfg.optim.lr)
+    if state is not None and state["finished"]:
+        log.info("%s is of a finished run: evaluating its actor without training", path)
+        actor.load_state_dict(state["actor"])
+        return actor, _restored_curve(state)
     frames_per_batch = cfg.collector.num_envs * cfg.collector.rollout_steps
     total_frames = math.ceil(cfg.train.episodes * flow.n_steps / frames_per_batch) * frames_per_batch
     collector = Collector(
@@ -136,31 +239,68 @@ def train_batched(cfg: DictConfig, flow: FlowConfig, out_dir: Path, progress: bo
         total_frames=total_frames,
         auto_register_policy_transforms=False,
     )
-    if cfg.collector.desynchronize:  # after the collector's own reset
-        base.desynchronize()
+    if state is None:
+        curve, episodes, iteration = Curve(), 0, 0
+        if cfg.collector.desynchronize:  # after the collector's own reset
+            base.desynchronize()
+    else:
+        curve, episodes, iteration = _restored_curve(state), state["episodes"], state["iteration"]
+        actor.load_state_dict(state["actor"])
+        loss_module.load_state_dict(state["loss"])
+        optim.load_state_dict(state["optim"])
+        collector.load_state_dict(state["collector"])
+        # Collector.state_dict leaves out the tensordict carried to the next step.
+        collector._carrier = state["carrier"].to(env.device)
+        base.load_state_dict(state["env"])
+        torch.set_rng_state(state["torch_rng"])
+    config = training_config(cfg)
+
+    def checkpoint(finished: bool) -> None:
+        save_checkpoint(
+            path,
+            actor=actor.state_dict(),
+            loss=loss_module.state_dict(),
+            optim=optim.state_dict(),
+            torch_rng=torch.get_rng_state(),
+            curve=curve.__dict__,
+            iteration=iteration,
+            episodes=episodes,
+            finished=finished,
+            env=base.state_dict(),
+            collector=collector.state_dict(),
+            carrier=collector._carrier.clone(),
+            config=config,
+            train_seconds=curve.earlier_seconds + time.perf_counter() - started,
+        )
+
+    resumed_at = iteration
     logger = _make_logger(cfg, out_dir)
-    curve = Curve()
-    episodes = 0
-    bar = tqdm(total=cfg.train.episodes, desc="training", unit="ep", disable=not progress)
-    for iteration, data in enumerate(collector, start=1):
+    bar = tqdm(
+        total=cfg.train.episodes,
+        initial=min(episodes, cfg.train.episodes),
+        desc="training",
+        unit="ep",
+        disable=not progress,
+    )
+    for iteration, data in enumerate(collector, start=resumed_at + 1):
         done = data["next", "done"].squeeze(-1)
-        finished = data["next", "episode_reward"].squeeze(-1)[done]
+        returns = data["next", "episode_reward"].squeeze(-1)[done]
         episodes += int(done.sum())
-        if finished.numel():
+        if returns.numel():
             curve.episodes.append(episodes)
-            curve.mean_return.append(finished.mean().item())
+            curve.mean_return.append(returns.mean().item())
             bar.set_postfix(mean_return=f"{curve.mean_return[-1]:.4f}")
             if logger is not None:
                 logger.log_scalar("mean_return", curve.mean_return[-1], step=episodes)
         log.info("iteration %d: %d episodes, mean action %.4f", iteration, episodes, data["action"].mean().item())
-        _optimise(loss_module, optim, data, cfg)
+        _optimise(loss_module, optim, data, cfg, iteration)
         collector.update_policy_weights_()
         bar.update(min(episodes, cfg.train.episodes) - bar.n)
         if iteration % cfg.train.checkpoint_every == 0:
-            _checkpoint(out_dir / "checkpoint.pt", actor, loss_module, optim, curve, iteration)
-    collector.shutdown()
+            checkpoint(finished=False)
     bar.close()
-    _checkpoint(out_dir / "checkpoint.pt", actor, loss_module, optim, curve, iteration)
+    checkpoint(finished=True)
+    collector.shutdown()
     return actor, curve
 
 
@@ -189,6 +329,8 @@ def run(cfg: DictConfig, out_dir: Path, progress: bool = True) -> dict:
     flow = flow_from(cfg)
     validate_common(cfg)
     check_combination(cfg, flow)
+    if cfg.train.resume and cfg.agent.name == "ap_paper":
+        raise ValueError("train.resume is not supported for agent=ap_paper")
     torch.manual_seed(int(cfg.seed))
     out_dir.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
@@ -198,8 +340,8 @@ def run(cfg: DictConfig, out_dir: Path, progress: bool = True) -> dict:
         actor, curve = trainer(cfg, flow, out_dir, progress)
         title = f"{cfg.agent.name} + {cfg.baseline.name} on {flow.name}"
         plot_curve(curve, out_dir / "learning_curve.png", title)
-    train_seconds = time.perf_counter() - start
-    OmegaConf.save(cfg, out_dir / "resolved_config.yaml")
+    train_seconds = time.perf_counter() - start + (curve.earlier_seconds if actor is not None else 0.0)
+    atomic_write_bytes(out_dir / "resolved_config.yaml", OmegaConf.to_yaml(cfg).encode())
     policy = build_eval_policy(cfg, flow, actor, cache_dir=out_dir)
     extra = {"train_seconds": train_seconds} if actor is not None else {}
     evaluate = evaluate_learners if cfg.agent.name == "ap_paper" else evaluate_policy

@@ -1,16 +1,22 @@
 """Training end to end through Hydra's compose API, sweeps through the launchers."""
 
 import json
+import re
 import subprocess
 import sys
 
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from pirl.conf import CONF_DIR
+from pirl.agents import build_actor, build_loss, build_value, resolve_gamma
+from pirl.conf import CONF_DIR, flow_from
+from pirl.envs.swimmer import SwimmerEnv
 from pirl.evaluate import run as evaluate
 from pirl.summarize import summarize
+from pirl.train import _optimise, _total_loss
 from pirl.train import run as train
 
 TINY = [
@@ -139,3 +145,49 @@ def test_physicist_dtilde_auto_is_estimated_and_cached(tmp_path):
     assert len(cached) == 1
     estimate = json.loads(cached[0].read_text())
     assert 0 < estimate["dtilde"] < 2 * 1.1  # the physicist needs 2φ > D̃
+
+
+def _batch_and_loss(agent: str):
+    """One collected batch [4 envs, 20 steps] and the agent's loss and optimiser."""
+    cfg = _compose(f"agent={agent}", "baseline.dtilde=null")
+    flow = flow_from(cfg)
+    gamma = resolve_gamma(cfg, flow)
+    actor = build_actor(cfg, flow)
+    loss_module = build_loss(cfg, actor, build_value(cfg, flow, gamma), gamma)
+    env = SwimmerEnv(flow, num_envs=4, seed=0)
+    with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        data = env.rollout(20, actor, break_when_any_done=False)
+    return cfg, data, loss_module, torch.optim.Adam(loss_module.parameters())
+
+
+@pytest.mark.parametrize(
+    ("agent", "key", "name"),
+    [
+        ("a2c", ("next", "reward"), "next/reward"),
+        ("a2c", "observation", "observation"),
+        ("ppo", "action_log_prob", "action_log_prob"),
+    ],
+)
+def test_a_nan_in_the_batch_stops_training_naming_it(agent, key, name):
+    cfg, data, loss_module, optim = _batch_and_loss(agent)
+    before = [p.detach().clone() for p in loss_module.parameters()]
+    data[key][1, 7] = float("nan")
+    with pytest.raises(FloatingPointError, match=rf"^iteration 5: the batch's '{name}' is not finite"):
+        _optimise(loss_module, optim, data, cfg, iteration=5)
+    assert all(torch.equal(a, b) for a, b in zip(before, loss_module.parameters(), strict=True))
+
+
+def test_a_nan_loss_on_a_finite_batch_is_named():
+    losses = TensorDict({"loss_objective": torch.tensor(float("nan")), "loss_entropy": torch.tensor(0.1)}, [])
+    with pytest.raises(FloatingPointError, match=r"^iteration 3: loss_objective is nan on a finite batch"):
+        _total_loss(losses, iteration=3)
+
+
+def test_a_non_finite_gradient_stops_before_the_parameters_change():
+    cfg, data, loss_module, optim = _batch_and_loss("a2c")
+    name, param = next(iter(loss_module.named_parameters()))
+    param.register_hook(lambda grad: grad * float("inf"))
+    before = [p.detach().clone() for p in loss_module.parameters()]
+    with pytest.raises(FloatingPointError, match=rf"^iteration 2: the gradient of {re.escape(name)} is not finite"):
+        _optimise(loss_module, optim, data, cfg, iteration=2)
+    assert all(torch.equal(a, b) for a, b in zip(before, loss_module.parameters(), strict=True))

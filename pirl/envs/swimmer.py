@@ -126,6 +126,33 @@ class SwimmerEnv(EnvBase):
         n_steps = self.config.n_steps
         self._limits = torch.randint(1, n_steps + 1, self._limits.shape, generator=self.rng, device=self.device)
 
+    # ------------------------------------------------------------------ state
+    def get_extra_state(self) -> dict:
+        """What ``state_dict()`` carries (``nn.Module``'s extra-state hook): the flow
+        state, the step counters, the per-env truncation limits and the generator, so
+        that an env given ``load_state_dict`` of it continues bit for bit."""
+        return {
+            "flow_state": None if self._state is None else {k: v.clone() for k, v in self._state.items()},
+            "steps": self._steps.clone(),
+            "limits": self._limits.clone(),
+            "seed": self._seed,
+            "rng": self.rng.get_state(),
+        }
+
+    def set_extra_state(self, state: dict) -> None:
+        """Restore what :meth:`get_extra_state` saved (same ``num_envs``, same flow)."""
+        saved = tuple(state["steps"].shape)
+        if saved != (self.num_envs,):
+            raise ValueError(f"the saved env state is of {saved[0]} envs, this env has num_envs={self.num_envs}")
+        flow_state = state["flow_state"]
+        if flow_state is not None and self._state is not None and set(flow_state) != set(self._state):
+            raise ValueError(f"the saved flow state has {sorted(flow_state)}, this flow has {sorted(self._state)}")
+        self._state = None if flow_state is None else {k: v.to(self.device) for k, v in flow_state.items()}
+        self._steps = state["steps"].to(self.device)
+        self._limits = state["limits"].to(self.device)
+        self._seed = state["seed"]
+        self.rng.set_state(state["rng"])
+
     # ------------------------------------------------------------------ dynamics
     def _observe(self, done_shape: torch.Size) -> TensorDict:
         parts = {

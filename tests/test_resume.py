@@ -1,0 +1,123 @@
+"""Resumable training: a run killed with SIGKILL and resumed with ``train.resume=true``
+ends bit-identical to an uninterrupted run of the same seed (CPU)."""
+
+import json
+import logging
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from pirl.conf import CONF_DIR
+from pirl.io import load_checkpoint
+from pirl.train import run as train
+
+# 40 episodes of 40 steps in batches of 8 envs × 10 steps: 20 iterations.
+TINY = [
+    "collector.num_envs=8",
+    "train.episodes=40",
+    "train.checkpoint_every=1",
+    "flow.horizon=2.0",
+    "eval.episodes=50",
+    "baseline.dtilde=null",
+    "logger=none",
+    "seed=7",
+]
+ITERATIONS = 20
+
+
+def _command(run_dir, *extra):
+    return [sys.executable, "-m", "pirl.train", *TINY, f"hydra.run.dir={run_dir}", *extra]
+
+
+def _checkpoint_iteration(path) -> int:
+    try:
+        return load_checkpoint(path)["iteration"]
+    except FileNotFoundError:
+        return 0
+
+
+def _compose(*overrides):
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        return compose(config_name="train", overrides=[*TINY, *overrides])
+
+
+def _without_time(result: dict) -> dict:
+    return {k: v for k, v in result.items() if k != "train_seconds"}
+
+
+@pytest.fixture
+def spawn():
+    """Start a subprocess; whatever still runs at the end of the test is killed."""
+    started = []
+
+    def start(command, stderr):
+        started.append(subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=stderr))
+        return started[-1]
+
+    yield start
+    for proc in started:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def test_sigkilled_run_resumes_bit_identical(tmp_path, spawn):
+    with (tmp_path / "full.err").open("w") as full_err, (tmp_path / "run.err").open("w") as run_err:
+        uninterrupted = spawn(_command(tmp_path / "full"), full_err)
+        kill_at = random.Random(5).randint(2, ITERATIONS // 2)
+        killed = spawn(_command(tmp_path / "run"), run_err)
+        checkpoint = tmp_path / "run" / "checkpoint.pt"
+        deadline = time.monotonic() + 60
+        while _checkpoint_iteration(checkpoint) < kill_at and killed.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        killed.send_signal(signal.SIGKILL)
+        assert killed.wait() == -signal.SIGKILL, (tmp_path / "run.err").read_text()[-3000:]
+        state = load_checkpoint(checkpoint)
+        assert kill_at <= state["iteration"] < ITERATIONS and not state["finished"]
+        assert not (tmp_path / "run" / "eval.json").exists()
+
+        resumed = subprocess.run(_command(tmp_path / "run", "train.resume=true"), capture_output=True, text=True)
+        assert resumed.returncode == 0, resumed.stderr[-3000:]
+        assert uninterrupted.wait(timeout=120) == 0, (tmp_path / "full.err").read_text()[-3000:]
+    full, run = (load_checkpoint(tmp_path / d / "checkpoint.pt") for d in ("full", "run"))
+    assert full["finished"] and run["finished"] and full["iteration"] == run["iteration"] == ITERATIONS
+    assert full["actor"].keys() == run["actor"].keys()
+    for key, value in full["actor"].items():
+        assert torch.equal(value, run["actor"][key]), key
+    assert full["curve"]["mean_return"] == run["curve"]["mean_return"]
+    eval_full, eval_run = (json.loads((tmp_path / d / "eval.json").read_text()) for d in ("full", "run"))
+    assert _without_time(eval_full) == _without_time(eval_run)
+
+    # Resuming a finished run only evaluates it again (its checkpoint stays as it is).
+    finished = checkpoint.read_bytes()
+    again = train(_compose("train.resume=true"), tmp_path / "run", progress=False)
+    assert _without_time(again) == _without_time(eval_run)
+    assert again["train_seconds"] >= run["train_seconds"]
+    assert checkpoint.read_bytes() == finished
+
+
+def test_resume_without_a_checkpoint_trains_from_scratch(tmp_path, caplog):
+    cfg = _compose("train.resume=true", "train.episodes=8")
+    with caplog.at_level(logging.WARNING, logger="pirl.train"):
+        result = train(cfg, tmp_path, progress=False)
+    assert "train.resume=true but there is no" in caplog.text and "hydra.run.dir=<run dir>" in caplog.text
+    assert result == train(_compose("train.episodes=8"), tmp_path / "fresh", progress=False) | {
+        "train_seconds": result["train_seconds"]
+    }
+
+
+def test_resume_under_another_config_is_refused(tmp_path):
+    train(_compose("train.episodes=8"), tmp_path, progress=False)
+    with pytest.raises(ValueError, match=r"train.episodes: 8 in the checkpoint, 16 now"):
+        train(_compose("train.resume=true", "train.episodes=16"), tmp_path, progress=False)
+
+
+def test_resume_is_refused_for_ap_paper(tmp_path):
+    with pytest.raises(ValueError, match=r"train.resume is not supported for agent=ap_paper"):
+        train(_compose("agent=ap_paper", "train.resume=true"), tmp_path, progress=False)

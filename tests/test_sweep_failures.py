@@ -1,0 +1,57 @@
+"""Sweeps keep going: in a multirun where one job has a bad φ, the other jobs finish
+and keep their results, and ``pirl.summarize`` lists the failed job with its error."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from pirl.summarize import summarize
+
+MESSAGE = "ValueError: agent.phi must be in [-5, 5], got -9.0"
+
+
+@pytest.mark.parametrize("launcher", ["basic", "joblib"])
+def test_one_failing_job_leaves_the_others_and_is_summarized(tmp_path, launcher):
+    sweep = tmp_path / launcher
+    command = [sys.executable, "-m", "pirl.evaluate", "-m", "agent=pc", "agent.phi=0.5,-9,0.9", "eval.episodes=20"]
+    out = subprocess.run(
+        [*command, f"hydra/launcher={launcher}", f"hydra.sweep.dir={sweep}"], capture_output=True, text=True
+    )
+    # Hydra runs every job, then re-raises the first failure: exit status 1.
+    assert out.returncode == 1, out.stderr[-3000:]
+    assert MESSAGE in out.stderr
+    assert out.stdout.count("return_paper=") == 2
+    assert [(sweep / job / "eval.json").exists() for job in ("0", "1", "2")] == [True, False, True]
+    assert json.loads((sweep / "2" / "eval.json").read_text())["phi"] == 0.9
+    assert f"[pirl.cli][ERROR] - job failed: {MESSAGE}" in (sweep / "1" / "cli.log").read_text()
+
+    summary = subprocess.run([sys.executable, "-m", "pirl.summarize", str(sweep)], capture_output=True, text=True)
+    assert summary.returncode == 0, summary.stderr[-3000:]
+    assert "| 0.5 | 1 |" in summary.stdout and "| 0.9 | 1 |" in summary.stdout
+    assert f"- `1` (agent.phi=-9): {MESSAGE}" in summary.stdout
+    assert (sweep / "summary.md").read_text() == summary.stdout
+    assert (sweep / "summary.csv").read_text().count("\n") == 3  # header and the two finished jobs
+
+
+def _job(sweep, name: str, phi: str):
+    job = sweep / name
+    (job / ".hydra").mkdir(parents=True)
+    (job / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump([f"agent.phi={phi}"]))
+    return job
+
+
+def test_summarize_lists_unreadable_and_unfinished_jobs(tmp_path):
+    summary = {"mean": -0.2, "sem": 0.01, "median": -0.19}
+    good = {"return_paper": summary, "return_discounted": summary, "terminated_episodes": 0}
+    (_job(tmp_path, "0", "0.5") / "eval.json").write_text(json.dumps(good))
+    (_job(tmp_path, "1", "0.6") / "eval.json").write_text(json.dumps(good)[:20])
+    (_job(tmp_path, "2", "0.7") / "eval.json").write_text(json.dumps({"return_paper": summary}))
+    _job(tmp_path, "3", "0.8")
+    lines = summarize(tmp_path).splitlines()
+    assert "| 0.5 | 1 | -0.20000 ± nan | -0.20000 ± nan | 0 |" in lines
+    assert any(line.startswith("- `1` (agent.phi=0.6): unreadable eval.json: ") for line in lines)
+    assert "- `2` (agent.phi=0.7): eval.json lacks return_discounted, terminated_episodes" in lines
+    assert "- `3` (agent.phi=0.8): no eval.json and no error in the job log (still running, or killed)" in lines
