@@ -48,7 +48,8 @@ def report_errors(task: Callable) -> Callable:
 def summary_line(result: dict) -> str:
     """The one line the CLI prints."""
     p, d = result["return_paper"], result["return_discounted"]
-    phi = "" if result["phi"] is None else f" phi={result['phi']:.4g}"
+    gains = result["phi"] if isinstance(result["phi"], list) else [result["phi"]]
+    phi = "" if result["phi"] is None else f" phi={','.join(f'{g:.4g}' for g in gains)}"
     return (
         f"{result['flow']} {result['agent']}{phi} seed={result['seed']}: "
         f"return_paper={p['mean']:.5f} ± {p['sem']:.5f} (median {p['median']:.5f}), "

@@ -1,0 +1,45 @@
+# The paper's Table II and figures, with our agents beside the authors'.
+defaults:
+  - base_experiment
+  - _self_
+
+name: paper
+# Table II of the paper (Calascibetta et al.): return_paper of prescribed control (PC)
+# and of their actor-physicist (AP) trained with the physicist at phi.
+rows:
+  - {flow: bk_colored, phi: 0.3, paper_pc: -0.21477, paper_ap: -0.18348}
+  - {flow: bk_colored, phi: 0.574, paper_pc: -0.17589, paper_ap: -0.18143}
+  - {flow: bk_colored, phi: 0.9, paper_pc: -0.21680, paper_ap: -0.18953}
+  - {flow: bk_colored, phi: 1.2, paper_pc: -0.26607, paper_ap: -0.17662}
+  - {flow: abc, phi: 0.6, paper_pc: -0.40784, paper_ap: -0.34884}
+  - {flow: abc, phi: 1.1, paper_pc: -0.32381, paper_ap: -0.36321}
+  - {flow: abc, phi: 1.6, paper_pc: -0.40041, paper_ap: -0.31272}
+  - {flow: abc, phi: 2.1, paper_pc: -0.49141, paper_ap: -0.34564}
+# One Table II column per method, in this order: a Hydra multirun of pirl.<entry>
+# over flow x phi x seed; `phi_key` is the key the row's phi sets, `extra_phis` more
+# gains per flow (PC: a sweep for the best constant gain, and white BK at its phi*
+# beside the optimum). `checkpoint_from` evaluates that method's trained actors
+# (agent.checkpoint of the same flow, phi and seed). `column: false`: a reference.
+methods:
+  pc:
+    label: PC
+    entry: evaluate
+    overrides: [agent=pc]
+    phi_key: agent.phi
+    extra_phis: {bk_colored: [0.4, 0.45, 0.5, 0.55, 0.65], abc: [0.8, 0.9, 1.0, 1.2, 1.4], bk: [0.574]}
+  ap: {label: actor-physicist, entry: train, overrides: [agent=a2c, baseline=physicist], phi_key: baseline.phi}
+  ap_paper: {label: ap_paper, entry: train, overrides: [agent=ap_paper, baseline=physicist], learners: true}
+  a2c: {label: A2C (critic), entry: train, overrides: [agent=a2c, baseline=critic], phi_key: agent.actor.init_gain}
+  ppo: {label: PPO (critic), entry: train, overrides: [agent=ppo, baseline=critic], phi_key: agent.actor.init_gain}
+  ppo_physicist: {label: PPO-physicist, entry: train, overrides: [agent=ppo, baseline=physicist], phi_key: baseline.phi}
+  hybrid: {label: hybrid, entry: evaluate, overrides: [agent=hybrid], phi_key: baseline.phi, checkpoint_from: ap}
+  optimal: {label: "optimal a = P(t)s (Riccati)", entry: evaluate, overrides: [agent=optimal], flows: [bk], column: false}
+# Sizes: `full` is the paper's protocol, `quick` (report.quick=true) shrinks everything.
+full: {seeds: 5, eval_episodes: 1000, train_episodes: 250, ap_paper_episodes: 250}
+quick: {seeds: 1, eval_episodes: 32, train_episodes: 4, ap_paper_episodes: 1, extra_phis: false}
+# The trained runs the figures show: Fig. sep compares sep_methods at the row phi[flow]
+# of each flow; Figs. return and pen_n_sep show `flow` at its row, Fig. short all its rows.
+figures:
+  flow: abc
+  phi: {bk_colored: 0.574, abc: 1.1}
+  sep_methods: [ap, a2c, ppo]

@@ -1,0 +1,12 @@
+# python -m pirl.report [experiment=paper] [report.quick=true] [report.launcher=slurm]
+# Runs the experiment's sweeps (reusing finished jobs in the run directory), then
+# writes REPORT.md and one PNG per figure there.
+defaults:
+  - report_schema
+  - experiment: paper
+  - override hydra/job_logging: pirl
+  - _self_
+
+hydra:
+  run:
+    dir: outputs/report/${experiment.name}/quick=${report.quick}
