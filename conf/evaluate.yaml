@@ -15,6 +15,8 @@ defaults:
   - _self_
 
 hydra:
+  job:
+    name: evaluate  # the job log is <run dir>/evaluate.log
   run:
     dir: outputs/evaluate/${flow.name}/${agent.name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

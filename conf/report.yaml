@@ -8,5 +8,7 @@ defaults:
   - _self_
 
 hydra:
+  job:
+    name: report
   run:
     dir: outputs/report/${experiment.name}/quick=${report.quick}

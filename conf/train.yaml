@@ -15,6 +15,8 @@ defaults:
   - _self_
 
 hydra:
+  job:
+    name: train  # the job log is <run dir>/train.log
   run:
     dir: outputs/train/${flow.name}/${agent.name}-${baseline.name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

@@ -34,7 +34,7 @@ class EvalConfig:
     deterministic: bool = True
 
     def validate(self, prefix: str = "eval") -> EvalConfig:
-        check_int(f"{prefix}.episodes", self.episodes, low=1, high=10_000_000)
+        check_int(f"{prefix}.episodes", self.episodes, low=2, high=10_000_000)  # 2 for a standard error
         check_int(f"{prefix}.num_envs", self.num_envs, low=1, high=10_000_000)
         return self
 

@@ -44,7 +44,7 @@ from tqdm.auto import tqdm
 from pirl import figures as figs
 from pirl.cli import report_errors
 from pirl.conf import CONF_DIR
-from pirl.io import atomic_write_bytes
+from pirl.io import atomic_write_bytes, write_json
 from pirl.summarize import mean_se
 from pirl.validation import check_choice, check_int
 
@@ -305,11 +305,13 @@ def _load(path: Path) -> dict | None:
     return json.loads(path.read_text()) if path.is_file() else None
 
 
-def _cell(values: list[float]) -> dict[str, float] | None:
+def _cell(values: list[float], diverged: int = 0) -> dict[str, float] | None:
+    """Mean ± SE over seeds; ``diverged``: the seeds with episodes terminated at
+    ``max_separation``."""
     if not values:
         return None
     mean, se = mean_se(values)
-    return {"mean": mean, "se": se, "n": len(values)}
+    return {"mean": mean, "se": se, "n": len(values), "diverged": diverged}
 
 
 def results(plan: Plan, metric: str = "return_paper") -> dict[str, dict[tuple[str, float | None], dict]]:
@@ -324,8 +326,27 @@ def results(plan: Plan, metric: str = "return_paper") -> dict[str, dict[tuple[st
                     cells[(job.flow, float(result["phi"]))].append(result)
             elif (result := _load(job.path(plan.jobs_dir) / "eval.json")) is not None:
                 cells[(job.flow, job.phi)].append(result)
-        out[method] = {key: _cell([r[metric]["mean"] for r in rs]) for key, rs in cells.items()}
+        out[method] = {
+            key: _cell([r[metric]["mean"] for r in rs], sum(r["terminated_episodes"] > 0 for r in rs))
+            for key, rs in cells.items()
+        }
     return out
+
+
+def divergence(plan: Plan, res: dict) -> str:
+    """Which methods lost the target in some seeds (episodes terminated at max_separation)."""
+    counts = []
+    for method, spec in plan.cfg.experiment.methods.items():
+        cells = [c for c in res[method].values() if c]
+        diverged, seeds = sum(c["diverged"] for c in cells), sum(c["n"] for c in cells)
+        if diverged:
+            counts.append(f"{spec.label} {diverged} of {seeds}")
+    if not counts:
+        return "No evaluation episode of any seed was terminated at `max_separation`."
+    return (
+        "Seeds whose evaluation had episodes terminated at `max_separation` (a policy that lost "
+        f"its target, whose cost then dominates the mean): {', '.join(counts)}."
+    )
 
 
 def _fmt(cell: dict | None, signed: bool = False) -> str:
@@ -431,8 +452,9 @@ def write_report(cfg: DictConfig, out_dir: Path, progress: bool = True) -> dict[
     atomic_write_bytes(out_dir / "table2.csv", table_csv.encode())
     figures = make_figures(plan, out_dir)
     seconds = time.perf_counter() - start
+    runs = _record_run(out_dir, {**counts, "seconds": round(seconds, 1)})
     refs = references(plan, res, results(plan, "return_discounted"))
-    text = render(cfg, plan, table_md, refs, figures, counts, seconds)
+    text = render(cfg, plan, table_md + "\n" + divergence(plan, res) + "\n", refs, figures, runs)
     atomic_write_bytes(out_dir / "REPORT.md", text.encode())
     return {**counts, "seconds": seconds, "figures": [f.path.name for f in figures]}
 
@@ -466,14 +488,30 @@ def validate(cfg: DictConfig) -> None:
         check_choice("experiment.figures.sep_methods", method, list(cfg.experiment.methods))
 
 
-def render(cfg, plan: Plan, table_md: str, refs_md: str, figures, counts: dict, seconds: float) -> str:
+def _record_run(out_dir: Path, entry: dict) -> list[dict]:
+    """Append this run (date, commit, machine, jobs, seconds) to ``runs.json``; return them all."""
+    path = out_dir / "runs.json"
+    runs = json.loads(path.read_text()) if path.is_file() else []
+    runs.append({"date": time.strftime("%Y-%m-%d %H:%M"), "commit": _commit(), "machine": _machine(), **entry})
+    write_json(path, runs)
+    return runs
+
+
+def render(cfg, plan: Plan, table_md: str, refs_md: str, figures, runs: list[dict]) -> str:
     sizes = plan.sizes
+    command = (
+        f"python -m pirl.report experiment={cfg.experiment.name}{' report.quick=true' if cfg.report.quick else ''}"
+    )
     parts = [
         f"# {cfg.experiment.name}: Table II and figures{' (quick)' if cfg.report.quick else ''}",
         "",
-        f"Produced by `python -m pirl.report experiment={cfg.experiment.name}"
-        f"{' report.quick=true' if cfg.report.quick else ''}` at commit `{_commit()}` on {_machine()}, "
-        f"in {seconds:.0f} s ({counts['jobs_run']} jobs run, {counts['jobs_reused']} reused).",
+        f"Produced by `{command}`; its runs in this directory (`runs.json`):",
+        "",
+        *(
+            f"- {r['date']}, commit `{r['commit']}`, {r['machine']}: {r['jobs_run']} jobs run, "
+            f"{r['jobs_reused']} reused, {r['seconds']:.0f} s"
+            for r in runs
+        ),
         "",
         "## Table II, extended",
         "",

@@ -14,6 +14,7 @@ import csv
 import io
 import json
 import math
+import re
 import sys
 from collections import defaultdict
 from pathlib import Path
@@ -60,7 +61,10 @@ def _result(path: Path) -> dict | str:
 def collect(sweep_dir: str | Path) -> tuple[list[dict], list[dict], list[str]]:
     """Rows of finished jobs, failed jobs, and the swept keys."""
     sweep_dir = Path(sweep_dir)
-    jobs = sorted({p.parent.parent for p in sweep_dir.rglob(".hydra/overrides.yaml")})
+    jobs = sorted(
+        {p.parent.parent for p in sweep_dir.rglob(".hydra/overrides.yaml")},
+        key=lambda job: [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", str(job))],
+    )
     rows, failed = [], []
     for job in jobs:
         name, overrides = str(job.relative_to(sweep_dir)), _overrides(job)

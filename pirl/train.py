@@ -53,11 +53,12 @@ from pirl.agents import (
     resolve_gamma,
 )
 from pirl.agents.ap_paper import evaluate_learners, train_ap_paper
+from pirl.checkpoint import resume_checkpoint, training_config
 from pirl.cli import hydra_main
 from pirl.conf import LEARNING_AGENTS, flow_from, register_configs, validate_common
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.evaluate import evaluate_policy
-from pirl.io import atomic_write_bytes, load_checkpoint, save_checkpoint
+from pirl.io import atomic_write_bytes, save_checkpoint
 from pirl.physics.config import FlowConfig
 
 log = logging.getLogger(__name__)
@@ -157,47 +158,6 @@ def _make_logger(cfg: DictConfig, out_dir: Path):
     from torchrl.record.loggers import get_logger
 
     return get_logger(backend, logger_name=str(out_dir), experiment_name="train")
-
-
-#: Config keys that may differ between a run and its resumption.
-RESUMABLE_CHANGES = ("train.resume", "eval.", "logger.")
-
-
-def _flat(node, prefix: str = "") -> dict:
-    if isinstance(node, dict):
-        return {k: v for key, value in node.items() for k, v in _flat(value, f"{prefix}{key}.").items()}
-    return {prefix[:-1]: node}
-
-
-def training_config(cfg: DictConfig) -> dict:
-    """The resolved config, flattened, without the keys a resumption may change."""
-    flat = _flat(OmegaConf.to_container(cfg, resolve=True))
-    return {k: v for k, v in flat.items() if not k.startswith(RESUMABLE_CHANGES)}
-
-
-def resume_checkpoint(cfg: DictConfig, path: Path) -> dict | None:
-    """The checkpoint at ``path`` to continue from with ``train.resume=true``, checked
-    against ``cfg``; None (train from scratch) without ``train.resume`` or a checkpoint."""
-    if not cfg.train.resume:
-        return None
-    if not path.exists():
-        log.warning(
-            "train.resume=true but there is no %s: training from scratch "
-            "(to resume a run, give its directory: hydra.run.dir=<run dir>)",
-            path,
-        )
-        return None
-    state = load_checkpoint(path)
-    saved, now = state["config"], training_config(cfg)
-    changed = [
-        f"{k}: {saved.get(k)!r} in the checkpoint, {now.get(k)!r} now"
-        for k in sorted(saved.keys() | now.keys())
-        if saved.get(k) != now.get(k)
-    ]
-    if changed:
-        raise ValueError(f"train.resume: {path} was written under another config ({'; '.join(changed)})")
-    log.info("resuming from %s (iteration %d, %d episodes)", path, state["iteration"], state["episodes"])
-    return state
 
 
 def _restored_curve(state: dict) -> Curve:
@@ -329,8 +289,6 @@ def run(cfg: DictConfig, out_dir: Path, progress: bool = True) -> dict:
     flow = flow_from(cfg)
     validate_common(cfg)
     check_combination(cfg, flow)
-    if cfg.train.resume and cfg.agent.name == "ap_paper":
-        raise ValueError("train.resume is not supported for agent=ap_paper")
     torch.manual_seed(int(cfg.seed))
     out_dir.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()

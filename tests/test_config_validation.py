@@ -171,7 +171,7 @@ BAD = [
     # train, eval, logger and the run's own keys
     (["train.episodes=0"], "train.episodes must be an integer in [1, 10000000], got 0"),
     (["train.checkpoint_every=0"], "train.checkpoint_every must be an integer in [1, 10000000], got 0"),
-    (["eval.episodes=0"], "eval.episodes must be an integer in [1, 10000000], got 0"),
+    (["eval.episodes=0"], "eval.episodes must be an integer in [2, 10000000], got 0"),
     (["eval.num_envs=-5"], "eval.num_envs must be an integer in [1, 10000000], got -5"),
     (["eval.deterministic=maybe"], "Value 'maybe' is not a valid bool (type str)\n    full_key: eval.deterministic"),
     (["logger.backend=mlflow"], "logger.backend must be one of ['csv', 'tensorboard', 'wandb', 'none'], got 'mlflow'"),

@@ -1,5 +1,6 @@
 """``python -m pirl.report report.quick=true``: the whole report at smoke size, twice."""
 
+import json
 import re
 import subprocess
 import sys
@@ -44,12 +45,18 @@ def test_quick_report_has_every_number_and_figure_and_reruns_nothing(tmp_path):
         data = (tmp_path / name).read_bytes()
         assert data.startswith(PNG_SIGNATURE) and len(data) > 5000, name
         assert matplotlib.image.imread(tmp_path / name).size > 0
-    cached = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.suffix in (".json", ".npz", ".pt")}
+
+    def results():  # what the jobs and the figures computed (runs.json logs the report's own runs)
+        files = (p for p in tmp_path.rglob("*") if p.suffix in (".json", ".npz", ".pt") and p.name != "runs.json")
+        return {p: p.stat().st_mtime_ns for p in files}
+
+    cached = results()
 
     stdout = _report(tmp_path)
     assert re.search(r": 0 jobs run, \d+ reused", stdout), stdout
-    after = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.suffix in (".json", ".npz", ".pt")}
-    assert after == cached  # nothing recomputed, nothing rewritten
+    assert results() == cached  # nothing recomputed, nothing rewritten
+    runs = json.loads((tmp_path / "runs.json").read_text())
+    assert len(runs) == 2 and runs[0]["jobs_run"] > 0 and runs[1]["jobs_run"] == 0
 
 
 @pytest.mark.parametrize(

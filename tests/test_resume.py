@@ -28,7 +28,12 @@ TINY = [
     "logger=none",
     "seed=7",
 ]
-ITERATIONS = 20
+#: (agent overrides, iterations): A2C's 20 collector iterations; ap_paper's 12
+#: episodes (an iteration each) of two learners
+AGENTS = {
+    "a2c": ([], 20),
+    "ap_paper": (["agent=ap_paper", "agent.learners=2", "agent.phis=[0.574,0.9]", "train.episodes=12"], 12),
+}
 
 
 def _command(run_dir, *extra):
@@ -67,11 +72,13 @@ def spawn():
             proc.wait()
 
 
-def test_sigkilled_run_resumes_bit_identical(tmp_path, spawn):
+@pytest.mark.parametrize("agent", list(AGENTS))
+def test_sigkilled_run_resumes_bit_identical(tmp_path, spawn, agent):
+    overrides, iterations = AGENTS[agent]
     with (tmp_path / "full.err").open("w") as full_err, (tmp_path / "run.err").open("w") as run_err:
-        uninterrupted = spawn(_command(tmp_path / "full"), full_err)
-        kill_at = random.Random(5).randint(2, ITERATIONS // 2)
-        killed = spawn(_command(tmp_path / "run"), run_err)
+        uninterrupted = spawn(_command(tmp_path / "full", *overrides), full_err)
+        kill_at = random.Random(5).randint(2, iterations // 2)
+        killed = spawn(_command(tmp_path / "run", *overrides), run_err)
         checkpoint = tmp_path / "run" / "checkpoint.pt"
         deadline = time.monotonic() + 60
         while _checkpoint_iteration(checkpoint) < kill_at and killed.poll() is None and time.monotonic() < deadline:
@@ -79,14 +86,16 @@ def test_sigkilled_run_resumes_bit_identical(tmp_path, spawn):
         killed.send_signal(signal.SIGKILL)
         assert killed.wait() == -signal.SIGKILL, (tmp_path / "run.err").read_text()[-3000:]
         state = load_checkpoint(checkpoint)
-        assert kill_at <= state["iteration"] < ITERATIONS and not state["finished"]
+        assert kill_at <= state["iteration"] < iterations and not state["finished"]
         assert not (tmp_path / "run" / "eval.json").exists()
 
-        resumed = subprocess.run(_command(tmp_path / "run", "train.resume=true"), capture_output=True, text=True)
+        resumed = subprocess.run(
+            _command(tmp_path / "run", *overrides, "train.resume=true"), capture_output=True, text=True
+        )
         assert resumed.returncode == 0, resumed.stderr[-3000:]
         assert uninterrupted.wait(timeout=120) == 0, (tmp_path / "full.err").read_text()[-3000:]
     full, run = (load_checkpoint(tmp_path / d / "checkpoint.pt") for d in ("full", "run"))
-    assert full["finished"] and run["finished"] and full["iteration"] == run["iteration"] == ITERATIONS
+    assert full["finished"] and run["finished"] and full["iteration"] == run["iteration"] == iterations
     assert full["actor"].keys() == run["actor"].keys()
     for key, value in full["actor"].items():
         assert torch.equal(value, run["actor"][key]), key
@@ -96,7 +105,7 @@ def test_sigkilled_run_resumes_bit_identical(tmp_path, spawn):
 
     # Resuming a finished run only evaluates it again (its checkpoint stays as it is).
     finished = checkpoint.read_bytes()
-    again = train(_compose("train.resume=true"), tmp_path / "run", progress=False)
+    again = train(_compose(*overrides, "train.resume=true"), tmp_path / "run", progress=False)
     assert _without_time(again) == _without_time(eval_run)
     assert again["train_seconds"] >= run["train_seconds"]
     assert checkpoint.read_bytes() == finished
@@ -104,7 +113,7 @@ def test_sigkilled_run_resumes_bit_identical(tmp_path, spawn):
 
 def test_resume_without_a_checkpoint_trains_from_scratch(tmp_path, caplog):
     cfg = _compose("train.resume=true", "train.episodes=8")
-    with caplog.at_level(logging.WARNING, logger="pirl.train"):
+    with caplog.at_level(logging.WARNING, logger="pirl.checkpoint"):
         result = train(cfg, tmp_path, progress=False)
     assert "train.resume=true but there is no" in caplog.text and "hydra.run.dir=<run dir>" in caplog.text
     assert result == train(_compose("train.episodes=8"), tmp_path / "fresh", progress=False) | {
@@ -116,8 +125,3 @@ def test_resume_under_another_config_is_refused(tmp_path):
     train(_compose("train.episodes=8"), tmp_path, progress=False)
     with pytest.raises(ValueError, match=r"train.episodes: 8 in the checkpoint, 16 now"):
         train(_compose("train.resume=true", "train.episodes=16"), tmp_path, progress=False)
-
-
-def test_resume_is_refused_for_ap_paper(tmp_path):
-    with pytest.raises(ValueError, match=r"train.resume is not supported for agent=ap_paper"):
-        train(_compose("agent=ap_paper", "train.resume=true"), tmp_path, progress=False)

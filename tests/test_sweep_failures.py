@@ -26,7 +26,7 @@ def test_one_failing_job_leaves_the_others_and_is_summarized(tmp_path, launcher)
     assert out.stdout.count("return_paper=") == 2
     assert [(sweep / job / "eval.json").exists() for job in ("0", "1", "2")] == [True, False, True]
     assert json.loads((sweep / "2" / "eval.json").read_text())["phi"] == 0.9
-    assert f"[pirl.cli][ERROR] - job failed: {MESSAGE}" in (sweep / "1" / "cli.log").read_text()
+    assert f"[pirl.cli][ERROR] - job failed: {MESSAGE}" in (sweep / "1" / "evaluate.log").read_text()
 
     summary = subprocess.run([sys.executable, "-m", "pirl.summarize", str(sweep)], capture_output=True, text=True)
     assert summary.returncode == 0, summary.stderr[-3000:]

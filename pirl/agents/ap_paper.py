@@ -44,6 +44,7 @@ the single-learner run of before (and its ``checkpoint.pt`` still loads in
 from __future__ import annotations
 
 import logging
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -56,6 +57,7 @@ from torchrl.objectives.value.functional import td0_advantage_estimate
 from tqdm.auto import tqdm
 
 from pirl.agents.builders import baseline_phi, build_actor, build_loss, build_value
+from pirl.checkpoint import resume_checkpoint, training_config
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.evaluate import evaluate_policy
 from pirl.io import save_checkpoint
@@ -77,8 +79,7 @@ class LearnerCurves:
     mean_return: list[float] = field(default_factory=list)
     #: per episode, the return of each learner
     returns: list[list[float]] = field(default_factory=list)
-    #: training seconds of earlier sessions, which ``pirl.train`` adds: 0, since
-    #: ap_paper does not resume (``train.resume`` is refused for it)
+    #: training seconds of the earlier sessions of a resumed run
     earlier_seconds: float = 0.0
 
 
@@ -105,7 +106,12 @@ def _learner_means(losses: TensorDict, alive: torch.Tensor, steps: int) -> torch
 
 def train_ap_paper(cfg: DictConfig, flow: FlowConfig, out_dir: Path, progress: bool = True):
     """Train the ``L`` learners (see the module doc); return their actor (one
-    ``gain_actor(..., learners=L)``) and their :class:`LearnerCurves`."""
+    ``gain_actor(..., learners=L)``) and their :class:`LearnerCurves`. With
+    ``train.resume`` it continues from the last episode ``out_dir``'s checkpoint
+    holds, bit for bit on the CPU (as :mod:`pirl.train` describes)."""
+    started = time.perf_counter()
+    path = out_dir / "checkpoint.pt"
+    state = resume_checkpoint(cfg, path)
     gains = learner_gains(cfg, flow)
     n = len(gains)
     env = SwimmerEnv(flow, num_envs=n, device=cfg.device, dtype=cfg.dtype, seed=int(cfg.seed), compile=cfg.compile)
@@ -113,10 +119,41 @@ def train_ap_paper(cfg: DictConfig, flow: FlowConfig, out_dir: Path, progress: b
     value = build_value(cfg, flow, gamma=flow.gamma, cache_dir=out_dir, phi=gains).to(env.device)
     loss_module = build_loss(cfg, actor, value, gamma=flow.gamma)
     optim = torch.optim.Adam(loss_module.parameters(), lr=cfg.agent.lr, fused=True)
-    curves = LearnerCurves()
+    curves, done = LearnerCurves(), 0
+    if state is not None:
+        actor.load_state_dict(state["actor"])
+        curves, done = LearnerCurves(**state["curve"]), state["episodes"]
+        curves.earlier_seconds = state["train_seconds"]
+        if state["finished"]:
+            log.info("%s is of a finished run: evaluating its learners without training", path)
+            return actor, curves
+        loss_module.load_state_dict(state["loss"])
+        optim.load_state_dict(state["optim"])
+        env.load_state_dict(state["env"])
+        torch.set_rng_state(state["torch_rng"])
+    config = training_config(cfg)
+
+    def checkpoint(episode: int, finished: bool) -> None:
+        save_checkpoint(
+            path,
+            actor=actor.state_dict(),
+            loss=loss_module.state_dict(),
+            optim=optim.state_dict(),
+            iteration=episode,
+            episodes=episode,
+            finished=finished,
+            curve=curves.__dict__,
+            torch_rng=torch.get_rng_state(),
+            env=env.state_dict(),
+            config=config,
+            train_seconds=curves.earlier_seconds + time.perf_counter() - started,
+            learners=n,
+            phis=gains,
+        )
+
     steps = None  # the episode so far, [n_steps, L], allocated at the first step
-    bar = tqdm(total=cfg.train.episodes, desc="training", unit="ep", disable=not progress)
-    for episode in range(1, cfg.train.episodes + 1):
+    bar = tqdm(total=cfg.train.episodes, initial=done, desc="training", unit="ep", disable=not progress)
+    for episode in range(done + 1, cfg.train.episodes + 1):
         td = env.reset()
         with torch.no_grad():
             state_value = value(td)["state_value"]
@@ -153,9 +190,9 @@ def train_ap_paper(cfg: DictConfig, flow: FlowConfig, out_dir: Path, progress: b
         bar.update(1)
         log.info("episode %d: mean return %.4f over %d learners", episode, curves.mean_return[-1], n)
         if episode % cfg.train.checkpoint_every == 0:
-            _checkpoint(out_dir, actor, loss_module, optim, curves, gains, episode)
+            checkpoint(episode, finished=False)
     bar.close()
-    _checkpoint(out_dir, actor, loss_module, optim, curves, gains, cfg.train.episodes)
+    checkpoint(cfg.train.episodes, finished=True)
     for i in range(n):
         single = learner_actor(actor, i, build_actor(cfg, flow))
         save_checkpoint(
@@ -171,20 +208,6 @@ def train_ap_paper(cfg: DictConfig, flow: FlowConfig, out_dir: Path, progress: b
 def _identity(cfg: DictConfig, gains: list[float], i: int) -> dict:
     """What names learner ``i`` in its files."""
     return {"learner": i, "phi": gains[i], "seed": i % cfg.agent.learners, "learner_seed": int(cfg.seed) + i}
-
-
-def _checkpoint(out_dir: Path, actor, loss_module, optim, curves: LearnerCurves, gains: list[float], episode: int):
-    save_checkpoint(
-        out_dir / "checkpoint.pt",
-        actor=actor.state_dict(),
-        loss=loss_module.state_dict(),
-        optim=optim.state_dict(),
-        iteration=episode,
-        curve=curves.__dict__,
-        torch_rng=torch.get_rng_state(),
-        learners=len(gains),
-        phis=gains,
-    )
 
 
 def evaluate_learners(

@@ -227,6 +227,8 @@ def build_eval_policy(
         actor = build_actor(cfg, flow)
         if cfg.agent.checkpoint is None:
             raise ValueError(f"agent={name} needs agent.checkpoint=<path> to be evaluated without training")
+        if not Path(cfg.agent.checkpoint).is_file():
+            raise ValueError(f"agent.checkpoint must be a checkpoint file, got {cfg.agent.checkpoint!r} (no such file)")
         state = torch.load(cfg.agent.checkpoint, map_location="cpu", weights_only=False)
         if name == "ap_paper" and "learners" in state:
             _load_learner(cfg, flow, state, actor)
