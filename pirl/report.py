@@ -18,6 +18,7 @@ their simulations under ``<run dir>/data/``. The run directory then holds
 from __future__ import annotations
 
 import csv
+import importlib.util
 import io
 import json
 import logging
@@ -459,8 +460,31 @@ def write_report(cfg: DictConfig, out_dir: Path, progress: bool = True) -> dict[
     return {**counts, "seconds": seconds, "figures": [f.path.name for f in figures]}
 
 
+#: The Hydra plugin (module under ``hydra_plugins``) each launcher config needs.
+LAUNCHER_PLUGINS = {
+    "local": "hydra_joblib_launcher",
+    "joblib": "hydra_joblib_launcher",
+    "slurm": "hydra_submitit_launcher",
+    "submitit_local": "hydra_submitit_launcher",
+    "submitit_slurm": "hydra_submitit_launcher",
+    "ray_cluster": "hydra_ray_launcher",
+}
+
+
+def _check_launcher(launcher: str | None) -> None:
+    """The sweeps' launcher must be installed: a missing plugin would fail every job."""
+    plugin = LAUNCHER_PLUGINS.get(launcher)
+    if plugin is not None and importlib.util.find_spec(f"hydra_plugins.{plugin}") is None:
+        raise ValueError(
+            f"report.launcher={launcher} needs the Hydra plugin {plugin.replace('_', '-')} "
+            "(pip install -e '.[sweep]'); or report.launcher=null for Hydra's basic launcher"
+        )
+
+
 def validate(cfg: DictConfig) -> None:
     """Range checks before any job is launched."""
+    _check_launcher(cfg.report.launcher)
+    check_int("report.parallel", cfg.report.parallel, low=1, high=1024)
     for name in ("full", "quick"):
         sizes = cfg.experiment[name]
         check_int(f"experiment.{name}.seeds", sizes.seeds, low=1, high=1000)

@@ -66,10 +66,21 @@ def test_quick_report_has_every_number_and_figure_and_reruns_nothing(tmp_path):
         ("experiment.full.eval_episodes=-1", "experiment.full.eval_episodes must be"),
         ("experiment.methods.hybrid.checkpoint_from=nope", "experiment.methods.hybrid.checkpoint_from must be one of"),
         ("experiment.methods.pc.entry=fit", "experiment.methods.pc.entry must be one of"),
+        ("report.parallel=0", "report.parallel must be"),
     ],
 )
 def test_bad_report_config_is_named(override, message):
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
         cfg = compose(config_name="report", overrides=[override])
     with pytest.raises(ValueError, match=re.escape(message)):
+        validate(cfg)
+
+
+def test_a_launcher_whose_plugin_is_missing_is_named(monkeypatch):
+    import pirl.report
+
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        cfg = compose(config_name="report", overrides=["report.launcher=ray_cluster"])
+    monkeypatch.setattr(pirl.report.importlib.util, "find_spec", lambda name: None)
+    with pytest.raises(ValueError, match=r"report.launcher=ray_cluster needs the Hydra plugin hydra-ray-launcher"):
         validate(cfg)
