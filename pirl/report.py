@@ -315,11 +315,11 @@ def _cell(values: list[float], diverged: int = 0) -> dict[str, float] | None:
     return {"mean": mean, "se": se, "n": len(values), "diverged": diverged}
 
 
-def results(plan: Plan, metric: str = "return_paper") -> dict[str, dict[tuple[str, float | None], dict]]:
-    """method → (flow, φ) → mean ± SE over seeds of ``metric`` (of the per-seed means)."""
-    out: dict[str, dict[tuple[str, float], dict]] = {}
+def load_results(plan: Plan) -> dict[str, dict[tuple[str, float | None], list[dict]]]:
+    """method → (flow, φ) → the ``eval.json`` of every finished seed (ap_paper: learner)."""
+    out: dict[str, dict[tuple[str, float | None], list[dict]]] = {}
     for method, spec in plan.cfg.experiment.methods.items():
-        cells: dict[tuple[str, float], list[float]] = defaultdict(list)
+        cells: dict[tuple[str, float | None], list[dict]] = defaultdict(list)
         for job in plan.jobs(method):
             if spec.learners:
                 for learner in sorted((job.path(plan.jobs_dir) / "learners").glob("*/eval.json")):
@@ -327,11 +327,20 @@ def results(plan: Plan, metric: str = "return_paper") -> dict[str, dict[tuple[st
                     cells[(job.flow, float(result["phi"]))].append(result)
             elif (result := _load(job.path(plan.jobs_dir) / "eval.json")) is not None:
                 cells[(job.flow, job.phi)].append(result)
-        out[method] = {
+        out[method] = cells
+    return out
+
+
+def results(loaded: dict, metric: str = "return_paper") -> dict[str, dict[tuple[str, float | None], dict]]:
+    """method → (flow, φ) → mean ± SE over seeds of ``metric`` (of the per-seed means)
+    of :func:`load_results`' eval.json files."""
+    return {
+        method: {
             key: _cell([r[metric]["mean"] for r in rs], sum(r["terminated_episodes"] > 0 for r in rs))
             for key, rs in cells.items()
         }
-    return out
+        for method, cells in loaded.items()
+    }
 
 
 def divergence(plan: Plan, res: dict) -> str:
@@ -448,13 +457,14 @@ def write_report(cfg: DictConfig, out_dir: Path, progress: bool = True) -> dict[
     start = time.perf_counter()
     plan = Plan(cfg, out_dir / "jobs")
     counts = run_jobs(plan, progress)
-    res = results(plan)
+    loaded = load_results(plan)
+    res = results(loaded)
     table_md, table_csv = table2(plan, res)
     atomic_write_bytes(out_dir / "table2.csv", table_csv.encode())
     figures = make_figures(plan, out_dir)
     seconds = time.perf_counter() - start
     runs = _record_run(out_dir, {**counts, "seconds": round(seconds, 1)})
-    refs = references(plan, res, results(plan, "return_discounted"))
+    refs = references(plan, res, results(loaded, "return_discounted"))
     text = render(cfg, plan, table_md + "\n" + divergence(plan, res) + "\n", refs, figures, runs)
     atomic_write_bytes(out_dir / "REPORT.md", text.encode())
     return {**counts, "seconds": seconds, "figures": [f.path.name for f in figures]}
