@@ -11,6 +11,7 @@ import torch
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.objectives.value.functional import reward2go
 from tqdm.auto import tqdm
 
 from pirl.envs.swimmer import SwimmerEnv
@@ -60,13 +61,11 @@ class Trajectories:
 
     def return_to_go(self) -> torch.Tensor:
         r"""The discounted return-to-go from :math:`t_k`,
-        :math:`G_k = \sum_{j \ge k} γ^{j−k} r_j`, [episodes, K]: what V(t_k, s_k) predicts."""
-        out = torch.empty_like(self.reward)
-        following = torch.zeros_like(self.reward[:, 0])
-        for k in range(self.reward.shape[1] - 1, -1, -1):
-            following = self.reward[:, k] + self.gamma * following
-            out[:, k] = following
-        return out
+        :math:`G_k = \sum_{j \ge k} γ^{j−k} r_j`, [episodes, K]: what V(t_k, s_k) predicts
+        (TorchRL's ``reward2go`` over each recorded episode)."""
+        done = torch.zeros_like(self.alive)
+        done[:, -1] = True
+        return reward2go(self.reward.unsqueeze(-1), done.unsqueeze(-1), self.gamma, time_dim=-2)[..., 0]
 
 
 def summary(x: torch.Tensor) -> dict[str, float]:
