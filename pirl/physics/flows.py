@@ -9,8 +9,9 @@ one environment step Δ in Δ/dt substeps and returns the step's cost
 the right-endpoint sum of :math:`\int_{t_k}^{t_k+Δ} (|a|^2 + β|s|^2) e^{-ν(t'-t_k)} dt'`.
 The force is ``a = φ s`` in ``gain`` mode (φ held over the step, s the current
 separation) and a constant vector in ``vector`` mode; it enters as ``ds = … − a dt``.
-Every step draws its noise in one ``torch.randn`` call from the generator passed in,
-so a seeded generator gives a bit-reproducible trajectory.
+Every step draws its noise in one ``normal_`` call (the normals scaled by the flow's
+``noise_std`` in the same pass) from the generator passed in, so a seeded generator
+gives a bit-reproducible trajectory.
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ class Flow(ABC):
     N; :meth:`separation` and :meth:`relative_velocity` return batch-first [N, d].
     """
 
-    #: Standard normals each substep draws per environment.
+    #: Normals each substep draws per environment.
     normals_per_substep: int
     #: True where the relative velocity has no pointwise value (white noise), so the
     #: observed one is the mean over the last step.
@@ -67,9 +68,16 @@ class Flow(ABC):
         """Flow-specific state besides the separation [d, N] (none by default)."""
         return {}
 
+    @property
+    @abstractmethod
+    def noise_std(self) -> float:
+        """The standard deviation the step's normals are drawn with (a scale common to
+        all of them, folded into the draw instead of a pass over the noise)."""
+
     @abstractmethod
     def _increments(self, noise: Tensor) -> tuple[Tensor, ...]:
-        """Turn raw normals [n_sub, normals_per_substep, N] into per-substep increments."""
+        """Turn the step's normals [n_sub, normals_per_substep, N], of standard deviation
+        :attr:`noise_std`, into per-substep increments."""
 
     @abstractmethod
     def _substep(self, state: State, control: Tensor, increments: tuple[Tensor, ...]) -> tuple[State, Tensor]:
@@ -102,12 +110,8 @@ class Flow(ABC):
         """Advance every environment by Δ under ``action`` [N, 1] (gain) or [N, d]
         (force); return the new state and the step's cost, shape [N]."""
         s = state["separation"]
-        noise = torch.randn(
-            (len(self.cost_weights), self.normals_per_substep, s.shape[-1]),
-            generator=generator,
-            device=s.device,
-            dtype=s.dtype,
-        )
+        shape = (len(self.cost_weights), self.normals_per_substep, s.shape[-1])
+        noise = torch.empty(shape, device=s.device, dtype=s.dtype).normal_(0.0, self.noise_std, generator=generator)
         return self._advance(state, action, noise)
 
     def _advance(self, state: State, action: Tensor, noise: Tensor) -> tuple[State, Tensor]:
@@ -140,8 +144,9 @@ class Flow(ABC):
         return self._end_step(state), cost
 
 
-def _gradient_increments(G: Tensor, D: float) -> Tensor:
-    r"""BK velocity-gradient increments from iid normal matrices ``G`` [..., d, d, N].
+def _gradient_increments(G: Tensor, D: float, scale: float = 1.0) -> Tensor:
+    r"""BK velocity-gradient increments from iid normal matrices ``G`` [..., d, d, N],
+    times ``scale`` (folded into the coefficients: no pass of its own).
 
     :math:`dΣ = a G + b G^\top - \sqrt{D/d}\,\mathrm{tr}(G) I`, with
     :math:`a, b = (\sqrt{Dd} \pm \sqrt{D(d+2)})/2`, so that
@@ -149,12 +154,12 @@ def _gradient_increments(G: Tensor, D: float) -> Tensor:
     it is traceless.
     """
     d = G.shape[-2]
-    a = (math.sqrt(D * d) + math.sqrt(D * (d + 2))) / 2
-    b = (math.sqrt(D * d) - math.sqrt(D * (d + 2))) / 2
-    out = a * G + b * G.transpose(-2, -3)
+    a = scale * (math.sqrt(D * d) + math.sqrt(D * (d + 2))) / 2
+    b = scale * (math.sqrt(D * d) - math.sqrt(D * (d + 2))) / 2
+    out = torch.add(a * G, G.transpose(-2, -3), alpha=b)
     trace = G.diagonal(dim1=-3, dim2=-2).sum(-1)
     diagonal = out.diagonal(dim1=-3, dim2=-2)
-    diagonal -= math.sqrt(D / d) * trace.unsqueeze(-1)
+    diagonal -= scale * math.sqrt(D / d) * trace.unsqueeze(-1)
     return out
 
 
@@ -164,17 +169,26 @@ def _matvec(M: Tensor, s: Tensor) -> Tensor:
 
 
 class _BKBase(Flow):
-    """Noise layout shared by the BK flows: d² gradient normals then d thermal ones."""
+    """Noise layout shared by the BK flows: d² gradient normals then d thermal ones,
+    all drawn with standard deviation √dt; the gradient increments are those of
+    :func:`_gradient_increments` times ``gradient_scale``."""
+
+    #: factor on the gradient increments dΣ (1/τ for the colored flow)
+    gradient_scale = 1.0
 
     def __init__(self, config: BKConfig):
         super().__init__(config)
         self.normals_per_substep = self.dim * self.dim + self.dim
 
+    @property
+    def noise_std(self) -> float:
+        return math.sqrt(self.config.dt)
+
     def _increments(self, noise: Tensor) -> tuple[Tensor, Tensor]:
-        d, dt = self.dim, self.config.dt
-        G = noise[:, : d * d].unflatten(1, (d, d)) * math.sqrt(dt)
-        thermal = noise[:, d * d :] * math.sqrt(self.config.kappa * dt)
-        return _gradient_increments(G, self.config.D), thermal
+        d = self.dim
+        G = noise[:, : d * d].unflatten(1, (d, d))
+        thermal = noise[:, d * d :] * math.sqrt(self.config.kappa)
+        return _gradient_increments(G, self.config.D, self.gradient_scale), thermal
 
 
 class WhiteBK(_BKBase):
@@ -202,15 +216,15 @@ class ColoredBK(_BKBase):
     :math:`E[dΣ dΣ]/(dt (2τ − dt))`, so it is exactly stationary under the scheme.
     """
 
+    def __init__(self, config: BKConfig):
+        super().__init__(config)
+        self.gradient_scale = 1.0 / config.tau
+
     def _initial_extra(self, separation, generator):
         cfg = self.config
         d, n = separation.shape
         G = torch.randn((d, d, n), generator=generator, device=separation.device, dtype=separation.dtype)
-        return {"gradient": _gradient_increments(G / math.sqrt(2 * cfg.tau - cfg.dt), cfg.D)}
-
-    def _increments(self, noise):
-        dsigma, thermal = super()._increments(noise)
-        return dsigma / self.config.tau, thermal
+        return {"gradient": _gradient_increments(G, cfg.D, 1.0 / math.sqrt(2 * cfg.tau - cfg.dt))}
 
     def _substep(self, state, control, increments):
         dsigma_over_tau, thermal = increments
@@ -242,29 +256,19 @@ class ABCFlow(Flow):
 
     def __init__(self, config: ABCConfig):
         super().__init__(config)
-        self._amp_sin = (config.A, config.B, config.C)
-        self._amp_cos = (config.C, config.A, config.B)
-        self._amplitudes: dict[tuple, tuple[Tensor, Tensor]] = {}
-
-    def _amplitude_tensors(self, x: Tensor, scale: float) -> tuple[Tensor, Tensor]:
-        """``scale`` times the sine and cosine amplitudes, shaped to broadcast over ``x``
-        (built once per device, dtype, rank and scale: the substep loop reuses them)."""
-        key = (x.device, x.dtype, x.dim(), scale)
-        if key not in self._amplitudes:
-            shape = (3,) + (1,) * (x.dim() - 1)
-            self._amplitudes[key] = tuple(
-                torch.tensor(amp, device=x.device, dtype=x.dtype).view(shape) * scale
-                for amp in (self._amp_sin, self._amp_cos)
-            )
-        return self._amplitudes[key]
+        self._amplitudes = (config.A, config.B, config.C)
 
     def velocity(self, x: Tensor, scale: float = 1.0) -> Tensor:
         """``scale`` times the ABC velocity at component-first positions ``x`` [3, ...]."""
-        amp_sin, amp_cos = self._amplitude_tensors(x, scale)
-        # Rows (x, y, z, x, y): rows 2:5 are (z, x, y), the sine arguments of v,
-        # and rows 1:4 are (y, z, x), its cosine arguments.
-        cyclic = torch.cat((x, x[:2]))
-        return amp_sin * cyclic[2:5].sin() + amp_cos * cyclic[1:4].cos()
+        A, B, C = (scale * amp for amp in self._amplitudes)
+        sin, cos = x.sin(), x.cos()
+        return torch.stack(
+            (
+                torch.add(A * sin[2], cos[1], alpha=C),
+                torch.add(B * sin[0], cos[2], alpha=A),
+                torch.add(C * sin[1], cos[0], alpha=B),
+            )
+        )
 
     def velocity_gradient(self, x: Tensor, scale: float = 1.0) -> Tensor:
         r"""``scale`` times :math:`∂v_i/∂x_j` at component-first positions ``x`` [3, ...],
@@ -273,7 +277,7 @@ class ABCFlow(Flow):
         .. math::  ∇v = \begin{pmatrix} 0 & −C\sin y & A\cos z \\ B\cos x & 0 & −A\sin z \\
                    −B\sin x & C\cos y & 0 \end{pmatrix}.
         """
-        A, B, C = (scale * amp for amp in self._amp_sin)
+        A, B, C = (scale * amp for amp in self._amplitudes)
         sin, cos = x.sin(), x.cos()
         zero = torch.zeros_like(x[0])
         return torch.stack(
@@ -295,8 +299,11 @@ class ABCFlow(Flow):
         xp = torch.rand(separation.shape, generator=generator, device=separation.device, dtype=separation.dtype)
         return {"passive": (2 * xp - 1) * math.pi}
 
+    @property
+    def noise_std(self) -> float:
+        return math.sqrt(self.config.kappa * self.config.dt)
+
     def _increments(self, noise):
-        noise = noise * math.sqrt(self.config.kappa * self.config.dt)
         passive = noise[:, :3]
         return passive, passive - noise[:, 3:]
 
