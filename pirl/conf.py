@@ -90,7 +90,7 @@ class OptimalAgentConfig(AgentConfig):
 class ActorConfig:
     """The learned actor: MLP over swimmer features → TanhNormal over the action."""
 
-    hidden: list[int] = field(default_factory=lambda: [64, 64])
+    hidden: list[int] = field(default_factory=lambda: [8])
     activation: str = "tanh"
     #: also feed the time to go (T − t)/T
     observe_time: bool = True
@@ -310,8 +310,10 @@ class LossConfig:
     #: discount per env step; null is e^{−νΔ}. The default 1 optimises the paper's
     #: metric, the undiscounted sum of the (internally discounted) step rewards.
     gamma: float | None = 1.0
-    #: GAE λ (0 is TD(0), the one-step improvement of the physicist's policy)
-    lmbda: float = 0.8
+    #: GAE λ (0 is TD(0), the one-step improvement of the physicist's policy; 1, the
+    #: default, is the Monte-Carlo return over the collected batch, the value
+    #: bootstrapping only at its end)
+    lmbda: float = 1.0
     entropy_coeff: float = 0.0
     normalize_advantage: bool = False
     #: with the physicist baseline, divide the advantage by |V_φ(s)| (a scale-free
