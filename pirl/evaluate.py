@@ -47,7 +47,7 @@ def evaluate_policy(cfg: DictConfig, flow: FlowConfig, policy, out_dir: Path, pr
         device=cfg.device,
         dtype=cfg.dtype,
         seed=int(cfg.seed) + EVAL_SEED_OFFSET,
-        compile=cfg.compile,
+        compile_flow=cfg.compile,
     )
     if "previous_reward" in policy.in_keys:
         env = TransformedEnv(env, PreviousReward())

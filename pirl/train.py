@@ -179,7 +179,7 @@ def train_batched(cfg: DictConfig, flow: FlowConfig, out_dir: Path, progress: bo
         device=cfg.device,
         dtype=cfg.dtype,
         seed=int(cfg.seed),
-        compile=cfg.compile,
+        compile_flow=cfg.compile,
     )
     env = TransformedEnv(base, RewardSum())
     actor = build_actor(cfg, flow).to(env.device)

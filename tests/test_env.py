@@ -146,7 +146,10 @@ def test_relative_velocity_observations():
 
 def test_compiled_substeps_match_eager():
     eager = SwimmerEnv("bk_colored", num_envs=8, seed=5)
-    compiled = SwimmerEnv("bk_colored", num_envs=8, seed=5, compile=True)
+    compiled = SwimmerEnv("bk_colored", num_envs=8, seed=5, compile_flow=True)
+    # the flow's own loop is compiled (TorchRL's ``compile=`` would compile the env step)
+    assert hasattr(compiled.flow._advance, "_torchdynamo_orig_callable")
+    assert not hasattr(eager.flow._advance, "_torchdynamo_orig_callable")
     policy = prescribed_control(eager.config, 0.8)
     a, b = eager.rollout(20, policy), compiled.rollout(20, policy)
     assert torch.allclose(a["next", "observation"], b["next", "observation"], rtol=1e-5, atol=1e-7)

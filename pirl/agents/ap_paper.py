@@ -114,7 +114,7 @@ def train_ap_paper(cfg: DictConfig, flow: FlowConfig, out_dir: Path, progress: b
     state = resume_checkpoint(cfg, path)
     gains = learner_gains(cfg, flow)
     n = len(gains)
-    env = SwimmerEnv(flow, num_envs=n, device=cfg.device, dtype=cfg.dtype, seed=int(cfg.seed), compile=cfg.compile)
+    env = SwimmerEnv(flow, num_envs=n, device=cfg.device, dtype=cfg.dtype, seed=int(cfg.seed), compile_flow=cfg.compile)
     actor = build_actor(cfg, flow, learners=n).to(env.device)
     value = build_value(cfg, flow, gamma=flow.gamma, cache_dir=out_dir, phi=gains).to(env.device)
     loss_module = build_loss(cfg, actor, value, gamma=flow.gamma)

@@ -42,8 +42,10 @@ class SwimmerEnv(EnvBase):
         device: where the state lives and the noise is drawn.
         dtype: ``float32`` (default) or ``float64``.
         seed: seed of the environment's own ``torch.Generator``.
-        compile: ``torch.compile`` the flow's substep loop (faster at large batches;
-            the first step pays the compile).
+        compile_flow: ``torch.compile`` the flow's substep loop (faster at large
+            batches; the first step pays the compile). Not ``compile=``: that is
+            TorchRL's own keyword of every ``EnvBase``, which its metaclass takes
+            before ``__init__`` to compile ``step_and_maybe_reset``.
         **overrides: flow parameters (``kappa=0.0``, ``observe=[...]``, …).
 
     Example:
@@ -61,7 +63,7 @@ class SwimmerEnv(EnvBase):
         device: torch.device | str | None = None,
         dtype: str | torch.dtype = torch.float32,
         seed: int | None = None,
-        compile: bool = False,
+        compile_flow: bool = False,
         **overrides,
     ):
         check_int("num_envs", num_envs, low=1)
@@ -71,7 +73,7 @@ class SwimmerEnv(EnvBase):
             else make_flow(flow.config if isinstance(flow, Flow) else flow, **overrides)
         )
         self.config = self.flow.config
-        if compile:
+        if compile_flow:
             self.flow = make_flow(self.config).compile()
         self.num_envs = num_envs
         self._float = resolve_dtype(dtype)
