@@ -5,7 +5,9 @@ For each flow: Euler–Maruyama substeps per second through ``SwimmerEnv.step`` 
 several batch sizes; the *randn floor* (``torch.randn`` float32 normals per second,
 drawn in the env's own call shape at the largest batch, divided by the normals the
 flow draws per substep); and a single-environment numpy loop of the same dynamics,
-stepped one env at a time as a gymnasium env would be.
+stepped one env at a time as a gymnasium env would be. The largest batch, its
+compiled twin and the floor are measured in turn, best of three rounds, so that the
+ratio between them holds on a shared machine whose speed drifts between seconds.
 """
 
 from __future__ import annotations
@@ -27,26 +29,42 @@ from pirl.physics.flows import make_flow
 BATCH_SIZES = (1, 1024, 16384)
 
 
-def _rate(fn: Callable[[], None], work: float, min_time: float) -> float:
-    """Best-of-three rate of ``work`` units per second of ``fn``, each run ≥ ``min_time``."""
-    fn()  # warm-up
-    best = 0.0
-    for _ in range(3):
-        calls, start = 0, time.perf_counter()
-        while True:
-            fn()
-            calls += 1
-            elapsed = time.perf_counter() - start
-            if elapsed >= min_time:
-                break
-        best = max(best, calls * work / elapsed)
+Workload = tuple[Callable[[], None], float]
+
+
+def _timed(fn: Callable[[], None], work: float, min_time: float) -> float:
+    """``work`` units per second of ``fn``, called repeatedly for at least ``min_time``."""
+    calls, start = 0, time.perf_counter()
+    while True:
+        fn()
+        calls += 1
+        elapsed = time.perf_counter() - start
+        if elapsed >= min_time:
+            return calls * work / elapsed
+
+
+def _rates(workloads: dict[str, Workload], min_time: float, rounds: int = 3) -> dict[str, float]:
+    """Best-of-``rounds`` rate of each workload, the workloads measured in turn within
+    each round, so that a rate and the baseline it is divided by see the same load."""
+    for fn, _ in workloads.values():
+        fn()  # warm-up
+    best = dict.fromkeys(workloads, 0.0)
+    for _ in range(rounds):
+        for key, (fn, work) in workloads.items():
+            best[key] = max(best[key], _timed(fn, work, min_time))
     return best
 
 
-def env_substeps_per_s(name: str, num_envs: int, min_time: float, compile: bool = False) -> float:
-    """Substeps per second (summed over the batch) of ``SwimmerEnv.step`` at gain φ = 1
-    (with ``compile``, of the ``torch.compile``-d substep loop, after its compile)."""
-    env = SwimmerEnv(name, num_envs=num_envs, seed=0, compile=compile)
+def _rate(fn: Callable[[], None], work: float, min_time: float) -> float:
+    """Best-of-three rate of ``work`` units per second of ``fn``, each run ≥ ``min_time``."""
+    return _rates({"": (fn, work)}, min_time)[""]
+
+
+def env_workload(name: str, num_envs: int, compile_flow: bool = False) -> Workload:
+    """20 steps of ``SwimmerEnv.step`` at gain φ = 1 after a reset, and their substeps
+    (summed over the batch); with ``compile_flow``, of the ``torch.compile``-d substep loop
+    (the first call, the warm-up, pays the compile)."""
+    env = SwimmerEnv(name, num_envs=num_envs, seed=0, compile_flow=compile_flow)
     td = env.reset()
     td["action"] = torch.ones(num_envs, 1)
     steps = 20
@@ -56,16 +74,20 @@ def env_substeps_per_s(name: str, num_envs: int, min_time: float, compile: bool 
         for _ in range(steps):
             env.step(td)
 
-    return _rate(run, steps * num_envs * env.config.n_substeps, min_time)
+    return run, steps * num_envs * env.config.n_substeps
 
 
-def randn_floor_substeps_per_s(name: str, num_envs: int, min_time: float) -> float:
-    """``torch.randn`` normals per second in the flow's call shape, over the normals per substep."""
+def randn_floor_workload(name: str, num_envs: int) -> Workload:
+    """One ``torch.randn`` call in the flow's call shape, and the substeps its normals serve."""
     flow = make_flow(name)
     shape = (flow.config.n_substeps, flow.normals_per_substep, num_envs)
     generator = torch.Generator().manual_seed(0)
-    normals = _rate(lambda: torch.randn(shape, generator=generator), math.prod(shape), min_time)
-    return normals / flow.normals_per_substep
+    return lambda: torch.randn(shape, generator=generator), math.prod(shape) / flow.normals_per_substep
+
+
+def env_substeps_per_s(name: str, num_envs: int, min_time: float) -> float:
+    """Substeps per second of :func:`env_workload`."""
+    return _rate(*env_workload(name, num_envs), min_time)
 
 
 def _numpy_stepper(config: FlowConfig, rng: np.random.Generator) -> Callable[[float], None]:
@@ -172,16 +194,22 @@ def run_benchmarks(
 ) -> dict:
     """All measurements, as the JSON object ``python -m pirl.bench --json`` prints."""
     result = {"threads": torch.get_num_threads(), "torch_version": torch.__version__, "flows": {}}
+    top = max(batch_sizes)
     for name in flows:
+        # the largest batch, its compiled twin and the randn floor in turn: their ratios
+        # are the figures to read, so they share each round's load
+        workloads = {"env": env_workload(name, top), "floor": randn_floor_workload(name, top)}
+        if compiled:
+            workloads["compiled"] = env_workload(name, top, compile_flow=True)
+        rates = _rates(workloads, min_time)
         result["flows"][name] = {
-            "substeps_per_s": {str(n): env_substeps_per_s(name, n, min_time) for n in batch_sizes},
-            "randn_floor_substeps_per_s": randn_floor_substeps_per_s(name, max(batch_sizes), min_time),
+            "substeps_per_s": {str(n): env_substeps_per_s(name, n, min_time) for n in batch_sizes if n != top}
+            | {str(top): rates["env"]},
+            "randn_floor_substeps_per_s": rates["floor"],
             "numpy_single_env_substeps_per_s": numpy_single_env_substeps_per_s(name, min_time),
         }
         if compiled:
-            top = max(batch_sizes)
-            rate = env_substeps_per_s(name, top, min_time, compile=True)
-            result["flows"][name]["substeps_per_s_compiled"] = {str(top): rate}
+            result["flows"][name]["substeps_per_s_compiled"] = {str(top): rates["compiled"]}
     if gym:
         from pirl.envs.gym import bench_gym
 
