@@ -130,9 +130,9 @@ class Flow(ABC):
                 control = state["separation"] * minus_gain_dt
             state, moved = self._substep(state, control, tuple(x[j] for x in increments))
             sep = state["separation"]
-            weighted_s2 = torch.addcmul(weighted_s2, sep, sep, value=weight)
+            weighted_s2.addcmul_(sep, sep, value=weight)  # in place: these are this call's own
             if displacement is not None:
-                displacement = displacement + moved
+                displacement.add_(moved)
         beta = self.config.beta
         weighted_s2 = weighted_s2.sum(0)
         if self.gain_mode:
@@ -205,7 +205,7 @@ class WhiteBK(_BKBase):
         dsigma, thermal = increments
         s = state["separation"]
         moved = _matvec(dsigma, s)
-        return dict(state, separation=s + moved + control + thermal), moved
+        return dict(state, separation=(s + moved).add_(control).add_(thermal)), moved
 
 
 class ColoredBK(_BKBase):
@@ -233,7 +233,7 @@ class ColoredBK(_BKBase):
         moved = _matvec(sigma, s) * cfg.dt
         state = dict(
             state,
-            separation=s + moved + control + thermal,
+            separation=(s + moved).add_(control).add_(thermal),
             gradient=torch.add(dsigma_over_tau, sigma, alpha=1 - cfg.dt / cfg.tau),
         )
         return state, moved
@@ -312,8 +312,8 @@ class ABCFlow(Flow):
         moved, passive_moved = self._pair_velocity(state, scale=self.config.dt)
         state = dict(
             state,
-            passive=state["passive"] + passive_moved + passive_noise,
-            separation=state["separation"] + moved + control + separation_noise,
+            passive=(state["passive"] + passive_moved).add_(passive_noise),
+            separation=(state["separation"] + moved).add_(control).add_(separation_noise),
         )
         return state, moved
 
