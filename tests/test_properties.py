@@ -104,14 +104,17 @@ def _rollout(flow: FlowConfig, num_envs: int, dtype: str, seed: int, steps: int,
     return torch.stack(record, dim=1)
 
 
-@settings(max_examples=120, deadline=None)
-@given(
+#: What every rollout property draws: a flow, a batch size, a dtype and a seed.
+ROLLOUTS = dict(
     flow=flow_configs(),
     num_envs=st.integers(1, 64),
     dtype=st.sampled_from(["float32", "float64"]),
     seed=st.integers(0, 2**31 - 1),
-    reset_probability=st.sampled_from([0.0, 0.1, 0.5, 1.0]),
 )
+
+
+@settings(max_examples=120, deadline=None)
+@given(**ROLLOUTS, reset_probability=st.sampled_from([0.0, 0.1, 0.5, 1.0]))
 def test_random_configs_and_resets(flow, num_envs, dtype, seed, reset_probability):
     steps = min(flow.n_steps + 3, 15)  # past the horizon when it is short
     first = _rollout(flow, num_envs, dtype, seed, steps, reset_probability)
@@ -127,12 +130,7 @@ def test_random_configs_and_resets(flow, num_envs, dtype, seed, reset_probabilit
 
 
 @settings(max_examples=30, deadline=None)
-@given(
-    flow=flow_configs(),
-    num_envs=st.integers(1, 64),
-    dtype=st.sampled_from(["float32", "float64"]),
-    seed=st.integers(0, 2**31 - 1),
-)
+@given(**ROLLOUTS)
 def test_time_counts_steps_since_the_last_reset(flow, num_envs, dtype, seed):
     """Without random resets, each env's time is k Δ, k the steps since its episode
     began, in the env's dtype; it reaches T exactly where the episode is truncated."""
