@@ -101,6 +101,17 @@ def test_seed_gives_bitwise_identical_rollouts(flow):
 
 
 @pytest.mark.parametrize("flow", FLOWS)
+@pytest.mark.parametrize("action_mode", ["gain", "vector"])
+def test_nothing_kept_is_a_view_of_the_reused_noise_buffer(flow, action_mode):
+    """The step's normals are drawn into one buffer that the next step overwrites."""
+    env = SwimmerEnv(flow, num_envs=6, seed=0, action_mode=action_mode, observe=["separation", "relative_velocity"])
+    td = env.rollout(3)
+    buffer = env.flow._noise.untyped_storage().data_ptr()
+    kept = [*env._state.values(), *td.values(include_nested=True, leaves_only=True)]
+    assert all(t.untyped_storage().data_ptr() != buffer for t in kept)
+
+
+@pytest.mark.parametrize("flow", FLOWS)
 def test_float64_and_device_move(flow):
     env = SwimmerEnv(flow, num_envs=3, seed=0, dtype="float64").to("cpu")
     td = env.rollout(5, prescribed_control(env.config, 1.0).double())

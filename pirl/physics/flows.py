@@ -11,7 +11,9 @@ The force is ``a = φ s`` in ``gain`` mode (φ held over the step, s the current
 separation) and a constant vector in ``vector`` mode; it enters as ``ds = … − a dt``.
 Every step draws its noise in one ``normal_`` call (the normals scaled by the flow's
 ``noise_std`` in the same pass) from the generator passed in, so a seeded generator
-gives a bit-reproducible trajectory.
+gives a bit-reproducible trajectory. The normals are drawn into one buffer that the
+flow keeps and the next step overwrites, so a flow's increments and substeps must
+return new tensors, never views of them.
 """
 
 from __future__ import annotations
@@ -55,6 +57,7 @@ class Flow(ABC):
         self.gain_mode = config.action_mode == "gain"
         self.action_dim = 1 if self.gain_mode else config.dim
         self.mean_velocity = "relative_velocity" in config.observe and self.velocity_from_steps
+        self._noise: Tensor | None = None
 
     def initial_state(self, n: int, generator: torch.Generator, device=None, dtype=torch.float32) -> State:
         """A fresh state for ``n`` environments: |s| = s0 in a uniform direction."""
@@ -111,8 +114,18 @@ class Flow(ABC):
         (force); return the new state and the step's cost, shape [N]."""
         s = state["separation"]
         shape = (len(self.cost_weights), self.normals_per_substep, s.shape[-1])
-        noise = torch.empty(shape, device=s.device, dtype=s.dtype).normal_(0.0, self.noise_std, generator=generator)
+        noise = self._noise_buffer(shape, s).normal_(0.0, self.noise_std, generator=generator)
         return self._advance(state, action, noise)
+
+    def _noise_buffer(self, shape: tuple[int, ...], like: Tensor) -> Tensor:
+        """The buffer the step's normals are drawn into, kept from step to step (a fresh
+        one per step, 4 MB at 16384 ABC envs, costs the draw a sixth more than one
+        reused: new pages and cold caches); a new one when the shape, device or dtype
+        changes."""
+        noise = self._noise
+        if noise is None or noise.shape != shape or noise.device != like.device or noise.dtype != like.dtype:
+            noise = self._noise = like.new_empty(shape)
+        return noise
 
     def _advance(self, state: State, action: Tensor, noise: Tensor) -> tuple[State, Tensor]:
         """The deterministic part of :meth:`step`, given the step's normals."""
@@ -258,17 +271,19 @@ class ABCFlow(Flow):
         super().__init__(config)
         self._amplitudes = (config.A, config.B, config.C)
 
-    def velocity(self, x: Tensor, scale: float = 1.0) -> Tensor:
-        """``scale`` times the ABC velocity at component-first positions ``x`` [3, ...]."""
+    def velocity(self, x: Tensor, scale: float = 1.0, out: Tensor | None = None) -> Tensor:
+        """``scale`` times the ABC velocity at component-first positions ``x`` [3, ...];
+        with ``out`` (of ``x``'s shape, not differentiable) written into it, without
+        the copy that stacking the three components costs."""
         A, B, C = (scale * amp for amp in self._amplitudes)
         sin, cos = x.sin(), x.cos()
-        return torch.stack(
-            (
-                torch.add(A * sin[2], cos[1], alpha=C),
-                torch.add(B * sin[0], cos[2], alpha=A),
-                torch.add(C * sin[1], cos[0], alpha=B),
-            )
-        )
+        # component k = amplitude · sin(x_i) + amplitude' · cos(x_j)
+        rows = ((A, sin[2], C, cos[1]), (B, sin[0], A, cos[2]), (C, sin[1], B, cos[0]))
+        if out is None:
+            return torch.stack([torch.add(a * sin_i, cos_j, alpha=c) for a, sin_i, c, cos_j in rows])
+        for k, (a, sin_i, c, cos_j) in enumerate(rows):
+            torch.add(a * sin_i, cos_j, alpha=c, out=out[k])
+        return out
 
     def velocity_gradient(self, x: Tensor, scale: float = 1.0) -> Tensor:
         r"""``scale`` times :math:`∂v_i/∂x_j` at component-first positions ``x`` [3, ...],
@@ -291,7 +306,10 @@ class ABCFlow(Flow):
     def _pair_velocity(self, state: State, scale: float = 1.0) -> tuple[Tensor, Tensor]:
         """``scale`` times v(x_p) − v(x_a) and v(x_p), component-first [3, N] each."""
         xp = state["passive"]
-        v = self.velocity(torch.stack((xp, xp - state["separation"]), dim=1), scale)
+        x = xp.new_empty((3, 2, *xp.shape[1:]))  # (x_p, x_a) side by side, written in place
+        x[:, 0] = xp
+        torch.sub(xp, state["separation"], out=x[:, 1])
+        v = self.velocity(x, scale, out=torch.empty_like(x))
         vp = v[:, 0]
         return vp - v[:, 1], vp
 
