@@ -19,12 +19,14 @@ import sys
 import time
 from collections.abc import Callable
 
+import gymnasium
 import numpy as np
 import torch
 
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.physics.config import FlowConfig, flow_config
 from pirl.physics.flows import make_flow
+from pirl.validation import check_int, check_real
 
 BATCH_SIZES = (1, 1024, 16384)
 
@@ -188,6 +190,45 @@ def bench_training(episodes: int = 250, single_env_episodes: int = 5) -> dict:
     return {"steps_per_s": batched, "single_env_steps_per_s": single, "speedup": batched / single}
 
 
+def bench_gym(
+    env_id: str = "pirl/ABC-v0", num_envs: int = 64, min_time: float = 0.5, repeats: int = 3, gain: float = 1.1
+) -> dict[str, float]:
+    """Environment steps per second of ``gymnasium.make(env_id)`` and of the native
+    ``gymnasium.make_vec(env_id, num_envs=num_envs)``, at a constant gain, in one run.
+
+    Each rate is the best of ``repeats`` runs of at least ``min_time`` seconds, the
+    single-env and vector runs interleaved so that a change of load hits both. Both
+    reset as the vector env's next-step autoreset does: the call after an episode's
+    end is a reset, and counts as a step. Returns ``single_env_steps_per_s``,
+    ``vector_<num_envs>_steps_per_s`` and their ratio ``speedup``.
+    """
+    check_int("num_envs", num_envs, low=1)
+    check_int("repeats", repeats, low=1)
+    check_real("min_time", min_time, low=0.0, low_open=True, high=600.0)
+    env = gymnasium.make(env_id)  # pirl's ids are registered on import
+    envs = gymnasium.make_vec(env_id, num_envs=num_envs)
+    action = np.full(env.action_space.shape, gain, dtype=env.action_space.dtype)
+    actions = np.full(envs.action_space.shape, gain, dtype=envs.action_space.dtype)
+    env.reset(seed=0)
+    envs.reset(seed=0)
+
+    ended = [False]
+
+    def single_step() -> None:
+        if ended[0]:
+            env.reset()
+            ended[0] = False
+        else:
+            _, _, terminated, truncated, _ = env.step(action)
+            ended[0] = terminated or truncated
+
+    rates = _rates({"single": (single_step, 1), "vector": (lambda: envs.step(actions), num_envs)}, min_time, repeats)
+    env.close()
+    envs.close()
+    single, vector = rates["single"], rates["vector"]
+    return {"single_env_steps_per_s": single, f"vector_{num_envs}_steps_per_s": vector, "speedup": vector / single}
+
+
 def run_benchmarks(
     flows=("bk", "bk_colored", "abc"),
     batch_sizes=BATCH_SIZES,
@@ -215,8 +256,6 @@ def run_benchmarks(
         if compiled:
             result["flows"][name]["substeps_per_s_compiled"] = {str(top): rates["compiled"]}
     if gym:
-        from pirl.envs.gym import bench_gym
-
         result["gym"] = bench_gym(min_time=min_time)
     if training_episodes:
         result["train"] = bench_training(training_episodes, max(1, training_episodes // 50))

@@ -21,8 +21,9 @@ from torchrl.envs import GymEnv
 
 import pirl
 from pirl import SwimmerEnv, flow_config
+from pirl.bench import bench_gym
 from pirl.conf import CONF_DIR, flow_from, register_configs
-from pirl.envs.gym import GYM_IDS, SwimmerGymEnv, SwimmerVectorEnv, bench_gym, register_gym_envs
+from pirl.envs.gym import GYM_IDS, SwimmerGymEnv, SwimmerVectorEnv, register_gym_envs
 
 IDS = list(GYM_IDS)
 #: Warnings check_env gives for any env with an unbounded observation and a [-5, 5]

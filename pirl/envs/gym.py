@@ -28,8 +28,6 @@ that, at the single-env speed).
 from __future__ import annotations
 
 import dataclasses
-import time
-from collections.abc import Callable
 from typing import Any, ClassVar
 
 import gymnasium
@@ -42,7 +40,7 @@ from tensordict import TensorDict, TensorDictBase
 
 from pirl.envs.swimmer import SwimmerEnv, resolve_dtype
 from pirl.physics.config import ACTION_BOUND, FlowConfig, flow_config
-from pirl.validation import check_int, check_real
+from pirl.validation import check_int
 
 #: The registered gymnasium ids and the flow each one builds.
 GYM_IDS: dict[str, str] = {"pirl/BK-v0": "bk", "pirl/BKColored-v0": "bk_colored", "pirl/ABC-v0": "abc"}
@@ -305,53 +303,3 @@ class SwimmerVectorEnv(VectorEnv):
     def _info(self, info: dict[str, np.ndarray]) -> dict[str, Any]:
         present = np.ones(self.num_envs, dtype=bool)
         return {**info, "_time": present, "_separation": present.copy()}
-
-
-def _rate(fn: Callable[[], object], work: int, min_time: float) -> float:
-    """Units of work per second of calls of ``fn`` (``work`` units each), run for ≥ ``min_time`` s."""
-    calls, start = 0, time.perf_counter()
-    while (elapsed := time.perf_counter() - start) < min_time:
-        fn()
-        calls += 1
-    return calls * work / elapsed
-
-
-def bench_gym(
-    env_id: str = "pirl/ABC-v0", num_envs: int = 64, min_time: float = 0.5, repeats: int = 3, gain: float = 1.1
-) -> dict[str, float]:
-    """Environment steps per second of ``gymnasium.make(env_id)`` and of the native
-    ``gymnasium.make_vec(env_id, num_envs=num_envs)``, at a constant gain, in one run.
-
-    Each rate is the best of ``repeats`` runs of at least ``min_time`` seconds, the
-    single-env and vector runs interleaved so that a change of load hits both. Both
-    reset as the vector env's next-step autoreset does: the call after an episode's
-    end is a reset, and counts as a step. Returns ``single_env_steps_per_s``,
-    ``vector_<num_envs>_steps_per_s`` and their ratio ``speedup``.
-    """
-    check_int("num_envs", num_envs, low=1)
-    check_int("repeats", repeats, low=1)
-    check_real("min_time", min_time, low=0.0, low_open=True, high=600.0)
-    env = gymnasium.make(env_id)
-    envs = gymnasium.make_vec(env_id, num_envs=num_envs)
-    action = np.full(env.action_space.shape, gain, dtype=env.action_space.dtype)
-    actions = np.full(envs.action_space.shape, gain, dtype=envs.action_space.dtype)
-    env.reset(seed=0)
-    envs.reset(seed=0)
-
-    ended = [False]
-
-    def single_step() -> None:
-        if ended[0]:
-            env.reset()
-            ended[0] = False
-        else:
-            _, _, terminated, truncated, _ = env.step(action)
-            ended[0] = terminated or truncated
-
-    single = vector = 0.0
-    for _ in range(repeats):
-        single = max(single, _rate(single_step, 1, min_time))
-        vector = max(vector, _rate(lambda: envs.step(actions), num_envs, min_time))
-    env.close()
-    envs.close()
-    return {"single_env_steps_per_s": single, f"vector_{num_envs}_steps_per_s": vector, "speedup": vector / single}
