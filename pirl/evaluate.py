@@ -18,7 +18,7 @@ from pathlib import Path
 
 import torch
 from omegaconf import DictConfig
-from torchrl.envs import TransformedEnv
+from torchrl.envs import EnvBase, TransformedEnv
 
 from pirl.agents import build_eval_policy, check_combination, prescribed_gain
 from pirl.cli import hydra_main
@@ -35,22 +35,26 @@ EVAL_SEED_OFFSET = 1_000_003
 register_configs()
 
 
-def evaluate_policy(cfg: DictConfig, flow: FlowConfig, policy, out_dir: Path, progress: bool = True, **extra) -> dict:
-    """Evaluate ``policy`` on ``cfg.eval.episodes`` episodes; write and return ``eval.json``.
-
-    The evaluation env is seeded with ``seed + EVAL_SEED_OFFSET``, so a trained agent
-    is never evaluated on its training noise.
-    """
+def evaluation_env(cfg: DictConfig, flow: FlowConfig, policy, episodes: int) -> EnvBase:
+    """The env ``policy`` is evaluated in over ``episodes`` episodes: ``min(episodes,
+    eval.num_envs)`` envs seeded with ``seed + EVAL_SEED_OFFSET``, so a trained agent is
+    never evaluated on its training noise, and the previous step's reward in the
+    observation when the policy reads it (the hybrid)."""
     env = SwimmerEnv(
         flow,
-        num_envs=min(cfg.eval.episodes, cfg.eval.num_envs),
+        num_envs=min(episodes, cfg.eval.num_envs),
         device=cfg.device,
         dtype=cfg.dtype,
         seed=int(cfg.seed) + EVAL_SEED_OFFSET,
         compile_flow=cfg.compile,
     )
-    if "previous_reward" in policy.in_keys:
-        env = TransformedEnv(env, PreviousReward())
+    return TransformedEnv(env, PreviousReward()) if "previous_reward" in policy.in_keys else env
+
+
+def evaluate_policy(cfg: DictConfig, flow: FlowConfig, policy, out_dir: Path, progress: bool = True, **extra) -> dict:
+    """Evaluate ``policy`` on ``cfg.eval.episodes`` episodes of :func:`evaluation_env`;
+    write and return ``eval.json``."""
+    env = evaluation_env(cfg, flow, policy, cfg.eval.episodes)
     returns = episode_returns(
         env, policy.to(env.device), cfg.eval.episodes, deterministic=cfg.eval.deterministic, progress=progress
     )

@@ -35,14 +35,12 @@ from matplotlib.figure import Figure as MplFigure
 from omegaconf import DictConfig, OmegaConf
 from scipy import optimize, special
 from tensordict import TensorDict
-from torchrl.envs import TransformedEnv
 
 from pirl.agents import build_eval_policy, check_combination
 from pirl.agents.builders import baseline_phi, flow_optimal_gain
 from pirl.conf import CONF_DIR, flow_from
 from pirl.envs.swimmer import SwimmerEnv
-from pirl.envs.transforms import PreviousReward
-from pirl.evaluate import EVAL_SEED_OFFSET
+from pirl.evaluate import evaluation_env
 from pirl.evaluation import record_trajectories
 from pirl.io import atomic_write_bytes
 from pirl.modules.physicist import PhysicistValue
@@ -613,11 +611,7 @@ def _rollout(out_dir: Path, cfg: DictConfig, job: Path, episodes: int) -> dict[s
         check_combination(cfg, flow)
         torch.manual_seed(int(cfg.seed))
         policy = build_eval_policy(cfg, flow, cache_dir=Path(job))
-        env = SwimmerEnv(
-            flow, num_envs=min(episodes, cfg.eval.num_envs), dtype=cfg.dtype, seed=int(cfg.seed) + EVAL_SEED_OFFSET
-        )
-        if "previous_reward" in policy.in_keys:
-            env = TransformedEnv(env, PreviousReward())
+        env = evaluation_env(cfg, flow, policy, episodes)
         paths = record_trajectories(env, policy, episodes, deterministic=cfg.eval.deterministic)
         return {"distance": paths.distance.numpy(), "reward": paths.reward.numpy()}
 
