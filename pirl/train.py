@@ -24,8 +24,9 @@ refused, naming the keys that differ (``eval.*``, ``logger.*`` may change). With
 no checkpoint in the directory the run starts from scratch (a warning says so);
 with the checkpoint of a finished run, training is skipped and the actor is
 evaluated again. A sweep resumes the same way: the same ``-m`` command with
-``hydra.sweep.dir=<its dir> train.resume=true``. The CSV log of a resumed run
-repeats the rows logged between the last checkpoint and the kill.
+``hydra.sweep.dir=<its dir> train.resume=true``. The CSV log of a resumed run is
+that of the uninterrupted one (the rows logged after the checkpoint are dropped on
+resuming, then logged again).
 """
 
 from __future__ import annotations
@@ -151,12 +152,20 @@ def _optimise(loss_module, optim, data: TensorDictBase, cfg: DictConfig, iterati
         _step(loss_module, optim, params, batch, cfg.optim.max_grad_norm, iteration)
 
 
-def _make_logger(cfg: DictConfig, out_dir: Path):
+def _make_logger(cfg: DictConfig, out_dir: Path, resumed_episodes: int | None = None):
+    """TorchRL's logger of ``logger.backend`` under ``out_dir/train``. Resuming at
+    ``resumed_episodes``, the CSV log first loses its rows of later episodes (logged
+    between the checkpoint and the kill, and logged again by the resumed run)."""
     backend = cfg.logger.backend
     if backend == "none":
         return None
     from torchrl.record.loggers import get_logger
 
+    if backend == "csv" and resumed_episodes is not None:
+        for path in (out_dir / "train" / "scalars").glob("*.csv"):
+            rows = path.read_text().splitlines(keepends=True)
+            kept = [row for row in rows if int(row.split(",", 1)[0]) <= resumed_episodes]
+            atomic_write_bytes(path, "".join(kept).encode())
     return get_logger(backend, logger_name=str(out_dir), experiment_name="train")
 
 
@@ -234,7 +243,7 @@ def train_batched(cfg: DictConfig, flow: FlowConfig, out_dir: Path, progress: bo
         )
 
     resumed_at = iteration
-    logger = _make_logger(cfg, out_dir)
+    logger = _make_logger(cfg, out_dir, None if state is None else episodes)
     bar = tqdm(
         total=cfg.train.episodes,
         initial=min(episodes, cfg.train.episodes),

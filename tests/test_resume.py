@@ -13,6 +13,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
+import pirl.train
 from pirl.conf import CONF_DIR
 from pirl.io import load_checkpoint
 from pirl.train import run as train
@@ -125,3 +126,27 @@ def test_resume_under_another_config_is_refused(tmp_path):
     train(_compose("train.episodes=8"), tmp_path, progress=False)
     with pytest.raises(ValueError, match=r"train.episodes: 8 in the checkpoint, 16 now"):
         train(_compose("train.resume=true", "train.episodes=16"), tmp_path, progress=False)
+
+
+def test_resumed_csv_log_has_each_row_once(tmp_path, monkeypatch):
+    """The rows logged between the last checkpoint and a crash are logged again by the
+    resumed run, and only once in its CSV log."""
+    overrides = ["logger=csv", "train.checkpoint_every=5"]
+    train(_compose(*overrides), tmp_path / "full", progress=False)
+    optimise = pirl.train._optimise
+
+    def crash_at_7(loss_module, optim, data, cfg, iteration):
+        if iteration == 7:  # after iteration 7's row, two iterations past the checkpoint
+            raise KeyboardInterrupt
+        optimise(loss_module, optim, data, cfg, iteration)
+
+    monkeypatch.setattr(pirl.train, "_optimise", crash_at_7)
+    with pytest.raises(KeyboardInterrupt):
+        train(_compose(*overrides), tmp_path / "run", progress=False)
+    log = tmp_path / "run" / "train" / "scalars" / "mean_return.csv"
+    crashed = log.read_text().splitlines()
+    assert len(crashed) == 7 and load_checkpoint(tmp_path / "run" / "checkpoint.pt")["iteration"] == 5
+    monkeypatch.setattr(pirl.train, "_optimise", optimise)
+    train(_compose(*overrides, "train.resume=true"), tmp_path / "run", progress=False)
+    full = (tmp_path / "full" / "train" / "scalars" / "mean_return.csv").read_text()
+    assert log.read_text() == full and full.splitlines()[:7] == crashed
