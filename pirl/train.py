@@ -103,6 +103,14 @@ def nonfinite_source(batch: TensorDictBase) -> str | None:
     return None
 
 
+def whole_episodes(data: TensorDictBase, flow: FlowConfig) -> torch.Tensor:
+    """The steps of a collected batch that end a whole episode: terminated, or truncated
+    at the horizon T; a first episode that ``collector.desynchronize`` cut short has a
+    partial return, and is neither counted nor averaged in the learning curve."""
+    cut = data["next", "truncated"] & (data["next", "time"] < flow.horizon - flow.delta / 2)
+    return (data["next", "done"] & ~cut).squeeze(-1)
+
+
 def _total_loss(losses: TensorDictBase, iteration: int) -> torch.Tensor:
     """Sum of the ``loss_*`` entries of a loss computed on a finite batch; a
     non-finite one raises ``FloatingPointError`` naming the loss and the iteration."""
@@ -244,27 +252,28 @@ def train_batched(cfg: DictConfig, flow: FlowConfig, out_dir: Path, progress: bo
 
     resumed_at = iteration
     logger = _make_logger(cfg, out_dir, None if state is None else episodes)
+
+    def budget_used(iteration: int) -> int:
+        """The budget spent after ``iteration``, in episodes' worth of env steps."""
+        return min(iteration * frames_per_batch // flow.n_steps, cfg.train.episodes)
+
     bar = tqdm(
-        total=cfg.train.episodes,
-        initial=min(episodes, cfg.train.episodes),
-        desc="training",
-        unit="ep",
-        disable=not progress,
+        total=cfg.train.episodes, initial=budget_used(iteration), desc="training", unit="ep", disable=not progress
     )
     for iteration, data in enumerate(collector, start=resumed_at + 1):
-        done = data["next", "done"].squeeze(-1)
+        done = whole_episodes(data, flow)
         returns = data["next", "episode_reward"].squeeze(-1)[done]
         episodes += int(done.sum())
         if returns.numel():
             curve.episodes.append(episodes)
             curve.mean_return.append(returns.mean().item())
-            bar.set_postfix(mean_return=f"{curve.mean_return[-1]:.4f}")
+            bar.set_postfix(episodes=episodes, mean_return=f"{curve.mean_return[-1]:.4f}")
             if logger is not None:
                 logger.log_scalar("mean_return", curve.mean_return[-1], step=episodes)
         log.info("iteration %d: %d episodes, mean action %.4f", iteration, episodes, data["action"].mean().item())
         _optimise(loss_module, optim, data, cfg, iteration)
         collector.update_policy_weights_()
-        bar.update(min(episodes, cfg.train.episodes) - bar.n)
+        bar.update(budget_used(iteration) - bar.n)
         if iteration % cfg.train.checkpoint_every == 0:
             checkpoint(finished=False)
     bar.close()

@@ -145,8 +145,9 @@ def test_resumed_csv_log_has_each_row_once(tmp_path, monkeypatch):
         train(_compose(*overrides), tmp_path / "run", progress=False)
     log = tmp_path / "run" / "train" / "scalars" / "mean_return.csv"
     crashed = log.read_text().splitlines()
-    assert len(crashed) == 7 and load_checkpoint(tmp_path / "run" / "checkpoint.pt")["iteration"] == 5
+    state = load_checkpoint(tmp_path / "run" / "checkpoint.pt")
+    assert state["iteration"] == 5 and int(crashed[-1].split(",")[0]) > state["episodes"]  # rows past it
     monkeypatch.setattr(pirl.train, "_optimise", optimise)
     train(_compose(*overrides, "train.resume=true"), tmp_path / "run", progress=False)
     full = (tmp_path / "full" / "train" / "scalars" / "mean_return.csv").read_text()
-    assert log.read_text() == full and full.splitlines()[:7] == crashed
+    assert log.read_text() == full and full.splitlines()[: len(crashed)] == crashed

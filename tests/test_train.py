@@ -15,8 +15,9 @@ from pirl.agents import build_actor, build_loss, build_value, resolve_gamma
 from pirl.conf import CONF_DIR, flow_from
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.evaluate import run as evaluate
+from pirl.physics.config import flow_config
 from pirl.summarize import summarize
-from pirl.train import _optimise, _total_loss
+from pirl.train import _optimise, _total_loss, whole_episodes
 from pirl.train import run as train
 
 TINY = [
@@ -63,6 +64,26 @@ def test_every_valid_combination_trains_and_evaluates(tmp_path, flow, agent, bas
         assert (tmp_path / "learning_curve.png").stat().st_size > 1000
         state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
         assert {"actor", "optim", "iteration", "torch_rng"} <= set(state)
+
+
+def test_the_learning_curve_leaves_out_the_desynchronized_first_episodes():
+    """A first episode truncated before T by ``collector.desynchronize`` has a partial
+    return: the curve counts and averages the episodes that ran to T or were terminated."""
+    flow = flow_config("bk_colored", horizon=1.0)
+    truncated = torch.tensor([[True], [True], [False], [False]])
+    terminated = torch.tensor([[False], [False], [True], [False]])
+    data = TensorDict(
+        {
+            "next": {
+                "time": torch.tensor([[0.5], [1.0], [0.3], [0.7]]),
+                "truncated": truncated,
+                "terminated": terminated,
+                "done": truncated | terminated,
+            }
+        },
+        batch_size=[4],
+    )
+    assert whole_episodes(data, flow).tolist() == [False, True, True, False]
 
 
 @pytest.mark.parametrize(
