@@ -239,15 +239,18 @@ class ColoredBK(_BKBase):
         G = torch.randn((d, d, n), generator=generator, device=separation.device, dtype=separation.dtype)
         return {"gradient": _gradient_increments(G, cfg.D, 1.0 / math.sqrt(2 * cfg.tau - cfg.dt))}
 
+    def next_gradient(self, sigma: Tensor, dsigma_over_tau: Tensor) -> Tensor:
+        """The filter's substep :math:`σ + (dΣ − σ dt)/τ`, from the increment dΣ/τ."""
+        return torch.add(dsigma_over_tau, sigma, alpha=1 - self.config.dt / self.config.tau)
+
     def _substep(self, state, control, increments):
         dsigma_over_tau, thermal = increments
-        cfg = self.config
         s, sigma = state["separation"], state["gradient"]
-        moved = _matvec(sigma, s) * cfg.dt
+        moved = _matvec(sigma, s) * self.config.dt
         state = dict(
             state,
             separation=(s + moved).add_(control).add_(thermal),
-            gradient=torch.add(dsigma_over_tau, sigma, alpha=1 - cfg.dt / cfg.tau),
+            gradient=self.next_gradient(sigma, dsigma_over_tau),
         )
         return state, moved
 

@@ -152,13 +152,14 @@ def _gradient_path(flow: Flow, n: int, generator: torch.Generator, device) -> It
     d = flow.dim
     sigma = state["gradient"] if isinstance(flow, ColoredBK) else None
     while True:
-        G = _normals((cfg.n_substeps, d, d, n), generator, device) * math.sqrt(dt)
-        for dsigma in _gradient_increments(G, cfg.D):
+        G = _normals((cfg.n_substeps, d, d, n), generator, device)
+        # dΣ (white), or dΣ/τ (colored): the increments the flow's own substeps use
+        for increment in _gradient_increments(G, cfg.D, math.sqrt(dt) * flow.gradient_scale):
             if sigma is None:
-                yield dsigma
+                yield increment
             else:
                 yield sigma * dt
-                sigma = sigma * (1 - dt / cfg.tau) + dsigma / cfg.tau
+                sigma = flow.next_gradient(sigma, increment)
 
 
 def _random_frames(n: int, d: int, generator: torch.Generator, device) -> Tensor:
