@@ -155,6 +155,21 @@ def test_relative_velocity_observations():
     assert torch.allclose(td["observation"][:, 2:], (sigma @ td["observation"][:, :2, None]).squeeze(-1))
 
 
+def test_abc_pair_velocity_is_the_same_in_both_of_its_forms(monkeypatch):
+    """Eager ABC writes (x_p, x_a) and the velocity in place; under torch.compile it
+    stacks them (the compiler fuses that): the same numbers, bit for bit."""
+
+    def rollout():
+        env = SwimmerEnv("abc", num_envs=7, seed=2, observe=["separation", "relative_velocity"])
+        return env.rollout(20, prescribed_control(env.config, 1.1))
+
+    in_place = rollout()
+    monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)
+    stacked = rollout()
+    for key in ("observation", "reward"):
+        assert torch.equal(in_place["next", key], stacked["next", key])
+
+
 def test_compiled_substeps_match_eager():
     eager = SwimmerEnv("bk_colored", num_envs=8, seed=5)
     compiled = SwimmerEnv("bk_colored", num_envs=8, seed=5, compile_flow=True)

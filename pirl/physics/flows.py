@@ -309,10 +309,13 @@ class ABCFlow(Flow):
     def _pair_velocity(self, state: State, scale: float = 1.0) -> tuple[Tensor, Tensor]:
         """``scale`` times v(x_p) − v(x_a) and v(x_p), component-first [3, N] each."""
         xp = state["passive"]
-        x = xp.new_empty((3, 2, *xp.shape[1:]))  # (x_p, x_a) side by side, written in place
-        x[:, 0] = xp
-        torch.sub(xp, state["separation"], out=x[:, 1])
-        v = self.velocity(x, scale, out=torch.empty_like(x))
+        if torch.compiler.is_compiling():  # the compiler fuses the stacks away; out= would hinder it
+            v = self.velocity(torch.stack((xp, xp - state["separation"]), dim=1), scale)
+        else:  # eager: (x_p, x_a) and the velocity written in place, without the stacks' copies
+            x = xp.new_empty((3, 2, *xp.shape[1:]))
+            x[:, 0] = xp
+            torch.sub(xp, state["separation"], out=x[:, 1])
+            v = self.velocity(x, scale, out=torch.empty_like(x))
         vp = v[:, 0]
         return vp - v[:, 1], vp
 
