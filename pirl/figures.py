@@ -449,7 +449,8 @@ def _read_sep(runs: Mapping[str, Mapping[str, Sequence[Path]]]) -> dict[str, np.
             curves = [
                 torch.load(Path(job) / "checkpoint.pt", map_location="cpu", weights_only=False)["curve"] for job in jobs
             ]
-            last = max(max(c["episodes"]) for c in curves)
+            # a tiny budget may end before any whole episode (its curve is then empty)
+            last = max(1, *(max(c["episodes"], default=0) for c in curves))
             edges = np.linspace(0, last, min(25, last) + 1)
             binned = np.stack(
                 [_binned_curve(np.asarray(c["episodes"]), np.asarray(c["mean_return"]), edges) for c in curves]
@@ -487,7 +488,7 @@ def make_sep(out_dir: Path, *, quick: bool, runs: Mapping[str, Mapping[str, Sequ
     parts, episodes = [], set()
     for column, (flow, methods) in enumerate(runs.items()):
         ax_final, ax_curve = axes[0, column], axes[1, column]
-        summaries = []
+        summaries, curves_drawn = [], False
         for i, method in enumerate(methods):
             colour = METHOD_COLOURS[i % len(METHOD_COLOURS)]
             final, sems = data[f"{flow}|{method}|final"], data[f"{flow}|{method}|final_sem"]
@@ -496,17 +497,21 @@ def make_sep(out_dir: Path, *, quick: bool, runs: Mapping[str, Mapping[str, Sequ
             ax_final.errorbar(i, -mean, yerr=error, fmt="s", color=colour, ms=8, capsize=4, label=method)
             curve = data[f"{flow}|{method}|curve"]
             seen = ~np.isnan(curve).all(0)
-            x, curve = data[f"{flow}|{method}|curve_episodes"][seen], curve[:, seen]
-            ax_curve.plot(x, -np.nanmean(curve, 0), color=colour, label=method)
-            ax_curve.fill_between(x, -np.nanmin(curve, 0), -np.nanmax(curve, 0), color=colour, alpha=0.2)
+            if seen.any():  # a tiny budget may end before any whole training episode
+                x, curve = data[f"{flow}|{method}|curve_episodes"][seen], curve[:, seen]
+                ax_curve.plot(x, -np.nanmean(curve, 0), color=colour, label=method)
+                ax_curve.fill_between(x, -np.nanmin(curve, 0), -np.nanmax(curve, 0), color=colour, alpha=0.2)
+                curves_drawn = True
             episodes.update(data[f"{flow}|{method}|eval_episodes"].tolist())
             summaries.append(f"{method} {mean:.4f} ± {error:.4f} ({len(final)} seed{'s' * (len(final) > 1)})")
         ax_final.set_xticks(range(len(methods)), list(methods), rotation=20)
         ax_final.set_xlim(-0.5, len(methods) - 0.5)
         ax_final.set(yscale="log", ylabel=r"cost $-\mathcal{G}_\pi$ after training", title=flow)
-        ax_curve.set(yscale="log", xlabel="training episodes", ylabel="cost −(mean training return)")
+        ax_curve.set(xlabel="training episodes", ylabel="cost −(mean training return)")
         ax_final.legend(fontsize=8)
-        ax_curve.legend(fontsize=8)
+        if curves_drawn:
+            ax_curve.set_yscale("log")
+            ax_curve.legend(fontsize=8)
         parts.append(f"{flow}: " + ", ".join(summaries))
     png = save_png(fig, out_dir / "sep.png")
     counts = "–".join(f"{n:,}" for n in sorted({min(episodes), max(episodes)}))
