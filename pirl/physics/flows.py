@@ -119,9 +119,8 @@ class Flow(ABC):
 
     def _noise_buffer(self, shape: tuple[int, ...], like: Tensor) -> Tensor:
         """The buffer the step's normals are drawn into, kept from step to step (a fresh
-        one per step, 4 MB at 16384 ABC envs, costs the draw a sixth more than one
-        reused: new pages and cold caches); a new one when the shape, device or dtype
-        changes."""
+        4 MB one per step cost the env a quarter of its speed at 16384 colored-BK envs);
+        a new one when the shape, device or dtype changes."""
         noise = self._noise
         if noise is None or noise.shape != shape or noise.device != like.device or noise.dtype != like.dtype:
             noise = self._noise = like.new_empty(shape)
