@@ -42,7 +42,7 @@ from pirl.conf import CONF_DIR, flow_from
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.evaluate import evaluation_env
 from pirl.evaluation import record_trajectories
-from pirl.io import atomic_write_bytes
+from pirl.io import atomic_write_bytes, save_png
 from pirl.modules.physicist import PhysicistValue
 from pirl.modules.policies import prescribed_control
 from pirl.physics import theory
@@ -94,13 +94,6 @@ SEED = 0
 
 
 # ---------------------------------------------------------------- files and cache
-def save_png(fig: MplFigure, path: Path) -> Path:
-    """Write a matplotlib figure as a PNG, atomically."""
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=120)
-    return atomic_write_bytes(path, buffer.getvalue())
-
-
 def _key(**parts) -> str:
     return json.dumps(parts, sort_keys=True, default=str)
 

@@ -1,7 +1,8 @@
 """Result files, written atomically: a reader finds the old file or the new one.
 
 Every result (``eval.json``, ``checkpoint.pt``, ``summary.csv``/``summary.md``,
-``learning_curve.png``, ``resolved_config.yaml``) goes through :func:`atomic_write_bytes`:
+``learning_curve.png`` and the report's figures, ``resolved_config.yaml``) goes through
+:func:`atomic_write_bytes`:
 the bytes go to a hidden temporary file beside the target (``.<name>.<random>.tmp``),
 are fsynced, and the file is renamed over the target, which is atomic on POSIX. A
 writer killed before the rename leaves the target as it was and, at worst, its hidden
@@ -16,9 +17,12 @@ import json
 import os
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 def _umask_mode() -> int:
@@ -57,6 +61,13 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
 def write_json(path: str | os.PathLike, obj: Any) -> Path:
     """Atomically write ``obj`` as indented JSON."""
     return atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
+
+
+def save_png(fig: Figure, path: str | os.PathLike) -> Path:
+    """Atomically write a matplotlib figure as a PNG (120 dpi)."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=120)
+    return atomic_write_bytes(path, buffer.getvalue())
 
 
 def save_checkpoint(path: str | os.PathLike, **state: Any) -> Path:

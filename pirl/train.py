@@ -31,7 +31,6 @@ resuming, then logged again).
 
 from __future__ import annotations
 
-import io
 import logging
 import math
 import time
@@ -59,7 +58,7 @@ from pirl.cli import hydra_main
 from pirl.conf import LEARNING_AGENTS, flow_from, register_configs, validate_common
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.evaluate import evaluate_policy
-from pirl.io import atomic_write_bytes, save_checkpoint
+from pirl.io import atomic_write_bytes, save_checkpoint, save_png
 from pirl.physics.config import FlowConfig
 
 log = logging.getLogger(__name__)
@@ -283,23 +282,21 @@ def train_batched(cfg: DictConfig, flow: FlowConfig, out_dir: Path, progress: bo
 
 
 def plot_curve(curve: Curve, path: Path, title: str) -> None:
-    """The learning curve as a PNG."""
-    import matplotlib
+    """The learning curve as a PNG (a matplotlib ``Figure`` of its own: no pyplot, no
+    global backend)."""
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig = Figure(figsize=(6, 4), layout="tight")
+    ax = fig.subplots()
     ax.plot(curve.episodes, curve.mean_return, marker=".", label="training episodes (stochastic policy)")
     ax.set_xlabel("training episodes")
     ax.set_ylabel("mean return (undiscounted sum of step rewards)")
     ax.set_title(title)
     ax.legend()
-    fig.tight_layout()
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=120)
-    plt.close(fig)
-    atomic_write_bytes(path, buffer.getvalue())
+    if not curve.episodes:
+        message = "no whole training episode yet\n(collector.desynchronize cuts each env's first one)"
+        ax.text(0.5, 0.5, message, transform=ax.transAxes, ha="center", va="center")
+    save_png(fig, path)
 
 
 def run(cfg: DictConfig, out_dir: Path, progress: bool = True) -> dict:
