@@ -168,12 +168,13 @@ def _make_logger(cfg: DictConfig, out_dir: Path, resumed_episodes: int | None = 
         return None
     from torchrl.record.loggers import get_logger
 
-    if backend == "csv" and resumed_episodes is not None:
-        for path in (out_dir / "train" / "scalars").glob("*.csv"):
+    logger = get_logger(backend, logger_name=str(out_dir), experiment_name="train")
+    if backend == "csv" and resumed_episodes is not None:  # the CSV files open on their first row
+        for path in (Path(logger.experiment.log_dir) / "scalars").glob("*.csv"):
             rows = path.read_text().splitlines(keepends=True)
             kept = [row for row in rows if int(row.split(",", 1)[0]) <= resumed_episodes]
             atomic_write_bytes(path, "".join(kept).encode())
-    return get_logger(backend, logger_name=str(out_dir), experiment_name="train")
+    return logger
 
 
 def _restored_curve(state: dict) -> Curve:
