@@ -481,7 +481,7 @@ def make_sep(out_dir: Path, *, quick: bool, runs: Mapping[str, Mapping[str, Sequ
     parts, episodes = [], set()
     for column, (flow, methods) in enumerate(runs.items()):
         ax_final, ax_curve = axes[0, column], axes[1, column]
-        summaries, curves_drawn = [], False
+        summaries = []
         for i, method in enumerate(methods):
             colour = METHOD_COLOURS[i % len(METHOD_COLOURS)]
             final, sems = data[f"{flow}|{method}|final"], data[f"{flow}|{method}|final_sem"]
@@ -494,7 +494,6 @@ def make_sep(out_dir: Path, *, quick: bool, runs: Mapping[str, Mapping[str, Sequ
                 x, curve = data[f"{flow}|{method}|curve_episodes"][seen], curve[:, seen]
                 ax_curve.plot(x, -np.nanmean(curve, 0), color=colour, label=method)
                 ax_curve.fill_between(x, -np.nanmin(curve, 0), -np.nanmax(curve, 0), color=colour, alpha=0.2)
-                curves_drawn = True
             episodes.update(data[f"{flow}|{method}|eval_episodes"].tolist())
             summaries.append(f"{method} {mean:.4f} ± {error:.4f} ({len(final)} seed{'s' * (len(final) > 1)})")
         ax_final.set_xticks(range(len(methods)), list(methods), rotation=20)
@@ -502,7 +501,7 @@ def make_sep(out_dir: Path, *, quick: bool, runs: Mapping[str, Mapping[str, Sequ
         ax_final.set(yscale="log", ylabel=r"cost $-\mathcal{G}_\pi$ after training", title=flow)
         ax_curve.set(xlabel="training episodes", ylabel="cost −(mean training return)")
         ax_final.legend(fontsize=8)
-        if curves_drawn:
+        if ax_curve.lines:  # some curve was drawn
             ax_curve.set_yscale("log")
             ax_curve.legend(fontsize=8)
         parts.append(f"{flow}: " + ", ".join(summaries))
