@@ -212,3 +212,17 @@ def test_a_non_finite_gradient_stops_before_the_parameters_change():
     with pytest.raises(FloatingPointError, match=rf"^iteration 2: the gradient of {re.escape(name)} is not finite"):
         _optimise(loss_module, optim, data, cfg, iteration=2)
     assert all(torch.equal(a, b) for a, b in zip(before, loss_module.parameters(), strict=True))
+
+
+def test_the_action_log_prob_is_written_only_where_the_loss_reads_it():
+    for agent, written in (("a2c", False), ("hybrid", False), ("ap_paper", False), ("ppo", True)):
+        cfg = _compose(f"agent={agent}", "baseline.dtilde=null")
+        flow = flow_from(cfg)
+        td = build_actor(cfg, flow)(SwimmerEnv(flow, num_envs=4, seed=0).reset())
+        assert ("action_log_prob" in td) == written, agent
+    # A2C recomputes the log-probability of the batch's actions: what is stored is not read
+    cfg, data, loss_module, _ = _batch_and_loss("a2c")
+    with torch.no_grad():
+        loss_module.value_estimator(data)
+        stored = data.clone().set("action_log_prob", torch.full_like(data["action"], float("nan")))
+        assert torch.equal(loss_module(data)["loss_objective"], loss_module(stored)["loss_objective"])

@@ -144,12 +144,24 @@ def build_value(
     )
 
 
-def build_actor(cfg: DictConfig, flow: FlowConfig, learners: int | None = None) -> TensorDictModuleBase:
+def build_actor(
+    cfg: DictConfig, flow: FlowConfig, learners: int | None = None, return_log_prob: bool | None = None
+) -> TensorDictModuleBase:
     """The learned actor of ``cfg.agent`` (its initial gain defaults to the baseline's φ);
-    ``learners=L`` (``agent=ap_paper``) makes L independent actors in one module."""
+    ``learners=L`` (``agent=ap_paper``) makes L independent actors in one module. It
+    writes ``action_log_prob`` if ``return_log_prob`` (null: where the loss reads it,
+    ``agent=ppo``)."""
+    if return_log_prob is None:
+        return_log_prob = cfg.agent.name == "ppo"
     if cfg.agent.name == "ap_paper":
         return gain_actor(
-            flow, hidden=cfg.agent.hidden, activation="relu", observe_time=False, raw_inputs=True, learners=learners
+            flow,
+            hidden=cfg.agent.hidden,
+            activation="relu",
+            observe_time=False,
+            raw_inputs=True,
+            learners=learners,
+            return_log_prob=return_log_prob,
         )
     actor = cfg.agent.actor
     return gain_actor(
@@ -162,6 +174,7 @@ def build_actor(cfg: DictConfig, flow: FlowConfig, learners: int | None = None) 
         observe_separation=actor.observe_separation,
         init_gain=initial_gain(cfg, flow),
         init_std=actor.init_std,
+        return_log_prob=return_log_prob,
     )
 
 
@@ -224,7 +237,7 @@ def build_eval_policy(
     if name == "pc":
         return prescribed_control(flow, prescribed_gain(cfg, flow))
     if actor is None:
-        actor = build_actor(cfg, flow)
+        actor = build_actor(cfg, flow, return_log_prob=False)
         if cfg.agent.checkpoint is None:
             raise ValueError(f"agent={name} needs agent.checkpoint=<path> to be evaluated without training")
         if not Path(cfg.agent.checkpoint).is_file():

@@ -133,6 +133,7 @@ def gain_actor(
     learn_scale: bool = True,
     observe_separation: bool = True,
     learners: int | None = None,
+    return_log_prob: bool = True,
 ) -> ProbabilisticActor:
     """A stochastic actor over φ ∈ [−5, 5] (or the force in [−5, 5]^d).
 
@@ -149,6 +150,10 @@ def gain_actor(
     one TanhNormal per learner, learner i acting on env i. Learner i starts as the
     i-th of L successive single actors would (they draw from torch's generator in
     turn); :func:`learner_actor` takes one out as a single actor.
+
+    ``return_log_prob`` writes ``action_log_prob``, the log-probability of the sampled
+    action that ``ClipPPOLoss`` reads; A2C recomputes it and an evaluation needs none,
+    and without it a step at 64 envs costs the actor about 40% less.
     """
     if activation not in ACTIVATIONS:
         raise ValueError(f"agent.actor.activation must be one of {list(ACTIVATIONS)}, got {activation!r}")
@@ -186,7 +191,7 @@ def gain_actor(
         in_keys=["loc", "scale"],
         distribution_class=TanhNormal,
         distribution_kwargs={"low": -ACTION_BOUND, "high": ACTION_BOUND},
-        return_log_prob=True,
+        return_log_prob=return_log_prob,
     )
 
 
