@@ -11,7 +11,7 @@ from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from pirl.agents import build_actor, build_loss, build_value, resolve_gamma
+from pirl.agents import build_actor, build_eval_policy, build_loss, build_value, resolve_gamma
 from pirl.conf import CONF_DIR, flow_from
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.evaluate import run as evaluate
@@ -214,12 +214,16 @@ def test_a_non_finite_gradient_stops_before_the_parameters_change():
     assert all(torch.equal(a, b) for a, b in zip(before, loss_module.parameters(), strict=True))
 
 
-def test_the_action_log_prob_is_written_only_where_the_loss_reads_it():
+def test_the_action_log_prob_is_written_only_where_the_loss_reads_it(tmp_path):
     for agent, written in (("a2c", False), ("hybrid", False), ("ap_paper", False), ("ppo", True)):
         cfg = _compose(f"agent={agent}", "baseline.dtilde=null")
         flow = flow_from(cfg)
         td = build_actor(cfg, flow)(SwimmerEnv(flow, num_envs=4, seed=0).reset())
         assert ("action_log_prob" in td) == written, agent
+    # a PPO checkpoint is evaluated without it
+    torch.save({"actor": build_actor(cfg, flow).state_dict()}, tmp_path / "checkpoint.pt")
+    cfg = _compose("agent=ppo", "baseline.dtilde=null", f"agent.checkpoint={tmp_path / 'checkpoint.pt'}")
+    assert "action_log_prob" not in build_eval_policy(cfg, flow)(SwimmerEnv(flow, num_envs=4, seed=0).reset())
     # A2C recomputes the log-probability of the batch's actions: what is stored is not read
     cfg, data, loss_module, _ = _batch_and_loss("a2c")
     with torch.no_grad():
