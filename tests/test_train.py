@@ -221,8 +221,9 @@ def test_the_action_log_prob_is_written_only_where_the_loss_reads_it(tmp_path):
         td = build_actor(cfg, flow)(SwimmerEnv(flow, num_envs=4, seed=0).reset())
         assert ("action_log_prob" in td) == written, agent
     # a PPO checkpoint is evaluated without it
-    torch.save({"actor": build_actor(cfg, flow).state_dict()}, tmp_path / "checkpoint.pt")
-    cfg = _compose("agent=ppo", "baseline.dtilde=null", f"agent.checkpoint={tmp_path / 'checkpoint.pt'}")
+    checkpoint = tmp_path / "checkpoint.pt"
+    torch.save({"actor": build_actor(_compose("agent=ppo"), flow).state_dict()}, checkpoint)
+    cfg = _compose("agent=ppo", "baseline.dtilde=null", f"agent.checkpoint={checkpoint}")
     assert "action_log_prob" not in build_eval_policy(cfg, flow)(SwimmerEnv(flow, num_envs=4, seed=0).reset())
     # A2C recomputes the log-probability of the batch's actions: what is stored is not read
     cfg, data, loss_module, _ = _batch_and_loss("a2c")
