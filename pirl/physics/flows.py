@@ -278,13 +278,17 @@ class ABCFlow(Flow):
         with ``out`` (of ``x``'s shape, not differentiable) written into it, without
         the copy that stacking the three components costs."""
         A, B, C = (scale * amp for amp in self._amplitudes)
-        sin, cos = x.sin(), x.cos()
-        # component k = amplitude · sin(x_i) + amplitude' · cos(x_j)
-        rows = ((A, sin[2], C, cos[1]), (B, sin[0], A, cos[2]), (C, sin[1], B, cos[0]))
+        # component k = w_i sin(x_i) + w_j cos(x_j), i = k + 2 and j = k + 1 (mod 3), where
+        # each coordinate's sine and cosine share one amplitude w = (B, C, A): one pass
+        # scales the three sines
+        weights = (B, C, A)
+        sin = x.sin().mul_(x.new_tensor(weights).view(3, *(1,) * (x.ndim - 1)))
+        cos = x.cos()
+        rows = [(sin[(k + 2) % 3], cos[(k + 1) % 3], weights[(k + 1) % 3]) for k in range(3)]
         if out is None:
-            return torch.stack([torch.add(a * sin_i, cos_j, alpha=c) for a, sin_i, c, cos_j in rows])
-        for k, (a, sin_i, c, cos_j) in enumerate(rows):
-            torch.add(a * sin_i, cos_j, alpha=c, out=out[k])
+            return torch.stack([torch.add(sin_i, cos_j, alpha=w) for sin_i, cos_j, w in rows])
+        for k, (sin_i, cos_j, w) in enumerate(rows):
+            torch.add(sin_i, cos_j, alpha=w, out=out[k])
         return out
 
     def velocity_gradient(self, x: Tensor, scale: float = 1.0) -> Tensor:
