@@ -38,9 +38,9 @@ from tensordict import TensorDict
 
 from pirl.agents import build_eval_policy, check_combination
 from pirl.agents.builders import baseline_phi, flow_optimal_gain
+from pirl.agents.evaluation import evaluation_env
 from pirl.conf import CONF_DIR, flow_from
 from pirl.envs.swimmer import SwimmerEnv
-from pirl.evaluate import evaluation_env
 from pirl.evaluation import record_trajectories
 from pirl.io import atomic_write_bytes, save_png
 from pirl.modules.physicist import PhysicistValue

@@ -53,11 +53,11 @@ from pirl.agents import (
     resolve_gamma,
 )
 from pirl.agents.ap_paper import evaluate_learners, train_ap_paper
+from pirl.agents.evaluation import evaluate_policy
 from pirl.checkpoint import resume_checkpoint, training_config
 from pirl.cli import hydra_main
 from pirl.conf import LEARNING_AGENTS, flow_from, register_configs, validate_common
 from pirl.envs.swimmer import SwimmerEnv
-from pirl.evaluate import evaluate_policy
 from pirl.io import atomic_write_bytes, save_checkpoint, save_png
 from pirl.physics.config import FlowConfig
 

@@ -16,7 +16,7 @@ from hydra.core.global_hydra import GlobalHydra
 from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
 
-import pirl.evaluate
+import pirl.agents.evaluation
 import pirl.physics.lyapunov
 import pirl.train
 from pirl.conf import AGENT_CONFIGS, BASELINE_CONFIGS, CONF_DIR, RunConfig, register_configs
@@ -43,7 +43,7 @@ def hydra_context():
 def run_until_compute(monkeypatch, tmp_path):
     """``pirl.train.run`` with every compute entry replaced by :class:`ComputeStarted`:
     returns the ``ValueError``'s message, or None when the config passed validation."""
-    for module in (pirl.train, pirl.evaluate):
+    for module in (pirl.train, pirl.agents.evaluation):
         monkeypatch.setattr(module, "SwimmerEnv", _compute)
     monkeypatch.setattr(pirl.physics.lyapunov, "estimate_dtilde", _compute)
     runs = iter(range(1_000_000))

@@ -30,7 +30,7 @@ Outputs, in the run directory: ``checkpoint.pt`` (all learners: their stacked ac
 the loss, the optimiser, the curves, ``learners`` = L and ``phis``, each learner's
 gain); per learner ``learners/<i>/checkpoint.pt`` (learner i as the single actor that
 ``pirl.evaluate agent=ap_paper agent.checkpoint=<it>`` loads) and
-``learners/<i>/eval.json`` (:func:`pirl.evaluate.evaluate_policy` of its deterministic
+``learners/<i>/eval.json`` (:func:`pirl.agents.evaluation.evaluate_policy` of its deterministic
 policy, with ``phi`` its gain, ``seed`` its index in its gain's group, ``learner`` = i
 and ``learner_seed`` = ``seed + i``: learner i is evaluated on its own noise, as
 ``pirl.evaluate seed=<learner_seed>`` evaluates it); and ``eval.json``, the same
@@ -57,9 +57,9 @@ from torchrl.objectives.value.functional import td0_advantage_estimate
 from tqdm.auto import tqdm
 
 from pirl.agents.builders import baseline_phi, build_actor, build_loss, build_value
+from pirl.agents.evaluation import evaluate_policy
 from pirl.checkpoint import resume_checkpoint, training_config
 from pirl.envs.swimmer import SwimmerEnv
-from pirl.evaluate import evaluate_policy
 from pirl.io import save_checkpoint
 from pirl.modules.actor import LearnerPool, learner_actor
 from pirl.physics.config import FlowConfig
