@@ -225,6 +225,16 @@ def test_the_action_log_prob_is_written_only_where_the_loss_reads_it(tmp_path):
     torch.save({"actor": build_actor(_compose("agent=ppo"), flow).state_dict()}, checkpoint)
     cfg = _compose("agent=ppo", "baseline.dtilde=null", f"agent.checkpoint={checkpoint}")
     assert "action_log_prob" not in build_eval_policy(cfg, flow)(SwimmerEnv(flow, num_envs=4, seed=0).reset())
+    # and so is the PPO actor trained in the same run: a copy without it, acting the same
+    trained = build_actor(cfg, flow)
+    with torch.no_grad():
+        for p in trained.parameters():
+            p.add_(0.1)  # away from the initial weights
+    td = SwimmerEnv(flow, num_envs=4, seed=0).reset()
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        evaluated, own = build_eval_policy(cfg, flow, trained)(td.clone()), trained(td.clone())
+    assert "action_log_prob" not in evaluated and "action_log_prob" in own
+    assert torch.equal(evaluated["action"], own["action"])
     # A2C recomputes the log-probability of the batch's actions: what is stored is not read
     cfg, data, loss_module, _ = _batch_and_loss("a2c")
     with torch.no_grad():

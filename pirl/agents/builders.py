@@ -230,13 +230,18 @@ def _load_learner(cfg: DictConfig, flow: FlowConfig, state: dict, actor: TensorD
 def build_eval_policy(
     cfg: DictConfig, flow: FlowConfig, actor: TensorDictModuleBase | None = None, cache_dir: Path | None = None
 ):
-    """The policy evaluated for ``cfg.agent``: fixed controls, or the (trained) actor."""
+    """The policy evaluated for ``cfg.agent``: fixed controls, or the (trained) actor
+    (an actor that writes its action's log-probability for a loss is evaluated as a
+    copy that does not: an evaluation reads none)."""
     name = cfg.agent.name
     if name == "optimal":
         return optimal_control(flow)
     if name == "pc":
         return prescribed_control(flow, prescribed_gain(cfg, flow))
-    if actor is None:
+    if actor is not None and actor.log_prob_key in actor.out_keys:
+        trained, actor = actor, build_actor(cfg, flow, return_log_prob=False).to(next(actor.parameters()).device)
+        actor.load_state_dict(trained.state_dict())
+    elif actor is None:
         actor = build_actor(cfg, flow, return_log_prob=False)
         if cfg.agent.checkpoint is None:
             raise ValueError(f"agent={name} needs agent.checkpoint=<path> to be evaluated without training")
