@@ -39,7 +39,7 @@ from tensordict import TensorDict
 from pirl.agents import build_eval_policy, check_combination
 from pirl.agents.builders import baseline_phi, flow_optimal_gain
 from pirl.agents.evaluation import evaluation_env
-from pirl.conf import CONF_DIR, flow_from
+from pirl.conf import CONF_DIR, flow_from, register_configs
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.evaluation import record_trajectories
 from pirl.io import atomic_write_bytes, save_png
@@ -548,6 +548,7 @@ def _leaf_overrides(node: DictConfig, prefix: str, skip: Sequence[str] = ()) -> 
 
 def _compose(overrides: list[str]) -> DictConfig:
     """The ``evaluate`` config with ``overrides`` (inside a running Hydra app, from its search path)."""
+    register_configs()  # its schemas, which the report's own app does not register
     if GlobalHydra.instance().is_initialized():
         return compose("evaluate", overrides=overrides)
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
