@@ -548,7 +548,7 @@ def _leaf_overrides(node: DictConfig, prefix: str, skip: Sequence[str] = ()) -> 
 
 def _compose(overrides: list[str]) -> DictConfig:
     """The ``evaluate`` config with ``overrides`` (inside a running Hydra app, from its search path)."""
-    register_configs()  # its schemas, which the report's own app does not register
+    register_configs()  # the schemas the evaluate config builds on
     if GlobalHydra.instance().is_initialized():
         return compose("evaluate", overrides=overrides)
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
