@@ -46,6 +46,7 @@ from pirl import figures as figs
 from pirl.cli import report_errors
 from pirl.conf import CONF_DIR
 from pirl.io import atomic_write_bytes, write_json
+from pirl.physics.config import flow_config
 from pirl.summarize import mean_se
 from pirl.validation import check_choice, check_int
 
@@ -84,14 +85,16 @@ class MethodConfig:
 
 @dataclass
 class SizeConfig:
-    """Seeds per cell, evaluation episodes per seed, training episodes per run, and
-    whether the methods' ``extra_phis`` (the references) are run."""
+    """Seeds per cell, evaluation episodes per seed, training episodes per run,
+    whether the methods' ``extra_phis`` (the references) are run, and the episode
+    length T of every job (null: the flow's)."""
 
     seeds: int = 5
     eval_episodes: int = 1000
     train_episodes: int = 250
     ap_paper_episodes: int = 250
     extra_phis: bool = True
+    horizon: float | None = None
 
 
 @dataclass
@@ -214,6 +217,8 @@ class Plan:
 
     def common_overrides(self, spec) -> list[str]:
         out = [f"eval.episodes={self.sizes.eval_episodes}", "logger=none"]
+        if self.sizes.horizon is not None:
+            out.append(f"flow.horizon={self.sizes.horizon}")
         if spec.entry == "train":
             episodes = self.sizes.ap_paper_episodes if spec.learners else self.sizes.train_episodes
             out.append(f"train.episodes={episodes}")
@@ -500,6 +505,12 @@ def validate(cfg: DictConfig) -> None:
         check_int(f"experiment.{name}.seeds", sizes.seeds, low=1, high=1000)
         for key in ("eval_episodes", "train_episodes", "ap_paper_episodes"):
             check_int(f"experiment.{name}.{key}", sizes[key], low=1, high=10**7)
+        if sizes.horizon is not None:
+            for flow in dict.fromkeys(r.flow for r in cfg.experiment.rows):
+                try:
+                    flow_config(flow, horizon=sizes.horizon)
+                except ValueError as err:
+                    raise ValueError(f"experiment.{name}.horizon: {err}") from None
     for method, spec in cfg.experiment.methods.items():
         check_choice(f"experiment.methods.{method}.entry", spec.entry, ("train", "evaluate"))
         if spec.checkpoint_from is not None and spec.checkpoint_from not in cfg.experiment.methods:
@@ -533,6 +544,7 @@ def _record_run(out_dir: Path, entry: dict) -> list[dict]:
 
 def render(cfg, plan: Plan, table_md: str, refs_md: str, figures, runs: list[dict]) -> str:
     sizes = plan.sizes
+    episode_length = "" if sizes.horizon is None else f" of T = {sizes.horizon:g}, not the flow's own"
     command = (
         f"python -m pirl.report experiment={cfg.experiment.name}{' report.quick=true' if cfg.report.quick else ''}"
     )
@@ -550,7 +562,8 @@ def render(cfg, plan: Plan, table_md: str, refs_md: str, figures, runs: list[dic
         "## Table II, extended",
         "",
         f"`return_paper` (the paper's metric: the undiscounted sum of the step rewards over an "
-        f"episode), mean ± SE over {sizes.seeds} seeds, each seed a {sizes.eval_episodes}-episode "
+        f"episode{episode_length}), mean ± SE over {sizes.seeds} seeds, each seed a "
+        f"{sizes.eval_episodes}-episode "
         f"evaluation of the deterministic policy; learning agents trained for {sizes.train_episodes} "
         f"episodes (`ap_paper`: {sizes.ap_paper_episodes}). Columns: the paper's PC and AP, then ours: "
         "PC (prescribed control at φ), the actor-physicist (A2C with the physicist at φ as the "

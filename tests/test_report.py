@@ -67,6 +67,8 @@ def test_quick_report_has_every_number_and_figure_and_reruns_nothing(tmp_path):
         ("experiment.methods.hybrid.checkpoint_from=nope", "experiment.methods.hybrid.checkpoint_from must be one of"),
         ("experiment.methods.pc.entry=fit", "experiment.methods.pc.entry must be one of"),
         ("report.parallel=0", "report.parallel must be"),
+        ("experiment.quick.horizon=0.07", "experiment.quick.horizon: flow.horizon must be an integer multiple"),
+        ("experiment.full.horizon=-1", "experiment.full.horizon: flow.horizon must be"),
     ],
 )
 def test_bad_report_config_is_named(override, message):

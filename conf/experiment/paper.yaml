@@ -34,9 +34,10 @@ methods:
   ppo_physicist: {label: PPO-physicist, entry: train, overrides: [agent=ppo, baseline=physicist], phi_key: baseline.phi}
   hybrid: {label: hybrid, entry: evaluate, overrides: [agent=hybrid], phi_key: baseline.phi, checkpoint_from: ap}
   optimal: {label: "optimal a = P(t)s (Riccati)", entry: evaluate, overrides: [agent=optimal], flows: [bk], column: false}
-# Sizes: `full` is the paper's protocol, `quick` (report.quick=true) shrinks everything.
+# Sizes: `full` is the paper's protocol, `quick` (report.quick=true) shrinks everything, the
+# jobs' episode length T (horizon; null: the flow's) included.
 full: {seeds: 5, eval_episodes: 1000, train_episodes: 250, ap_paper_episodes: 250}
-quick: {seeds: 1, eval_episodes: 32, train_episodes: 4, ap_paper_episodes: 1, extra_phis: false}
+quick: {seeds: 1, eval_episodes: 32, train_episodes: 4, ap_paper_episodes: 1, extra_phis: false, horizon: 2.0}
 # The trained runs the figures show: Fig. sep compares sep_methods at the row phi[flow]
 # of each flow; Figs. return and pen_n_sep show `flow` at its row, Fig. short all its rows.
 figures:
