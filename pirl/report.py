@@ -505,8 +505,11 @@ def validate(cfg: DictConfig) -> None:
         check_int(f"experiment.{name}.seeds", sizes.seeds, low=1, high=1000)
         for key in ("eval_episodes", "train_episodes", "ap_paper_episodes"):
             check_int(f"experiment.{name}.{key}", sizes[key], low=1, high=10**7)
-        if sizes.horizon is not None:
-            for flow in dict.fromkeys(r.flow for r in cfg.experiment.rows):
+        if sizes.horizon is not None:  # on every flow a job of any method runs
+            flows = {r.flow for r in cfg.experiment.rows}
+            for spec in cfg.experiment.methods.values():
+                flows |= {*(spec.flows or ()), *spec.extra_phis}
+            for flow in sorted(flows):
                 try:
                     flow_config(flow, horizon=sizes.horizon)
                 except ValueError as err:
