@@ -239,7 +239,7 @@ def build_eval_policy(
     if name == "pc":
         return prescribed_control(flow, prescribed_gain(cfg, flow))
     if actor is not None and actor.log_prob_key in actor.out_keys:
-        trained, actor = actor, build_actor(cfg, flow, return_log_prob=False).to(next(actor.parameters()).device)
+        trained, actor = actor, build_actor(cfg, flow, return_log_prob=False)
         actor.load_state_dict(trained.state_dict())
     elif actor is None:
         actor = build_actor(cfg, flow, return_log_prob=False)
