@@ -137,10 +137,12 @@ class Flow(ABC):
             control = action.T * -dt
         weighted_s2 = torch.zeros_like(s)
         displacement = torch.zeros_like(s) if self.mean_velocity else None
-        for j, weight in enumerate(self.cost_weights):
+        # each substep's slices of the increments, taken in one unbind per increment
+        per_substep = zip(*(x.unbind(0) for x in increments), strict=True)
+        for weight, substep_increments in zip(self.cost_weights, per_substep, strict=True):
             if self.gain_mode:
                 control = state["separation"] * minus_gain_dt
-            state, moved = self._substep(state, control, tuple(x[j] for x in increments))
+            state, moved = self._substep(state, control, substep_increments)
             sep = state["separation"]
             weighted_s2.addcmul_(sep, sep, value=weight)  # in place: these are this call's own
             if displacement is not None:
@@ -282,13 +284,13 @@ class ABCFlow(Flow):
         # each coordinate's sine and cosine share one amplitude w = (B, C, A): one pass
         # scales the three sines
         weights = (B, C, A)
-        sin = x.sin().mul_(x.new_tensor(weights).view(3, *(1,) * (x.ndim - 1)))
-        cos = x.cos()
+        sin = x.sin().mul_(x.new_tensor(weights).view(3, *(1,) * (x.ndim - 1))).unbind(0)
+        cos = x.cos().unbind(0)
         rows = [(sin[(k + 2) % 3], cos[(k + 1) % 3], weights[(k + 1) % 3]) for k in range(3)]
         if out is None:
             return torch.stack([torch.add(sin_i, cos_j, alpha=w) for sin_i, cos_j, w in rows])
-        for k, (sin_i, cos_j, w) in enumerate(rows):
-            torch.add(sin_i, cos_j, alpha=w, out=out[k])
+        for out_k, (sin_i, cos_j, w) in zip(out.unbind(0), rows, strict=True):
+            torch.add(sin_i, cos_j, alpha=w, out=out_k)
         return out
 
     def velocity_gradient(self, x: Tensor, scale: float = 1.0) -> Tensor:
@@ -316,11 +318,12 @@ class ABCFlow(Flow):
             v = self.velocity(torch.stack((xp, xp - state["separation"]), dim=1), scale)
         else:  # eager: (x_p, x_a) and the velocity written in place, without the stacks' copies
             x = xp.new_empty((3, 2, *xp.shape[1:]))
-            x[:, 0] = xp
-            torch.sub(xp, state["separation"], out=x[:, 1])
+            x_passive, x_active = x.unbind(1)
+            x_passive.copy_(xp)
+            torch.sub(xp, state["separation"], out=x_active)
             v = self.velocity(x, scale, out=torch.empty_like(x))
-        vp = v[:, 0]
-        return vp - v[:, 1], vp
+        vp, va = v.unbind(1)
+        return vp - va, vp
 
     def _initial_extra(self, separation, generator):
         xp = torch.rand(separation.shape, generator=generator, device=separation.device, dtype=separation.dtype)
