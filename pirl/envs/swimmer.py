@@ -161,10 +161,13 @@ class SwimmerEnv(EnvBase):
             "separation": self.flow.separation,
             "relative_velocity": self.flow.relative_velocity,
         }
-        obs = [parts[name](self._state) for name in self.config.observe]
+        # the parts are transposed views of the flow's component-first [d, N] state: their
+        # columns are contiguous rows, which one stack copies faster than a transposed
+        # .contiguous() or cat does (44 µs against 130 µs at 16384 envs of d = 3, 2 threads)
+        columns = [column for name in self.config.observe for column in parts[name](self._state).unbind(-1)]
         time = self._steps.unsqueeze(-1).to(self._float) * self.config.delta  # k Δ in the env's dtype
         return TensorDict(
-            {"observation": torch.cat(obs, -1) if len(obs) > 1 else obs[0].contiguous(), "time": time},
+            {"observation": torch.stack(columns, -1), "time": time},
             batch_size=self.batch_size,
             device=self.device,
         )
@@ -191,7 +194,7 @@ class SwimmerEnv(EnvBase):
         if action.shape != expected:
             raise ValueError(f"action must have shape {tuple(expected)}, got {tuple(action.shape)}")
         action = action.to(self._float)
-        if not ((action >= -ACTION_BOUND) & (action <= ACTION_BOUND)).all():
+        if not action.abs().le(ACTION_BOUND).all():  # NaN fails the comparison
             raise ValueError(f"action must be finite and within [-{ACTION_BOUND:g}, {ACTION_BOUND:g}]")
         self._state, cost = self.flow.step(self._state, action, self.rng)
         self._steps = self._steps + 1
