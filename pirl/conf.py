@@ -315,9 +315,10 @@ class LossConfig:
     #: bootstrapping only at its end)
     lmbda: float = 1.0
     entropy_coeff: float = 0.0
+    #: standardise each minibatch's advantage (ClipPPOLoss's option: agent=ppo only)
     normalize_advantage: bool = False
     #: with the physicist baseline, divide the advantage by |V_φ(s)| (a scale-free
-    #: advantage: each state weighs the same whatever its separation)
+    #: advantage: each state weighs the same whatever its separation; a2c, ppo, hybrid)
     relative_advantage: bool = False
 
     def validate(self, prefix: str = "loss") -> LossConfig:

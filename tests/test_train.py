@@ -102,6 +102,12 @@ def test_the_learning_curve_leaves_out_the_desynchronized_first_episodes():
         (["loss.gamma=0"], r"loss.gamma must be in \(0, 1\], got 0.0"),
         (["agent=ppo", "agent.clip_epsilon=0"], r"agent.clip_epsilon must be in \(0, 1\], got 0.0"),
         (["train.episodes=0"], r"train.episodes must be an integer in \[1, 10000000\], got 0"),
+        (["loss.normalize_advantage=true"], "loss.normalize_advantage is read by agent=ppo's ClipPPOLoss only"),
+        (["baseline=critic", "loss.relative_advantage=true"], "got agent=a2c baseline=critic"),
+        (["agent=ap_paper", "loss.relative_advantage=true"], "got agent=ap_paper baseline=physicist"),
+        (["baseline=none", "loss.lmbda=0.8"], "baseline=none learns from the batch's returns"),
+        (["agent=ap_paper", "loss.lmbda=0.8"], "agent=ap_paper's advantage .* loss.lmbda is not read, got 0.8"),
+        (["agent=ap_paper", "loss.gamma=null"], "agent=ap_paper's advantage .* loss.gamma is not read, got None"),
     ],
 )
 def test_invalid_configurations_fail_at_start(tmp_path, overrides, message):

@@ -62,6 +62,30 @@ def check_combination(cfg: DictConfig, flow: FlowConfig) -> None:
     if baseline == "physicist" and agent in LEARNING_AGENTS and cfg.baseline.dtilde != "auto":
         # with dtilde=auto the bound is known after the Lyapunov estimate only
         theory.check_gain(baseline_phi(cfg, flow), _dtilde(cfg, flow, None), name="baseline.phi")
+    _check_loss_options(cfg)
+
+
+def _check_loss_options(cfg: DictConfig) -> None:
+    """A ``loss`` option that the agent and baseline do not read is an error, not a no-op."""
+    agent, baseline, loss = cfg.agent.name, cfg.baseline.name, cfg.loss
+    if loss.normalize_advantage and agent != "ppo":
+        raise ValueError(f"loss.normalize_advantage is read by agent=ppo's ClipPPOLoss only, got agent={agent}")
+    if loss.relative_advantage and (baseline != "physicist" or agent not in ("a2c", "ppo", "hybrid")):
+        raise ValueError(
+            "loss.relative_advantage divides the advantage by the physicist's |V_phi(s)| in agent=a2c, ppo or "
+            f"hybrid with baseline=physicist, got agent={agent} baseline={baseline}"
+        )
+    if baseline == "none" and loss.lmbda != 1:
+        raise ValueError(
+            f"baseline=none learns from the batch's returns (lambda = 1): loss.lmbda is not read, got {loss.lmbda}"
+        )
+    if agent == "ap_paper":
+        for key, fixed in (("gamma", 1.0), ("lmbda", 1.0)):
+            if loss[key] != fixed:
+                raise ValueError(
+                    "agent=ap_paper's advantage is the authors' r + V(s') - V(s), the physicist at the flow's nu: "
+                    f"loss.{key} is not read, got {loss[key]}"
+                )
 
 
 def resolve_gamma(cfg: DictConfig, flow: FlowConfig) -> float:
