@@ -170,6 +170,16 @@ class Job:
         return jobs_dir / self.method / self.flow / f"{phi}seed_{self.seed}"
 
 
+def method_flows(experiment: DictConfig, method: str, extra_phis: bool) -> list[str]:
+    """The flows a method's jobs run: its own ``flows``, else the rows' flows and, with
+    ``extra_phis``, those of its extra gains."""
+    spec = experiment.methods[method]
+    if spec.flows:
+        return list(spec.flows)
+    rows = [r.flow for r in experiment.rows]
+    return list(dict.fromkeys([*rows, *(spec.extra_phis if extra_phis else ())]))
+
+
 @dataclass
 class Plan:
     """The jobs a report needs, and how to launch each method's sweep."""
@@ -197,8 +207,7 @@ class Plan:
         return dict(self.cfg.experiment.methods[method].extra_phis) if self.sizes.extra_phis else {}
 
     def method_flows(self, method: str) -> list[str]:
-        spec = self.cfg.experiment.methods[method]
-        return list(spec.flows) if spec.flows else list(dict.fromkeys([*self.flows, *self.extra_phis(method)]))
+        return method_flows(self.cfg.experiment, method, extra_phis=self.sizes.extra_phis)
 
     def phis(self, method: str, flow: str) -> list[float | None]:
         if self.cfg.experiment.methods[method].phi_key is None:
@@ -506,9 +515,8 @@ def validate(cfg: DictConfig) -> None:
         for key in ("eval_episodes", "train_episodes", "ap_paper_episodes"):
             check_int(f"experiment.{name}.{key}", sizes[key], low=1, high=10**7)
         if sizes.horizon is not None:  # on every flow a job of any method runs
-            flows = {r.flow for r in cfg.experiment.rows}
-            for spec in cfg.experiment.methods.values():
-                flows |= {*(spec.flows or ()), *spec.extra_phis}
+            methods = cfg.experiment.methods
+            flows = {flow for m in methods for flow in method_flows(cfg.experiment, m, sizes.extra_phis)}
             for flow in sorted(flows):
                 try:
                     flow_config(flow, horizon=sizes.horizon)
