@@ -142,7 +142,7 @@ def _optimise(loss_module, optim, data: TensorDictBase, cfg: DictConfig, iterati
     """Gradient steps on one batch: A2C steps on the whole batch, PPO epochs of minibatches."""
     with torch.no_grad():
         loss_module.value_estimator(data)
-        if cfg.loss.relative_advantage and cfg.baseline.name == "physicist":
+        if cfg.loss.relative_advantage:  # with the physicist only: check_combination refuses it otherwise
             scale = data["state_value"].abs().clamp_min(torch.finfo(data["state_value"].dtype).tiny)
             data["advantage"] = data["advantage"] / scale
     source = nonfinite_source(data)

@@ -17,7 +17,7 @@ from omegaconf import DictConfig
 from tensordict.nn import TensorDictModuleBase
 from torchrl.objectives import A2CLoss, ClipPPOLoss, LossModule, ValueEstimators
 
-from pirl.conf import LEARNING_AGENTS
+from pirl.conf import LEARNING_AGENTS, LossConfig
 from pirl.modules.actor import gain_actor, learner_actor
 from pirl.modules.baselines import mlp_critic, zero_value
 from pirl.modules.hybrid import HybridPolicy
@@ -80,8 +80,8 @@ def _check_loss_options(cfg: DictConfig) -> None:
             f"baseline=none learns from the batch's returns (lambda = 1): loss.lmbda is not read, got {loss.lmbda}"
         )
     if agent == "ap_paper":
-        for key, fixed in (("gamma", 1.0), ("lmbda", 1.0)):
-            if loss[key] != fixed:
+        for key in ("gamma", "lmbda"):
+            if loss[key] != getattr(LossConfig, key):  # set away from its default
                 raise ValueError(
                     "agent=ap_paper's advantage is the authors' r + V(s') - V(s), the physicist at the flow's nu: "
                     f"loss.{key} is not read, got {loss[key]}"
