@@ -162,13 +162,13 @@ def training_steps_per_s(overrides: list[str], episodes: int) -> float:
     import tempfile
     from pathlib import Path
 
-    from hydra import compose, initialize_config_dir
+    from hydra import compose, initialize_config_module
 
     from pirl.agents import build_value, resolve_gamma
-    from pirl.conf import CONF_DIR, flow_from, validate_common
+    from pirl.schema import flow_from, validate_common
     from pirl.train import train_batched
 
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+    with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
         cfg = compose("train", overrides=[*overrides, f"train.episodes={episodes}", "logger=none"])
     flow = flow_from(cfg)
     validate_common(cfg)

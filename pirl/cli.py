@@ -14,7 +14,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
-from pirl.conf import CONF_DIR
+from pirl.schema import CONFIG_PATH
 
 log = logging.getLogger(__name__)
 #: How a multirun job's log line of its error starts.
@@ -62,7 +62,7 @@ def hydra_main(run: Callable[[DictConfig, Path], dict], config_name: str) -> Cal
     """The CLI of ``run(cfg, out_dir) -> eval.json dict`` over ``conf/<config_name>.yaml``:
     the job runs in Hydra's output directory and prints :func:`summary_line`."""
 
-    @hydra.main(version_base="1.3", config_path=CONF_DIR, config_name=config_name)
+    @hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name=config_name)
     @report_errors
     def main(cfg: DictConfig) -> None:
         print(summary_line(run(cfg, Path(HydraConfig.get().runtime.output_dir))))

@@ -18,7 +18,7 @@ from omegaconf import DictConfig
 from pirl.agents import build_eval_policy, check_combination
 from pirl.agents.evaluation import evaluate_policy
 from pirl.cli import hydra_main
-from pirl.conf import flow_from, register_configs, validate_common
+from pirl.schema import flow_from, register_configs, validate_common
 
 register_configs()
 

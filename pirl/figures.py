@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from hydra import compose, initialize_config_dir
+from hydra import compose, initialize_config_module
 from hydra.core.global_hydra import GlobalHydra
 from matplotlib.colors import LogNorm, Normalize, TwoSlopeNorm
 from matplotlib.figure import Figure as MplFigure
@@ -39,7 +39,6 @@ from tensordict import TensorDict
 from pirl.agents import build_eval_policy, check_combination
 from pirl.agents.builders import baseline_phi, flow_optimal_gain
 from pirl.agents.evaluation import evaluation_env
-from pirl.conf import CONF_DIR, flow_from, register_configs
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.evaluation import record_trajectories
 from pirl.io import atomic_write_bytes, save_png
@@ -48,6 +47,7 @@ from pirl.modules.policies import prescribed_control
 from pirl.physics import theory
 from pirl.physics.config import FlowConfig, flow_config
 from pirl.physics.lyapunov import LyapunovEstimate, tangent_exponents
+from pirl.schema import flow_from, register_configs
 
 logger = logging.getLogger(__name__)
 
@@ -551,7 +551,7 @@ def _compose(overrides: list[str]) -> DictConfig:
     register_configs()  # the schemas the evaluate config builds on
     if GlobalHydra.instance().is_initialized():
         return compose("evaluate", overrides=overrides)
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+    with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
         return compose("evaluate", overrides=overrides)
 
 

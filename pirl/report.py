@@ -44,9 +44,9 @@ from tqdm.auto import tqdm
 
 from pirl import figures as figs
 from pirl.cli import report_errors
-from pirl.conf import CONF_DIR
 from pirl.io import atomic_write_bytes, write_json
 from pirl.physics.config import flow_config
+from pirl.schema import CONFIG_PATH
 from pirl.summarize import mean_se
 from pirl.validation import check_choice, check_int
 
@@ -455,7 +455,9 @@ def make_figures(plan: Plan, out_dir: Path) -> list[figs.Figure]:
 
 def _commit() -> str:
     try:
-        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=CONF_DIR)
+        out = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=Path(__file__).parent
+        )
         return out.stdout.strip() or "unknown"
     except OSError:
         return "unknown"
@@ -596,7 +598,7 @@ def render(cfg, plan: Plan, table_md: str, refs_md: str, figures, runs: list[dic
     return "\n".join(parts)
 
 
-@hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="report")
+@hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="report")
 @report_errors
 def main(cfg: DictConfig) -> None:
     torch.set_num_threads(check_int("threads", cfg.threads, low=1, high=1024))

@@ -56,10 +56,10 @@ from pirl.agents.ap_paper import evaluate_learners, train_ap_paper
 from pirl.agents.evaluation import evaluate_policy
 from pirl.checkpoint import resume_checkpoint, training_config
 from pirl.cli import hydra_main
-from pirl.conf import LEARNING_AGENTS, flow_from, register_configs, validate_common
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.io import atomic_write_bytes, save_checkpoint, save_png
 from pirl.physics.config import FlowConfig
+from pirl.schema import LEARNING_AGENTS, flow_from, register_configs, validate_common
 
 log = logging.getLogger(__name__)
 register_configs()

@@ -6,14 +6,13 @@ import json
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
+from hydra import compose, initialize_config_module
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from pirl import PhysicistValue, flow_config
 from pirl.agents import build_loss, build_value
 from pirl.agents.ap_paper import _learner_means, learner_gains
-from pirl.conf import CONF_DIR
 from pirl.evaluate import run as evaluate
 from pirl.modules.actor import LearnerPool, StackedMLP, gain_actor, learner_actor
 from pirl.objectives import ActorPhysicistLoss
@@ -25,7 +24,7 @@ TINY = ["agent=ap_paper", "baseline.dtilde=null", "flow.horizon=1.0", "eval.epis
 
 
 def _compose(*overrides, config="train"):
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+    with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
         return compose(config_name=config, overrides=[*TINY, *overrides])
 
 

@@ -9,9 +9,8 @@ import time
 
 import pytest
 import yaml
-from hydra import compose, initialize_config_dir
+from hydra import compose, initialize_config_module
 
-from pirl.conf import CONF_DIR
 from pirl.io import atomic_write_bytes, write_json
 from pirl.summarize import summarize
 from pirl.train import run as train
@@ -39,13 +38,14 @@ def _result(which: str) -> dict:
     }
 
 
-def _write_forever(path: str, mode: str, payloads: list, first: int) -> None:
+def _write_forever(path: str, mode: str, payloads: list, first: int, wrote) -> None:
     for k in range(first, 10**9):
         payload = payloads[k % 2]
         if mode == "json":
             write_json(path, payload)
         else:
             atomic_write_bytes(path, payload)
+        wrote.set()
 
 
 @pytest.mark.parametrize("mode", ["json", "bytes"])
@@ -63,9 +63,13 @@ def test_killed_writer_leaves_old_or_new_file(tmp_path, mode):
     current, seen = "a", {"a"}
     for _ in range(KILLS):
         first = 1 if current == "a" else 0  # the writer's first write replaces the current content
-        writer = context.Process(target=_write_forever, args=(str(target), mode, payloads, first))
+        wrote = context.Event()
+        writer = context.Process(target=_write_forever, args=(str(target), mode, payloads, first, wrote))
         writer.start()
-        time.sleep(rng.uniform(0.0, 0.08))
+        # kill at a random moment after the first write landed: on a loaded machine a
+        # fixed delay may end before any write, and the test would see one content only
+        assert wrote.wait(60), "the writer wrote nothing in 60 s"
+        time.sleep(rng.uniform(0.0, 0.03))
         writer.kill()  # SIGKILL
         writer.join()
         assert writer.exitcode == -9
@@ -95,7 +99,7 @@ def test_every_result_file_is_renamed_into_place(tmp_path, monkeypatch):
     (job / ".hydra").mkdir(parents=True)
     (job / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(["seed=0"]))
     overrides = ["train.episodes=4", "collector.num_envs=4", "flow.horizon=2.0", "eval.episodes=8", "logger=none"]
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+    with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
         cfg = compose(config_name="train", overrides=[*overrides, "baseline.dtilde=null"])
     train(cfg, job, progress=False)
     summarize(tmp_path)

@@ -11,7 +11,7 @@ import sys
 import typing
 
 import pytest
-from hydra import compose, initialize_config_dir
+from hydra import compose, initialize_config_module
 from hydra.core.global_hydra import GlobalHydra
 from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
@@ -19,8 +19,8 @@ from omegaconf import DictConfig, OmegaConf
 import pirl.agents.evaluation
 import pirl.physics.lyapunov
 import pirl.train
-from pirl.conf import AGENT_CONFIGS, BASELINE_CONFIGS, CONF_DIR, RunConfig, register_configs
 from pirl.physics.config import FLOW_CONFIGS
+from pirl.schema import AGENT_CONFIGS, BASELINE_CONFIGS, RunConfig, register_configs
 
 
 class ComputeStarted(Exception):
@@ -35,7 +35,7 @@ def _compute(*args, **kwargs):
 def hydra_context():
     register_configs()
     GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+    with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
         yield
 
 

@@ -6,9 +6,8 @@ import subprocess
 import sys
 
 import pytest
-from hydra import compose, initialize_config_dir
+from hydra import compose, initialize_config_module
 
-from pirl.conf import CONF_DIR
 from pirl.evaluate import run
 
 #: DESIGN.md, Table II: prescribed control, the paper's figures.
@@ -27,7 +26,7 @@ KEYS |= {"flow", "agent", "baseline", "phi", "seed"}
 
 
 def _compose(*overrides):
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+    with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
         return compose(config_name="evaluate", overrides=list(overrides))
 
 

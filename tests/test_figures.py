@@ -7,12 +7,11 @@ import matplotlib.image
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
+from hydra import compose, initialize_config_module
 from scipy import stats
 from torchrl.objectives.value.functional import reward2go
 
 from pirl import SwimmerEnv, figures
-from pirl.conf import CONF_DIR
 from pirl.evaluation import episode_returns, record_trajectories
 from pirl.io import write_json
 from pirl.modules.policies import prescribed_control
@@ -40,7 +39,7 @@ TINY_AP = [
 @pytest.fixture(scope="module")
 def ap_job(tmp_path_factory):
     job = tmp_path_factory.mktemp("ap_job")
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+    with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
         cfg = compose("train", overrides=TINY_AP)
     train(cfg, job, progress=False)
     return job

@@ -15,15 +15,15 @@ import numpy as np
 import pytest
 import torch
 from gymnasium.utils.env_checker import check_env
-from hydra import compose, initialize_config_dir
+from hydra import compose, initialize_config_module
 from tensordict import TensorDict
 from torchrl.envs import GymEnv
 
 import pirl
 from pirl import SwimmerEnv, flow_config
 from pirl.bench import bench_gym
-from pirl.conf import CONF_DIR, flow_from, register_configs
 from pirl.envs.gym import GYM_IDS, SwimmerGymEnv, SwimmerVectorEnv, register_gym_envs
+from pirl.schema import flow_from, register_configs
 
 IDS = list(GYM_IDS)
 #: Warnings check_env gives for any env with an unbounded observation and a [-5, 5]
@@ -250,7 +250,7 @@ def test_bad_flow_kwargs_fail_at_make_with_the_hydra_config_error(env_id, kwargs
     flow = GYM_IDS[env_id]
     register_configs()
     overrides = [f"flow={flow}"] + [_override(k, v) for k, v in kwargs.items()]
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+    with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
         cfg = compose(config_name="evaluate", overrides=overrides)
     with pytest.raises(ValueError, match=r"^flow\.") as hydra_error:
         flow_from(cfg)

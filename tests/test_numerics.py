@@ -7,10 +7,9 @@ import json
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
+from hydra import compose, initialize_config_module
 
 from pirl.agents import build_actor, build_loss, build_value
-from pirl.conf import CONF_DIR, register_configs
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.evaluate import run as evaluate
 from pirl.evaluation import episode_returns
@@ -25,6 +24,7 @@ from pirl.physics.config import (
     FlowConfig,
     flow_config,
 )
+from pirl.schema import register_configs
 
 #: Envs per action group: pinned at −5, 0 and +5, then uniform in the bounds.
 GROUP = 6
@@ -55,7 +55,7 @@ def configs():
     the narrowest allowed (init_std at its lower bound, the largest log-probabilities)."""
     register_configs()
     overrides = ["agent=a2c", "baseline=physicist", "baseline.dtilde=null", "agent.actor.init_gain=0"]
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+    with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
         default = compose("train", overrides=overrides)
         narrowest = compose("train", overrides=[*overrides, "agent.actor.init_std=0.001"])
     return {setting: narrowest if setting == "every bound" else default for setting in SETTINGS}
@@ -135,7 +135,7 @@ def test_an_escaping_pair_is_terminated_and_counted(name):
 def test_eval_json_reports_terminated_episodes(tmp_path):
     register_configs()
     overrides = ["flow=bk", "agent=pc", "agent.phi=-5", "eval.episodes=20", "eval.num_envs=8", "flow.horizon=2.0"]
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+    with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
         cfg = compose("evaluate", overrides=overrides)
     result = evaluate(cfg, tmp_path, progress=False)
     written = json.loads((tmp_path / "eval.json").read_text())

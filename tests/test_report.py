@@ -7,9 +7,8 @@ import sys
 
 import matplotlib.image
 import pytest
-from hydra import compose, initialize_config_dir
+from hydra import compose, initialize_config_module
 
-from pirl.conf import CONF_DIR
 from pirl.report import validate
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -72,7 +71,7 @@ def test_quick_report_has_every_number_and_figure_and_reruns_nothing(tmp_path):
     ],
 )
 def test_bad_report_config_is_named(override, message):
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+    with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
         cfg = compose(config_name="report", overrides=[override])
     with pytest.raises(ValueError, match=re.escape(message)):
         validate(cfg)
@@ -81,7 +80,7 @@ def test_bad_report_config_is_named(override, message):
 def test_a_launcher_whose_plugin_is_missing_is_named(monkeypatch):
     import pirl.report
 
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+    with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
         cfg = compose(config_name="report", overrides=["report.launcher=ray_cluster"])
     monkeypatch.setattr(pirl.report.importlib.util, "find_spec", lambda name: None)
     with pytest.raises(ValueError, match=r"report.launcher=ray_cluster needs the Hydra plugin hydra-ray-launcher"):

@@ -11,10 +11,9 @@ import time
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
+from hydra import compose, initialize_config_module
 
 import pirl.train
-from pirl.conf import CONF_DIR
 from pirl.io import load_checkpoint
 from pirl.train import run as train
 
@@ -49,7 +48,7 @@ def _checkpoint_iteration(path) -> int:
 
 
 def _compose(*overrides):
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+    with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
         return compose(config_name="train", overrides=[*TINY, *overrides])
 
 

@@ -7,15 +7,15 @@ import sys
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
+from hydra import compose, initialize_config_module
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from pirl.agents import build_actor, build_eval_policy, build_loss, build_value, resolve_gamma
-from pirl.conf import CONF_DIR, flow_from
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.evaluate import run as evaluate
 from pirl.physics.config import flow_config
+from pirl.schema import flow_from
 from pirl.summarize import summarize
 from pirl.train import _optimise, _total_loss, whole_episodes
 from pirl.train import run as train
@@ -31,7 +31,7 @@ TINY = [
 
 
 def _compose(*overrides, config="train"):
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+    with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
         return compose(config_name=config, overrides=[*TINY, *overrides])
 
 

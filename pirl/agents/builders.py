@@ -17,7 +17,6 @@ from omegaconf import DictConfig
 from tensordict.nn import TensorDictModuleBase
 from torchrl.objectives import A2CLoss, ClipPPOLoss, LossModule, ValueEstimators
 
-from pirl.conf import LEARNING_AGENTS, LossConfig
 from pirl.modules.actor import gain_actor, learner_actor
 from pirl.modules.baselines import mlp_critic, zero_value
 from pirl.modules.hybrid import HybridPolicy
@@ -26,6 +25,7 @@ from pirl.modules.policies import optimal_control, prescribed_control
 from pirl.objectives import ActorPhysicistLoss, PhysicistPPOLoss
 from pirl.physics import theory
 from pirl.physics.config import ACTION_BOUND, FlowConfig
+from pirl.schema import LEARNING_AGENTS, LossConfig
 from pirl.validation import check_int, check_real
 
 

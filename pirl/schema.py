@@ -9,19 +9,21 @@ check the ranges, each group with its dataclass's ``validate(prefix)``, and rais
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import torch
+from hydra import compose, initialize_config_module
 from hydra.core.config_store import ConfigStore
+from hydra.core.global_hydra import GlobalHydra
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from pirl.modules.actor import ACTIVATIONS
 from pirl.physics.config import ACTION_BOUND, FLOW_CONFIGS, FlowConfig
 from pirl.validation import check_choice, check_int, check_layers, check_real
 
-#: The repository's ``conf/`` directory (Hydra's primary config path).
-CONF_DIR = str(Path(__file__).resolve().parent.parent / "conf")
+#: Where Hydra finds pirl's configs in every install: the package ``pirl.conf``
+#: (the repository's top-level ``conf/``, installed as package data).
+CONFIG_PATH = "pkg://pirl.conf"
 
 
 @dataclass
@@ -418,3 +420,13 @@ def validate_common(cfg: DictConfig) -> None:
     check_int("train.checkpoint_every", cfg.train.checkpoint_every, low=1, high=10_000_000)
     if cfg.threads is not None:
         torch.set_num_threads(check_int("threads", cfg.threads, low=1, high=1024))
+
+
+def compose_config(config_name: str, overrides: list[str] | tuple[str, ...] = ()) -> DictConfig:
+    """The composed ``conf/<config_name>.yaml`` with ``overrides``, outside a Hydra app
+    (tests, the bench, the report's figures); inside a running one, from its search path."""
+    register_configs()
+    if GlobalHydra.instance().is_initialized():
+        return compose(config_name, overrides=list(overrides))
+    with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
+        return compose(config_name, overrides=list(overrides))
