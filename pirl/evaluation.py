@@ -68,13 +68,6 @@ class Trajectories:
         return reward2go(self.reward.unsqueeze(-1), done.unsqueeze(-1), self.gamma, time_dim=-2)[..., 0]
 
 
-def summary(x: torch.Tensor) -> dict[str, float]:
-    """Mean, standard error of the mean and median of a sample."""
-    x = x.double()
-    sem = x.std(unbiased=True).item() / math.sqrt(x.numel()) if x.numel() > 1 else float("nan")
-    return {"mean": x.mean().item(), "sem": sem, "median": x.median().item()}
-
-
 def _batches(
     env: EnvBase, policy: TensorDictModuleBase, episodes: int, deterministic: bool, progress: bool, separation: bool
 ) -> Iterator[Trajectories]:

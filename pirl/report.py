@@ -47,7 +47,7 @@ from pirl.cli import report_errors
 from pirl.io import atomic_write_bytes, write_json
 from pirl.physics.config import flow_config
 from pirl.schema import CONFIG_PATH
-from pirl.summarize import mean_se
+from pirl.stats import mean_se
 from pirl.validation import check_choice, check_int
 
 log = logging.getLogger(__name__)

@@ -13,7 +13,6 @@ import argparse
 import csv
 import io
 import json
-import math
 import re
 import sys
 from collections import defaultdict
@@ -23,6 +22,7 @@ import yaml
 
 from pirl.cli import JOB_FAILED
 from pirl.io import atomic_write_bytes
+from pirl.stats import mean_se
 
 METRICS = ("return_paper", "return_discounted")
 
@@ -76,16 +76,6 @@ def collect(sweep_dir: str | Path) -> tuple[list[dict], list[dict], list[str]]:
     keys = sorted({k for r in rows + failed for k in r if k not in ("job", "result", "error")})
     swept = [k for k in keys if len({r.get(k) for r in rows + failed}) > 1 or k == "seed"]
     return rows, failed, swept
-
-
-def mean_se(values: list[float]) -> tuple[float, float]:
-    """Mean of per-seed values and its standard error (NaN for a single value)."""
-    n = len(values)
-    mean = sum(values) / n
-    if n < 2:
-        return mean, float("nan")
-    var = sum((v - mean) ** 2 for v in values) / (n - 1)
-    return mean, math.sqrt(var / n)
 
 
 def markdown(rows: list[dict], failed: list[dict], swept: list[str]) -> str:

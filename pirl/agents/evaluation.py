@@ -19,9 +19,10 @@ from torchrl.envs import EnvBase, TransformedEnv
 from pirl.agents.builders import prescribed_gain
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.envs.transforms import PreviousReward
-from pirl.evaluation import episode_returns, summary
+from pirl.evaluation import episode_returns
 from pirl.io import write_json
 from pirl.physics.config import FlowConfig
+from pirl.stats import summary
 
 log = logging.getLogger(__name__)
 

@@ -1,0 +1,110 @@
+"""The learning curve of a training run: ``curve.csv`` in its run directory.
+
+A contract other tools read (the report's figures, your own scripts). One row per
+training iteration (a collected batch and its updates; for ``agent=ap_paper``, one
+episode of every learner), with the columns
+
+- ``iteration``: 1, 2, …;
+- ``env_steps``: env steps collected so far, summed over the batch's envs;
+- ``episodes``: whole training episodes completed so far. An episode that
+  ``collector.desynchronize`` cut short (each env's first) is not counted: its return
+  is partial;
+- ``mean_return``: the mean return (the paper's metric, the undiscounted sum of the
+  step rewards, of the stochastic training policy) of the whole episodes that ended in
+  this iteration; empty where none did;
+- ``mean_gain``: the mean gain φ the actor took in the iteration (gain actions; empty
+  for vector actions);
+- ``physicist_phi``: the physicist's gain at the iteration (``baseline=physicist``;
+  empty otherwise).
+
+Empty cells read back as NaN. ``agent=ap_paper`` writes one such file per learner
+(``learners/<i>/curve.csv``) and their mean at the top of the run directory.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+from pirl.io import atomic_write_bytes
+
+#: The curve's file name in a run directory.
+CURVE_FILE = "curve.csv"
+
+
+def _cell(value: float) -> str:
+    return "" if math.isnan(value) else repr(value)
+
+
+@dataclass
+class LearningCurve:
+    """The columns of ``curve.csv`` (see the module doc), one list each."""
+
+    iteration: list[int] = field(default_factory=list)
+    env_steps: list[int] = field(default_factory=list)
+    episodes: list[int] = field(default_factory=list)
+    mean_return: list[float] = field(default_factory=list)
+    mean_gain: list[float] = field(default_factory=list)
+    physicist_phi: list[float] = field(default_factory=list)
+
+    def append(
+        self,
+        *,
+        iteration: int,
+        env_steps: int,
+        episodes: int,
+        mean_return: float = math.nan,
+        mean_gain: float = math.nan,
+        physicist_phi: float = math.nan,
+    ) -> None:
+        """Add the row of one iteration (NaN: no value)."""
+        self.iteration.append(int(iteration))
+        self.env_steps.append(int(env_steps))
+        self.episodes.append(int(episodes))
+        self.mean_return.append(float(mean_return))
+        self.mean_gain.append(float(mean_gain))
+        self.physicist_phi.append(float(physicist_phi))
+
+    def __len__(self) -> int:
+        return len(self.iteration)
+
+    def returns(self) -> tuple[list[int], list[float]]:
+        """The rows where whole episodes ended: (episodes so far, their mean return)."""
+        rows = [(e, r) for e, r in zip(self.episodes, self.mean_return, strict=True) if not math.isnan(r)]
+        return [e for e, _ in rows], [r for _, r in rows]
+
+    def to_dict(self) -> dict[str, list]:
+        """The columns as plain lists (what a checkpoint stores to resume the curve)."""
+        return {f.name: list(getattr(self, f.name)) for f in fields(self)}
+
+    def to_csv(self) -> str:
+        names = [f.name for f in fields(self)]
+        buffer = io.StringIO()
+        writer = csv.writer(buffer, lineterminator="\n")
+        writer.writerow(names)
+        for row in zip(*(getattr(self, name) for name in names), strict=True):
+            writer.writerow([_cell(v) if isinstance(v, float) else v for v in row])
+        return buffer.getvalue()
+
+    def write(self, run_dir: str | Path) -> Path:
+        """Atomically (re)write ``run_dir/curve.csv``."""
+        return atomic_write_bytes(Path(run_dir) / CURVE_FILE, self.to_csv().encode())
+
+    @classmethod
+    def from_csv(cls, text: str) -> LearningCurve:
+        rows = list(csv.DictReader(io.StringIO(text)))
+        curve = cls()
+        for row in rows:
+            curve.append(**{key: float(value) if value else math.nan for key, value in row.items()})
+        return curve
+
+
+def read_curve(run_dir: str | Path) -> LearningCurve:
+    """The learning curve of the training run in ``run_dir`` (its ``curve.csv``)."""
+    path = Path(run_dir) / CURVE_FILE
+    if not path.is_file():
+        raise ValueError(f"{run_dir} has no {CURVE_FILE}: it is not the directory of a finished training run")
+    return LearningCurve.from_csv(path.read_text())

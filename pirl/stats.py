@@ -1,0 +1,29 @@
+"""The sample statistics pirl reports, each computed in one place."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+
+
+def _as_float64(values: Sequence[float] | np.ndarray | torch.Tensor) -> torch.Tensor:
+    x = torch.as_tensor(np.asarray(values, dtype=np.float64) if not torch.is_tensor(values) else values)
+    return x.detach().to(torch.float64).flatten().cpu()
+
+
+def mean_se(values: Sequence[float] | np.ndarray | torch.Tensor) -> tuple[float, float]:
+    """The mean of a sample and its standard error ``std(ddof=1)/√n`` (NaN for one value)."""
+    x = _as_float64(values)
+    if x.numel() == 0:
+        raise ValueError("mean_se needs at least one value, got none")
+    sem = x.std(unbiased=True).item() / math.sqrt(x.numel()) if x.numel() > 1 else float("nan")
+    return x.mean().item(), sem
+
+
+def summary(values: Sequence[float] | np.ndarray | torch.Tensor) -> dict[str, float]:
+    """``mean``, ``sem`` (:func:`mean_se`) and ``median`` of a sample, as ``eval.json`` holds them."""
+    mean, sem = mean_se(values)
+    return {"mean": mean, "sem": sem, "median": _as_float64(values).median().item()}
