@@ -3,8 +3,11 @@
 from pirl.envs import SwimmerEnv
 from pirl.envs.gym import register_gym_envs
 from pirl.modules import PhysicistValue
-from pirl.physics.config import ABCConfig, BKColoredConfig, BKConfig, FlowConfig, flow_config
-from pirl.physics.flows import make_flow
+from pirl.physics.config import FlowConfig
+from pirl.physics.flows import flow_config, make_flow
+from pirl.physics.flows.abc import ABCConfig
+from pirl.physics.flows.bk import BKConfig
+from pirl.physics.flows.bk_colored import BKColoredConfig
 
 register_gym_envs()
 

@@ -24,8 +24,7 @@ import numpy as np
 import torch
 
 from pirl.envs.swimmer import SwimmerEnv
-from pirl.physics.config import FlowConfig, flow_config
-from pirl.physics.flows import make_flow
+from pirl.physics.flows import FLOWS, make_flow
 from pirl.validation import check_int, check_real
 
 BATCH_SIZES = (1, 1024, 16384)
@@ -92,66 +91,22 @@ def env_substeps_per_s(name: str, num_envs: int, min_time: float) -> float:
     return _rate(*env_workload(name, num_envs), min_time)
 
 
-def _numpy_stepper(config: FlowConfig, rng: np.random.Generator) -> Callable[[float], None]:
-    """One environment of ``config`` as a plain numpy loop (the benchmark's baseline only)."""
-    d, dt, kappa, D = config.dim, config.dt, config.kappa, config.D
-    n_sub = config.n_substeps
-    weights = [dt * math.exp(-config.nu * (j + 1) * dt) for j in range(n_sub)]
-    a = (math.sqrt(D * d) + math.sqrt(D * (d + 2))) / 2
-    b = (math.sqrt(D * d) - math.sqrt(D * (d + 2))) / 2
-    c = math.sqrt(D / d)
-    state = {"s": np.full(d, config.s0 / math.sqrt(d)), "sigma": np.zeros((d, d)), "xp": np.zeros(3)}
-
-    def gradient_increment(scale: float) -> np.ndarray:
-        G = rng.standard_normal((d, d)) * scale
-        return a * G + b * G.T - c * np.trace(G) * np.eye(d)
-
-    def step(phi: float) -> float:
-        s, cost = state["s"], 0.0
-        for j in range(n_sub):
-            if config.name == "abc":
-                xp, xa = state["xp"], state["xp"] - s
-                vp, va = (
-                    np.array(
-                        [
-                            config.A * math.sin(x[2]) + config.C * math.cos(x[1]),
-                            config.B * math.sin(x[0]) + config.A * math.cos(x[2]),
-                            config.C * math.sin(x[1]) + config.B * math.cos(x[0]),
-                        ]
-                    )
-                    for x in (xp, xa)
-                )
-                noise_p, noise_a = (
-                    rng.standard_normal(3) * math.sqrt(kappa * dt),
-                    rng.standard_normal(3) * math.sqrt(kappa * dt),
-                )
-                state["xp"] = xp + vp * dt + noise_p
-                s = s + (vp - va - phi * s) * dt + noise_p - noise_a
-            elif config.name == "bk":
-                s = (
-                    s
-                    + gradient_increment(math.sqrt(dt)) @ s
-                    - phi * s * dt
-                    + rng.standard_normal(d) * math.sqrt(kappa * dt)
-                )
-            else:
-                sigma = state["sigma"]
-                s_new = s + (sigma @ s - phi * s) * dt + rng.standard_normal(d) * math.sqrt(kappa * dt)
-                state["sigma"] = sigma * (1 - dt / config.tau) + gradient_increment(math.sqrt(dt)) / config.tau
-                s = s_new
-            cost += weights[j] * (phi * phi + config.beta) * float(s @ s)
-        state["s"] = s
-        return cost
-
-    return step
-
-
 def numpy_single_env_substeps_per_s(name: str, min_time: float) -> float:
-    """Substeps per second of one environment stepped by the numpy loop."""
-    config = flow_config(name)
-    step = _numpy_stepper(config, np.random.default_rng(0))
+    """Substeps per second of one environment stepped by the flow's numpy stepper
+    (:meth:`~pirl.physics.flows.base.Flow.numpy_stepper`: scalar math per substep, the
+    step's normals drawn in one numpy call), at gain φ = 1."""
+    flow = make_flow(name)
+    config = flow.config
+    state = flow.initial_state(1, torch.Generator().manual_seed(0), dtype=torch.float64)
+    step = flow.numpy_stepper({key: value[..., 0].numpy() for key, value in state.items()})
+    rng, shape, action = np.random.default_rng(0), (config.n_substeps, flow.normals_per_substep), np.ones(1)
     steps = 20
-    return _rate(lambda: [step(1.0) for _ in range(steps)], steps * config.n_substeps, min_time)
+
+    def run() -> None:
+        for _ in range(steps):
+            step(action, rng.standard_normal(shape) * flow.noise_std)
+
+    return _rate(run, steps * config.n_substeps, min_time)
 
 
 def training_steps_per_s(overrides: list[str], episodes: int) -> float:
@@ -162,20 +117,16 @@ def training_steps_per_s(overrides: list[str], episodes: int) -> float:
     import tempfile
     from pathlib import Path
 
-    from hydra import compose, initialize_config_module
+    from pirl.agents import check_run
+    from pirl.schema import compose_config, validate_run
 
-    from pirl.agents import build_value, resolve_gamma
-    from pirl.schema import flow_from, validate_common
-    from pirl.train import train_batched
-
-    with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
-        cfg = compose("train", overrides=[*overrides, f"train.episodes={episodes}", "logger=none"])
-    flow = flow_from(cfg)
-    validate_common(cfg)
+    cfg = compose_config("train", [*overrides, f"train.episodes={episodes}", "logger=none"])
+    flow = validate_run(cfg)
+    agent = check_run(cfg, flow)
     with tempfile.TemporaryDirectory() as out:
-        build_value(cfg, flow, resolve_gamma(cfg, flow), cache_dir=Path(out))  # caches D̃ in out
+        agent.baseline.value(agent.gamma, cache_dir=Path(out))  # caches D̃ in out
         start = time.perf_counter()
-        train_batched(cfg, flow, Path(out), progress=False)
+        agent.train(Path(out), progress=False)
         elapsed = time.perf_counter() - start
     frames_per_batch = cfg.collector.num_envs * cfg.collector.rollout_steps
     frames = math.ceil(episodes * flow.n_steps / frames_per_batch) * frames_per_batch
@@ -230,17 +181,18 @@ def bench_gym(
 
 
 def run_benchmarks(
-    flows=("bk", "bk_colored", "abc"),
+    flows=None,
     batch_sizes=BATCH_SIZES,
     min_time: float = 0.5,
     training_episodes: int = 250,
     gym: bool = True,
     compiled: bool = True,
 ) -> dict:
-    """All measurements, as the JSON object ``python -m pirl.bench --json`` prints."""
+    """All measurements, as the JSON object ``python -m pirl.bench --json`` prints, for
+    ``flows`` (names; default: every registered flow)."""
     result = {"threads": torch.get_num_threads(), "torch_version": torch.__version__, "flows": {}}
     top = max(batch_sizes)
-    for name in flows:
+    for name in FLOWS if flows is None else flows:
         # the largest batch, its compiled twin and the randn floor in turn: their ratios
         # are the figures to read, so they share each round's load
         workloads = {"env": env_workload(name, top), "floor": randn_floor_workload(name, top)}

@@ -55,3 +55,13 @@ def resume_checkpoint(cfg: DictConfig, path: Path) -> dict | None:
         raise ValueError(f"train.resume: {path} was written under another config ({'; '.join(changed)})")
     log.info("resuming from %s (iteration %d, %d episodes)", path, state["iteration"], state["episodes"])
     return state
+
+
+def trained_checkpoint(cfg: DictConfig) -> dict:
+    """The checkpoint ``agent.checkpoint`` names, for evaluating its actor without training."""
+    path = cfg.agent.get("checkpoint")
+    if path is None:
+        raise ValueError(f"agent={cfg.agent.name} needs agent.checkpoint=<path> to be evaluated without training")
+    if not Path(path).is_file():
+        raise ValueError(f"agent.checkpoint must be a checkpoint file, got {path!r} (no such file)")
+    return load_checkpoint(path)

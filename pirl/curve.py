@@ -108,3 +108,44 @@ def read_curve(run_dir: str | Path) -> LearningCurve:
     if not path.is_file():
         raise ValueError(f"{run_dir} has no {CURVE_FILE}: it is not the directory of a finished training run")
     return LearningCurve.from_csv(path.read_text())
+
+
+def plot_learning_curve(curve: LearningCurve, path: str | Path, title: str, reference: dict | None = None) -> Path:
+    """The learning curve as a PNG: the mean return of the whole training episodes
+    against the episodes completed, with prescribed control's evaluated return at the
+    run's gain (``reference``, eval.json's) as a horizontal line; for a gain actor, a
+    second panel of the mean gain taken against the same episodes, with the
+    physicist's gain. A ``Figure`` of its own (no pyplot, no global backend)."""
+    from matplotlib.figure import Figure
+
+    from pirl.io import save_png
+
+    gains = [(e, g) for e, g in zip(curve.episodes, curve.mean_gain, strict=True) if not math.isnan(g)]
+    fig = Figure(figsize=(6, 6.5 if gains else 4), layout="constrained")
+    axes = fig.subplots(2 if gains else 1, 1, sharex=True, squeeze=False)[:, 0]
+    ax = axes[0]
+    episodes, returns = curve.returns()
+    ax.plot(episodes, returns, marker=".", label="training episodes (stochastic policy)")
+    if reference is not None:
+        ax.axhline(
+            reference["return_paper"]["mean"],
+            color="tab:red",
+            ls="--",
+            label=f"prescribed control, φ = {reference['phi']:.3g} (evaluated)",
+        )
+    ax.set_ylabel("mean return (undiscounted sum of step rewards)")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    if not episodes:
+        message = "no whole training episode yet\n(collector.desynchronize cuts each env's first one)"
+        ax.text(0.5, 0.5, message, transform=ax.transAxes, ha="center", va="center")
+    if gains:
+        ax_gain = axes[1]
+        ax_gain.plot([e for e, _ in gains], [g for _, g in gains], color="tab:green", label="mean gain taken")
+        phis = [(e, p) for e, p in zip(curve.episodes, curve.physicist_phi, strict=True) if not math.isnan(p)]
+        if phis:
+            ax_gain.plot([e for e, _ in phis], [p for _, p in phis], "k--", lw=1, label="physicist's φ")
+        ax_gain.set_ylabel("gain φ")
+        ax_gain.legend(fontsize=8)
+    axes[-1].set_xlabel("whole training episodes completed")
+    return save_png(fig, path)

@@ -15,21 +15,19 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig
 
-from pirl.agents import build_eval_policy, check_combination
-from pirl.agents.evaluation import evaluate_policy
+from pirl.agents import check_run
 from pirl.cli import hydra_main
-from pirl.schema import flow_from, register_configs, validate_common
+from pirl.schema import register_configs, validate_run
 
 register_configs()
 
 
 def run(cfg: DictConfig, out_dir: Path, progress: bool = True) -> dict:
     """Evaluate ``cfg.agent`` (a fixed control, or a trained actor from ``agent.checkpoint``)."""
-    flow = flow_from(cfg)
-    validate_common(cfg)
-    check_combination(cfg, flow)
+    flow = validate_run(cfg)
+    agent = check_run(cfg, flow, training=False)
     torch.manual_seed(cfg.seed)
-    return evaluate_policy(cfg, flow, build_eval_policy(cfg, flow, cache_dir=out_dir), out_dir, progress)
+    return agent.evaluate(agent.policy(cache_dir=out_dir), out_dir, progress)
 
 
 main = hydra_main(run, "evaluate")

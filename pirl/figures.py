@@ -28,26 +28,25 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from hydra import compose, initialize_config_module
-from hydra.core.global_hydra import GlobalHydra
 from matplotlib.colors import LogNorm, Normalize, TwoSlopeNorm
 from matplotlib.figure import Figure as MplFigure
 from omegaconf import DictConfig, OmegaConf
 from scipy import optimize, special
 from tensordict import TensorDict
 
-from pirl.agents import build_eval_policy, check_combination
-from pirl.agents.builders import baseline_phi, flow_optimal_gain
-from pirl.agents.evaluation import evaluation_env
+from pirl.agents import check_run, make_agent
+from pirl.agents.baselines import flow_optimal_gain
+from pirl.agents.evaluation import evaluation_trajectories
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.evaluation import record_trajectories
 from pirl.io import atomic_write_bytes, save_png
 from pirl.modules.physicist import PhysicistValue
 from pirl.modules.policies import prescribed_control
 from pirl.physics import theory
-from pirl.physics.config import FlowConfig, flow_config
+from pirl.physics.config import FlowConfig
+from pirl.physics.flows import flow_config
 from pirl.physics.lyapunov import LyapunovEstimate, tangent_exponents
-from pirl.schema import flow_from, register_configs
+from pirl.schema import compose_config, flow_from
 
 logger = logging.getLogger(__name__)
 
@@ -546,15 +545,6 @@ def _leaf_overrides(node: DictConfig, prefix: str, skip: Sequence[str] = ()) -> 
     return out
 
 
-def _compose(overrides: list[str]) -> DictConfig:
-    """The ``evaluate`` config with ``overrides`` (inside a running Hydra app, from its search path)."""
-    register_configs()  # the schemas the evaluate config builds on
-    if GlobalHydra.instance().is_initialized():
-        return compose("evaluate", overrides=overrides)
-    with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
-        return compose("evaluate", overrides=overrides)
-
-
 def _job_configs(job: Path, phi: float | None, labels: Sequence[str]) -> tuple[dict[str, DictConfig], float]:
     """The evaluation configs of the job's actor-physicist (``AP``, always) and of those
     of ``labels`` among prescribed control (``PC``) and the ``hybrid`` at the gain φ
@@ -570,9 +560,9 @@ def _job_configs(job: Path, phi: float | None, labels: Sequence[str]) -> tuple[d
     ]
     baseline = [f"baseline={trained.baseline.name}", *_leaf_overrides(trained.baseline, "baseline", skip=["name"])]
     agent = [f"agent={trained.agent.name}", *_leaf_overrides(trained.agent, "agent", skip=["name", "checkpoint"])]
-    configs = {"AP": _compose([*common, *agent, checkpoint, *baseline])}
+    configs = {"AP": compose_config("evaluate", [*common, *agent, checkpoint, *baseline])}
     if phi is None:
-        phi = baseline_phi(configs["AP"], flow_from(configs["AP"]))
+        phi = make_agent(configs["AP"], flow_from(configs["AP"])).baseline.phi
     others = {
         "PC": ["agent=pc", f"agent.phi={phi!r}"],
         "hybrid": [
@@ -583,7 +573,7 @@ def _job_configs(job: Path, phi: float | None, labels: Sequence[str]) -> tuple[d
             f"baseline.phi={phi!r}",
         ],
     }
-    configs |= {label: _compose(common + others[label]) for label in labels if label != "AP"}
+    configs |= {label: compose_config("evaluate", common + others[label]) for label in labels if label != "AP"}
     return configs, phi
 
 
@@ -606,11 +596,9 @@ def _rollout(out_dir: Path, cfg: DictConfig, job: Path, episodes: int) -> dict[s
     )
 
     def simulate() -> dict[str, np.ndarray]:
-        check_combination(cfg, flow)
+        agent = check_run(cfg, flow, training=False)
         torch.manual_seed(int(cfg.seed))
-        policy = build_eval_policy(cfg, flow, cache_dir=Path(job))
-        env = evaluation_env(cfg, flow, policy, episodes)
-        paths = record_trajectories(env, policy, episodes, deterministic=cfg.eval.deterministic)
+        paths = evaluation_trajectories(cfg, flow, agent.policy(cache_dir=Path(job)), episodes)
         return {"distance": paths.distance.numpy(), "reward": paths.reward.numpy()}
 
     return _cached(path, key, simulate)

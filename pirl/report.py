@@ -45,7 +45,7 @@ from tqdm.auto import tqdm
 from pirl import figures as figs
 from pirl.cli import report_errors
 from pirl.io import atomic_write_bytes, write_json
-from pirl.physics.config import flow_config
+from pirl.physics.flows import flow_config
 from pirl.schema import CONFIG_PATH
 from pirl.stats import mean_se
 from pirl.validation import check_choice, check_int

@@ -70,3 +70,15 @@ def check_layers(name: str, value: Any, *, high: int = 4096) -> list[int]:
         shown = list(value) if isinstance(value, Sequence) and not isinstance(value, str) else value
         raise ValueError(f"{name} must be a non-empty list of integers in [1, {high}], got {shown!r}")
     return list(value)
+
+
+def check_option(prefix: str, config: Any) -> None:
+    """Raise unless ``config.name`` is the name its dataclass stands for (the option's
+    own ``name`` default): a changed ``<group>.name`` would run one option with
+    another's parameters."""
+    own = type(config).__dataclass_fields__["name"].default
+    if config.name != own:
+        raise ValueError(
+            f"{prefix}.name={config.name!r} does not match the {type(config).__name__} parameters: "
+            f"choose the option with {prefix}={config.name}, not {prefix}.name"
+        )

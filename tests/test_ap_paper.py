@@ -11,8 +11,8 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from pirl import PhysicistValue, flow_config
-from pirl.agents import build_loss, build_value
-from pirl.agents.ap_paper import _learner_means, learner_gains
+from pirl.agents import make_agent
+from pirl.agents.ap_paper import _learner_means
 from pirl.evaluate import run as evaluate
 from pirl.modules.actor import LearnerPool, StackedMLP, gain_actor, learner_actor
 from pirl.objectives import ActorPhysicistLoss
@@ -90,7 +90,7 @@ def test_each_learner_update_is_its_single_learner_update(alive):
             p.add_(0.3 * torch.randn_like(p))
     singles = [learner_actor(stacked, i, gain_actor(FLOW, **PAPER_ACTOR).double()) for i in range(3)]
     physicists = PhysicistValue.from_config(FLOW, gains, dtype=torch.float64)
-    loss = build_loss(_compose(), stacked, physicists, gamma=FLOW.gamma)
+    loss = make_agent(_compose(), FLOW).build_loss(stacked, physicists)
     optim = torch.optim.Adam(loss.parameters(), lr=1e-2, fused=True)
     episodes = [_episode(4, 3, seed=1), _episode(6, 3, seed=2)]
     for data in episodes:
@@ -126,14 +126,14 @@ def test_a_non_finite_loss_names_the_learner():
 
 # ---------------------------------------------------------------- config and physicist
 def test_learner_gains_and_their_physicists(tmp_path):
-    cfg = _compose("agent.learners=2", "agent.phis=[0.574,0.9,1.2]")
-    assert learner_gains(cfg, FLOW) == [0.574, 0.574, 0.9, 0.9, 1.2, 1.2]
-    assert learner_gains(_compose("baseline.phi=0.7"), FLOW) == [0.7]
-    value = build_value(cfg, FLOW, gamma=FLOW.gamma, phi=learner_gains(cfg, FLOW))
+    agent = make_agent(_compose("agent.learners=2", "agent.phis=[0.574,0.9,1.2]"), FLOW)
+    assert agent.gains() == [0.574, 0.574, 0.9, 0.9, 1.2, 1.2]
+    assert make_agent(_compose("baseline.phi=0.7"), FLOW).gains() == [0.7]
+    value = agent.baseline.value(FLOW.gamma, phi=agent.gains())
     torch.testing.assert_close(value.phi, torch.tensor([0.574, 0.574, 0.9, 0.9, 1.2, 1.2]))
     td = _episode(5, 6).float()
     out = value(td.clone())["state_value"]
-    for j, phi in enumerate(learner_gains(cfg, FLOW)):
+    for j, phi in enumerate(agent.gains()):
         alone = PhysicistValue.from_config(FLOW, phi)(td[:, j].clone())["state_value"]
         torch.testing.assert_close(out[:, j], alone, rtol=0, atol=0)
     with pytest.raises(ValueError, match=r"phi\[2\]: phi must satisfy 2\*phi > dtilde \(phi > 0\.2\)"):

@@ -16,6 +16,8 @@ from pirl.summarize import summarize
 from pirl.train import run as train
 
 KILLS = 40
+#: Kills go on past KILLS until one has landed mid-write (a loaded machine may need more).
+MAX_KILLS = 400
 #: Large enough that writing it (and its fsync) takes milliseconds.
 PAD = 4_000_000
 
@@ -61,15 +63,20 @@ def test_killed_writer_leaves_old_or_new_file(tmp_path, mode):
     rng = random.Random(11)
     context = multiprocessing.get_context("fork")  # no re-import: a kill costs milliseconds
     current, seen = "a", {"a"}
-    for _ in range(KILLS):
+    for kill in range(MAX_KILLS):
+        if kill >= KILLS and seen == {"a", "b"} and any(p.name.endswith(".tmp") for p in job.iterdir()):
+            break
         first = 1 if current == "a" else 0  # the writer's first write replaces the current content
         wrote = context.Event()
         writer = context.Process(target=_write_forever, args=(str(target), mode, payloads, first, wrote))
+        started = time.monotonic()
         writer.start()
-        # kill at a random moment after the first write landed: on a loaded machine a
-        # fixed delay may end before any write, and the test would see one content only
+        # kill at a random moment of the writer's second write (its first took `cycle`): a
+        # fixed delay may, on a loaded machine, end before any write or always in the
+        # serialisation that precedes one
         assert wrote.wait(60), "the writer wrote nothing in 60 s"
-        time.sleep(rng.uniform(0.0, 0.03))
+        cycle = time.monotonic() - started
+        time.sleep(rng.uniform(0.0, 1.2 * cycle))
         writer.kill()  # SIGKILL
         writer.join()
         assert writer.exitcode == -9

@@ -3,6 +3,7 @@
 import json
 
 from pirl import bench
+from pirl.physics.flows import FLOWS
 
 
 def test_bench_json_layout(capsys):
@@ -11,7 +12,7 @@ def test_bench_json_layout(capsys):
     assert set(result["gym"]) == {"single_env_steps_per_s", "vector_64_steps_per_s", "speedup"}
     assert set(result["train"]) == {"steps_per_s", "single_env_steps_per_s", "speedup"}
     assert result["train"]["steps_per_s"] > 0
-    for name in ("bk", "bk_colored", "abc"):
+    for name in FLOWS:
         r = result["flows"][name]
         assert set(r["substeps_per_s"]) == {"1", "8"}
         baselines = [r["randn_floor_substeps_per_s"], r["numpy_single_env_substeps_per_s"]]

@@ -16,11 +16,14 @@ from hydra.core.global_hydra import GlobalHydra
 from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
 
+import pirl.agents.actor_critic
+import pirl.agents.ap_paper
 import pirl.agents.evaluation
 import pirl.physics.lyapunov
 import pirl.train
-from pirl.physics.config import FLOW_CONFIGS
-from pirl.schema import AGENT_CONFIGS, BASELINE_CONFIGS, RunConfig, register_configs
+from pirl.agents import AGENT_CONFIGS, BASELINE_CONFIGS
+from pirl.physics.flows import FLOW_CONFIGS
+from pirl.schema import RunConfig, register_configs
 
 
 class ComputeStarted(Exception):
@@ -43,7 +46,7 @@ def hydra_context():
 def run_until_compute(monkeypatch, tmp_path):
     """``pirl.train.run`` with every compute entry replaced by :class:`ComputeStarted`:
     returns the ``ValueError``'s message, or None when the config passed validation."""
-    for module in (pirl.train, pirl.agents.evaluation):
+    for module in (pirl.agents.actor_critic, pirl.agents.ap_paper, pirl.agents.evaluation):
         monkeypatch.setattr(module, "SwimmerEnv", _compute)
     monkeypatch.setattr(pirl.physics.lyapunov, "estimate_dtilde", _compute)
     runs = iter(range(1_000_000))
@@ -181,7 +184,10 @@ BAD = [
     (["device=tpu"], "device must be 'cpu' or 'cuda[:N]', got 'tpu'"),
     # unknown group options and conflicting combinations
     (["flow=foo"], "Could not find 'flow/foo'\n\nAvailable options in 'flow':\n\tabc"),
-    (["agent=optimal", "flow=abc"], "agent=optimal is the known optimum of flow=bk only, got flow='abc'"),
+    (
+        ["agent=optimal", "flow=abc"],
+        "agent=optimal needs a flow whose optimal control is known, flow=bk; got flow='abc'",
+    ),
     (["agent=pc", "baseline=critic"], "agent=pc learns nothing, so baseline=critic has nothing to train"),
     (
         ["agent=optimal", "flow=bk", "baseline=none"],
@@ -189,7 +195,7 @@ BAD = [
     ),
     (
         ["agent=hybrid", "baseline=none"],
-        "agent=hybrid needs the physicist's advantage: use baseline=physicist, got none",
+        "agent=hybrid needs the physicist's advantage: use baseline=physicist, got baseline=none",
     ),
     (["agent=ap_paper", "flow.action_mode=vector"], "agent=ap_paper acts with the scalar gain"),
 ]

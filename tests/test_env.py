@@ -8,8 +8,10 @@ from torchrl.envs.utils import check_env_specs
 
 from pirl import SwimmerEnv
 from pirl.modules.policies import prescribed_control
+from pirl.physics.flows import FLOWS
+from pirl.physics.flows.advected import AdvectedPair
 
-FLOWS = ["bk", "bk_colored", "abc"]
+ADVECTED = [name for name, flow in FLOWS.items() if issubclass(flow, AdvectedPair)]
 
 
 @pytest.mark.parametrize("flow", FLOWS)
@@ -141,26 +143,32 @@ def test_no_nan_over_full_horizon(flow, action_mode, action):
         assert (hit > env.config.max_separation).all()
 
 
-def test_relative_velocity_observations():
-    env = SwimmerEnv("abc", num_envs=5, seed=0, observe=["separation", "relative_velocity"])
+@pytest.mark.parametrize("flow", ADVECTED)
+def test_relative_velocity_of_an_advected_pair_is_the_velocity_difference(flow):
+    env = SwimmerEnv(flow, num_envs=5, seed=0, observe=["separation", "relative_velocity"])
     td = env.reset()
-    s, u = td["observation"][:, :3], td["observation"][:, 3:]
+    d = env.config.dim
+    s, u = td["observation"][:, :d], td["observation"][:, d:]
     xp = env._state["passive"].T
     v = env.flow.velocity
     expected = (v(xp.T) - v((xp - s).T)).T
     assert torch.allclose(u, expected, atol=1e-6)
+
+
+def test_relative_velocity_of_colored_bk_is_sigma_s():
     env = SwimmerEnv("bk_colored", num_envs=5, seed=0, observe=["separation", "relative_velocity"])
     td = env.reset()
     sigma = env._state["gradient"].permute(2, 0, 1)
     assert torch.allclose(td["observation"][:, 2:], (sigma @ td["observation"][:, :2, None]).squeeze(-1))
 
 
-def test_abc_pair_velocity_is_the_same_in_both_of_its_forms(monkeypatch):
-    """Eager ABC writes (x_p, x_a) and the velocity in place; under torch.compile it
-    stacks them (the compiler fuses that): the same numbers, bit for bit."""
+@pytest.mark.parametrize("flow", ADVECTED)
+def test_pair_velocity_is_the_same_in_both_of_its_forms(monkeypatch, flow):
+    """An eager advected pair writes (x_p, x_a) and the velocity in place; under
+    torch.compile it stacks them (the compiler fuses that): the same numbers, bit for bit."""
 
     def rollout():
-        env = SwimmerEnv("abc", num_envs=7, seed=2, observe=["separation", "relative_velocity"])
+        env = SwimmerEnv(flow, num_envs=7, seed=2, observe=["separation", "relative_velocity"])
         return env.rollout(20, prescribed_control(env.config, 1.1))
 
     in_place = rollout()

@@ -54,7 +54,9 @@ def test_optimal_agent_beats_prescribed_on_white_bk(tmp_path):
 
 
 def test_optimal_on_other_flows_is_an_error(tmp_path):
-    with pytest.raises(ValueError, match="agent=optimal is the known optimum of flow=bk only, got flow='abc'"):
+    with pytest.raises(
+        ValueError, match="agent=optimal needs a flow whose optimal control is known, flow=bk; got flow='abc'"
+    ):
         run(_compose("flow=abc", "agent=optimal"), tmp_path)
 
 

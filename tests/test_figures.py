@@ -98,7 +98,7 @@ def test_figure_in_quick_mode_and_from_its_cache(name, out_dir, ap_job, runs, mo
     assert image.ndim == 3 and min(image.shape[:2]) > 200 and image.std() > 0
     assert len(figure.caption) > 200 and "\n" not in figure.caption and any(c.isdigit() for c in figure.caption)
     assert stamps
-    for target in ("record_trajectories", "tangent_exponents", "build_eval_policy"):
+    for target in ("record_trajectories", "tangent_exponents", "evaluation_trajectories"):
         monkeypatch.setattr(figures, target, _recomputing)
     monkeypatch.setattr(torch, "load", _recomputing)
     again = make(out_dir)

@@ -22,9 +22,10 @@ from torchrl.envs import GymEnv
 import pirl
 from pirl import SwimmerEnv, flow_config
 from pirl.bench import bench_gym
-from pirl.envs.gym import GYM_IDS, SwimmerGymEnv, SwimmerVectorEnv, register_gym_envs
+from pirl.envs.gym import SwimmerGymEnv, SwimmerVectorEnv, gym_ids, register_gym_envs
 from pirl.schema import flow_from, register_configs
 
+GYM_IDS = gym_ids()
 IDS = list(GYM_IDS)
 #: Warnings check_env gives for any env with an unbounded observation and a [-5, 5]
 #: action Box (it recommends [-1, 1] for every 1-D action Box wider than that).

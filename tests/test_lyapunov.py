@@ -8,22 +8,25 @@ import torch
 
 from pirl import flow_config
 from pirl.physics import lyapunov, theory
-from pirl.physics.flows import make_flow
+from pirl.physics.flows import FLOWS, make_flow
+from pirl.physics.flows.advected import AdvectedPair
 
 Z = 4.0
 
 
-def test_abc_velocity_gradient_is_the_jacobian_of_the_velocity():
-    flow = make_flow("abc", A=1.0, B=0.7, C=0.43)
-    x = (torch.rand(3, 6, dtype=torch.float64) * 2 - 1) * math.pi
+@pytest.mark.parametrize("name", [name for name, flow in FLOWS.items() if issubclass(flow, AdvectedPair)])
+def test_velocity_gradient_is_the_jacobian_of_the_velocity(name):
+    flow = make_flow(name)
+    d = flow.dim
+    x = (torch.rand(d, 6, dtype=torch.float64) * 2 - 1) * math.pi
     grad = flow.velocity_gradient(x, scale=0.3)
-    assert grad.shape == (3, 3, 6)
+    assert grad.shape == (d, d, 6)
     for n in range(6):
         jacobian = torch.autograd.functional.jacobian(
             lambda p: flow.velocity(p.unsqueeze(-1), 0.3).squeeze(-1), x[:, n]
         )
         torch.testing.assert_close(grad[..., n], jacobian, rtol=1e-14, atol=1e-15)
-    assert grad.diagonal(dim1=0, dim2=1).abs().max() == 0  # traceless: incompressible
+    assert grad.diagonal(dim1=0, dim2=1).sum(-1).abs().max() < 1e-15  # traceless: incompressible
 
 
 @pytest.mark.parametrize("d, samples", [(2, 4000), (3, 1500)])
@@ -43,13 +46,15 @@ def test_white_bk_recovers_the_exact_lyapunov_statistics(d, samples):
     assert ((mean - spectrum).abs() < Z * se).all(), (mean, spectrum, se)
 
 
-def test_colored_bk_and_abc_are_chaotic_with_an_ordered_spectrum():
-    for name in ("bk_colored", "abc"):
-        estimate = lyapunov.estimate_lyapunov(name, seed=1, samples=1000)
-        assert estimate.lambda1 > Z * estimate.lambda1_se
-        mean = estimate.exponents.mean(0)
-        assert (mean[:-1] > mean[1:]).all()
-        assert estimate.dtilde == pytest.approx(2 * estimate.lambda1 * (1 + 2 / estimate.dim))
+@pytest.mark.parametrize("name", [name for name in FLOWS if name != "bk"])
+def test_the_other_flows_stretch_pairs_with_an_ordered_spectrum(name):
+    """Every flow but white BK (whose exact statistics are tested above): λ̄₁(T) > 0, the
+    Gram–Schmidt spectrum in order, D̃ = 2λ̄₁(1 + 2/d)."""
+    estimate = lyapunov.estimate_lyapunov(name, seed=1, samples=1000)
+    assert estimate.lambda1 > Z * estimate.lambda1_se
+    mean = estimate.exponents.mean(0)
+    assert (mean[:-1] > mean[1:]).all()
+    assert estimate.dtilde == pytest.approx(2 * estimate.lambda1 * (1 + 2 / estimate.dim))
 
 
 def test_fit_cramer_standard_errors_are_calibrated():

@@ -9,7 +9,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_module
 
-from pirl.agents import build_actor, build_loss, build_value
+from pirl.agents import make_agent
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.evaluate import run as evaluate
 from pirl.evaluation import episode_returns
@@ -17,13 +17,12 @@ from pirl.modules.physicist import PhysicistValue
 from pirl.modules.policies import prescribed_control
 from pirl.physics.config import (
     ACTION_BOUND,
-    FLOW_CONFIGS,
     MAX_DT,
     MAX_SEPARATION,
     MIN_SEPARATION,
     FlowConfig,
-    flow_config,
 )
+from pirl.physics.flows import FLOW_CONFIGS, flow_config
 from pirl.schema import register_configs
 
 #: Envs per action group: pinned at −5, 0 and +5, then uniform in the bounds.
@@ -103,9 +102,10 @@ def test_no_nan_anywhere(configs, name, setting, action_mode):
         assert rollout["next", "terminated"][:GROUP].any(1).all(), "φ = −5 pushes every pair apart"
 
     gamma = flow.gamma
-    value = build_value(cfg, flow, gamma)
+    agent = make_agent(cfg, flow)
+    value = agent.baseline.value(gamma)
     assert isinstance(value, PhysicistValue)
-    loss = build_loss(cfg, build_actor(cfg, flow), value, gamma)
+    loss = agent.build_loss(agent.build_actor(), value, gamma)
     with torch.no_grad():
         loss.value_estimator(rollout)
     for key in ("state_value", ("next", "state_value"), "advantage", "value_target"):

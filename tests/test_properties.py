@@ -14,12 +14,12 @@ from pirl.envs.swimmer import SwimmerEnv
 from pirl.physics.config import (
     ACTION_BOUND,
     ACTION_MODES,
-    FLOW_CONFIGS,
     MAX_DT,
     MAX_SEPARATION,
     OBSERVABLES,
     FlowConfig,
 )
+from pirl.physics.flows import FLOW_CONFIGS
 
 #: The fields drawn together so that Δ/dt and T/Δ are integers (few steps: fast examples).
 DISCRETISATION = ("dt", "delta", "horizon")

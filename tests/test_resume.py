@@ -13,7 +13,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_module
 
-import pirl.train
+from pirl.agents.actor_critic import ActorCriticAgent
 from pirl.io import load_checkpoint
 from pirl.train import run as train
 
@@ -99,7 +99,7 @@ def test_sigkilled_run_resumes_bit_identical(tmp_path, spawn, agent):
     assert full["actor"].keys() == run["actor"].keys()
     for key, value in full["actor"].items():
         assert torch.equal(value, run["actor"][key]), key
-    assert full["curve"]["mean_return"] == run["curve"]["mean_return"]
+    assert (tmp_path / "full" / "curve.csv").read_text() == (tmp_path / "run" / "curve.csv").read_text()
     eval_full, eval_run = (json.loads((tmp_path / d / "eval.json").read_text()) for d in ("full", "run"))
     assert _without_time(eval_full) == _without_time(eval_run)
 
@@ -132,21 +132,21 @@ def test_resumed_csv_log_has_each_row_once(tmp_path, monkeypatch):
     resumed run, and only once in its CSV log."""
     overrides = ["logger=csv", "train.checkpoint_every=5"]
     train(_compose(*overrides), tmp_path / "full", progress=False)
-    optimise = pirl.train._optimise
+    optimise = ActorCriticAgent.optimise
 
-    def crash_at_7(loss_module, optim, data, cfg, iteration):
+    def crash_at_7(self, loss_module, optim, data, iteration):
         if iteration == 7:  # after iteration 7's row, two iterations past the checkpoint
             raise KeyboardInterrupt
-        optimise(loss_module, optim, data, cfg, iteration)
+        optimise(self, loss_module, optim, data, iteration)
 
-    monkeypatch.setattr(pirl.train, "_optimise", crash_at_7)
+    monkeypatch.setattr(ActorCriticAgent, "optimise", crash_at_7)
     with pytest.raises(KeyboardInterrupt):
         train(_compose(*overrides), tmp_path / "run", progress=False)
     log = tmp_path / "run" / "train" / "scalars" / "mean_return.csv"
     crashed = log.read_text().splitlines()
     state = load_checkpoint(tmp_path / "run" / "checkpoint.pt")
     assert state["iteration"] == 5 and int(crashed[-1].split(",")[0]) > state["episodes"]  # rows past it
-    monkeypatch.setattr(pirl.train, "_optimise", optimise)
+    monkeypatch.setattr(ActorCriticAgent, "optimise", optimise)
     train(_compose(*overrides, "train.resume=true"), tmp_path / "run", progress=False)
     full = (tmp_path / "full" / "train" / "scalars" / "mean_return.csv").read_text()
     assert log.read_text() == full and full.splitlines()[: len(crashed)] == crashed

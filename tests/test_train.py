@@ -11,13 +11,13 @@ from hydra import compose, initialize_config_module
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from pirl.agents import build_actor, build_eval_policy, build_loss, build_value, resolve_gamma
+from pirl.agents import make_agent
+from pirl.agents.actor_critic import _total_loss, whole_episodes
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.evaluate import run as evaluate
-from pirl.physics.config import flow_config
+from pirl.physics.flows import FLOWS, flow_config
 from pirl.schema import flow_from
 from pirl.summarize import summarize
-from pirl.train import _optimise, _total_loss, whole_episodes
 from pirl.train import run as train
 
 TINY = [
@@ -37,7 +37,7 @@ def _compose(*overrides, config="train"):
 
 VALID = [
     (flow, agent, baseline)
-    for flow in ("bk", "bk_colored", "abc")
+    for flow in FLOWS
     for agent, baselines in {
         "a2c": ("physicist", "critic", "none"),
         "ppo": ("physicist", "critic", "none"),
@@ -89,7 +89,10 @@ def test_the_learning_curve_leaves_out_the_desynchronized_first_episodes():
 @pytest.mark.parametrize(
     ("overrides", "message"),
     [
-        (["flow=abc", "agent=optimal"], "agent=optimal is the known optimum of flow=bk only, got flow='abc'"),
+        (
+            ["flow=abc", "agent=optimal"],
+            "agent=optimal needs a flow whose optimal control is known, flow=bk; got flow='abc'",
+        ),
         (["agent=pc", "baseline=critic"], "agent=pc learns nothing, so baseline=critic has nothing to train"),
         (["agent=optimal", "flow=bk", "baseline=none"], "agent=optimal learns nothing, so baseline=none"),
         (["agent=hybrid", "baseline=critic"], "agent=hybrid needs the physicist's advantage"),
@@ -102,12 +105,22 @@ def test_the_learning_curve_leaves_out_the_desynchronized_first_episodes():
         (["loss.gamma=0"], r"loss.gamma must be in \(0, 1\], got 0.0"),
         (["agent=ppo", "agent.clip_epsilon=0"], r"agent.clip_epsilon must be in \(0, 1\], got 0.0"),
         (["train.episodes=0"], r"train.episodes must be an integer in \[1, 10000000\], got 0"),
-        (["loss.normalize_advantage=true"], "loss.normalize_advantage is read by agent=ppo's ClipPPOLoss only"),
-        (["baseline=critic", "loss.relative_advantage=true"], "got agent=a2c baseline=critic"),
-        (["agent=ap_paper", "loss.relative_advantage=true"], "got agent=ap_paper baseline=physicist"),
-        (["baseline=none", "loss.lmbda=0.8"], "baseline=none learns from the batch's returns"),
-        (["agent=ap_paper", "loss.lmbda=0.8"], "agent=ap_paper's advantage .* loss.lmbda is not read, got 0.8"),
-        (["agent=ap_paper", "loss.gamma=null"], "agent=ap_paper's advantage .* loss.gamma is not read, got None"),
+        (
+            ["loss.normalize_advantage=true"],
+            r"loss.normalize_advantage is not read by agent=a2c \(TorchRL's A2CLoss has no such option\), got True",
+        ),
+        (
+            ["baseline=critic", "loss.relative_advantage=true"],
+            r"loss.relative_advantage is not read with baseline=critic \(it divides the advantage by the physicist",
+        ),
+        (["agent=ap_paper", "loss.relative_advantage=true"], "loss.relative_advantage is not read by agent=ap_paper"),
+        (["baseline=none", "loss.lmbda=0.8"], r"loss.lmbda is not read with baseline=none \(baseline=none learns"),
+        (
+            ["agent=ap_paper", "loss.lmbda=0.8"],
+            r"loss.lmbda is not read by agent=ap_paper \(its advantage is the authors' .*\), got 0.8",
+        ),
+        (["agent=ap_paper", "loss.gamma=null"], r"loss.gamma is not read by agent=ap_paper .*, got None"),
+        (["agent=pc", "loss.gamma=0.9"], r"loss.gamma is not read by agent=pc \(it learns nothing\), got 0.9"),
     ],
 )
 def test_invalid_configurations_fail_at_start(tmp_path, overrides, message):
@@ -178,13 +191,13 @@ def _batch_and_loss(agent: str):
     """One collected batch [4 envs, 20 steps] and the agent's loss and optimiser."""
     cfg = _compose(f"agent={agent}", "baseline.dtilde=null")
     flow = flow_from(cfg)
-    gamma = resolve_gamma(cfg, flow)
-    actor = build_actor(cfg, flow)
-    loss_module = build_loss(cfg, actor, build_value(cfg, flow, gamma), gamma)
+    model = make_agent(cfg, flow)
+    actor = model.build_actor()
+    loss_module = model.build_loss(actor, model.baseline.value(model.gamma), model.gamma)
     env = SwimmerEnv(flow, num_envs=4, seed=0)
     with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
         data = env.rollout(20, actor, break_when_any_done=False)
-    return cfg, data, loss_module, torch.optim.Adam(loss_module.parameters())
+    return model, data, loss_module, torch.optim.Adam(loss_module.parameters())
 
 
 @pytest.mark.parametrize(
@@ -196,11 +209,11 @@ def _batch_and_loss(agent: str):
     ],
 )
 def test_a_nan_in_the_batch_stops_training_naming_it(agent, key, name):
-    cfg, data, loss_module, optim = _batch_and_loss(agent)
+    model, data, loss_module, optim = _batch_and_loss(agent)
     before = [p.detach().clone() for p in loss_module.parameters()]
     data[key][1, 7] = float("nan")
     with pytest.raises(FloatingPointError, match=rf"^iteration 5: the batch's '{name}' is not finite"):
-        _optimise(loss_module, optim, data, cfg, iteration=5)
+        model.optimise(loss_module, optim, data, iteration=5)
     assert all(torch.equal(a, b) for a, b in zip(before, loss_module.parameters(), strict=True))
 
 
@@ -211,12 +224,12 @@ def test_a_nan_loss_on_a_finite_batch_is_named():
 
 
 def test_a_non_finite_gradient_stops_before_the_parameters_change():
-    cfg, data, loss_module, optim = _batch_and_loss("a2c")
+    model, data, loss_module, optim = _batch_and_loss("a2c")
     name, param = next(iter(loss_module.named_parameters()))
     param.register_hook(lambda grad: grad * float("inf"))
     before = [p.detach().clone() for p in loss_module.parameters()]
     with pytest.raises(FloatingPointError, match=rf"^iteration 2: the gradient of {re.escape(name)} is not finite"):
-        _optimise(loss_module, optim, data, cfg, iteration=2)
+        model.optimise(loss_module, optim, data, iteration=2)
     assert all(torch.equal(a, b) for a, b in zip(before, loss_module.parameters(), strict=True))
 
 
@@ -224,25 +237,25 @@ def test_the_action_log_prob_is_written_only_where_the_loss_reads_it(tmp_path):
     for agent, written in (("a2c", False), ("hybrid", False), ("ap_paper", False), ("ppo", True)):
         cfg = _compose(f"agent={agent}", "baseline.dtilde=null")
         flow = flow_from(cfg)
-        td = build_actor(cfg, flow)(SwimmerEnv(flow, num_envs=4, seed=0).reset())
+        td = make_agent(cfg, flow).build_actor()(SwimmerEnv(flow, num_envs=4, seed=0).reset())
         assert ("action_log_prob" in td) == written, agent
     # a PPO checkpoint is evaluated without it
     checkpoint = tmp_path / "checkpoint.pt"
-    torch.save({"actor": build_actor(_compose("agent=ppo"), flow).state_dict()}, checkpoint)
-    cfg = _compose("agent=ppo", "baseline.dtilde=null", f"agent.checkpoint={checkpoint}")
-    assert "action_log_prob" not in build_eval_policy(cfg, flow)(SwimmerEnv(flow, num_envs=4, seed=0).reset())
+    torch.save({"actor": make_agent(_compose("agent=ppo"), flow).build_actor().state_dict()}, checkpoint)
+    ppo = make_agent(_compose("agent=ppo", "baseline.dtilde=null", f"agent.checkpoint={checkpoint}"), flow)
+    assert "action_log_prob" not in ppo.policy()(SwimmerEnv(flow, num_envs=4, seed=0).reset())
     # and so is the PPO actor trained in the same run: a copy without it, acting the same
-    trained = build_actor(cfg, flow)
+    trained = ppo.build_actor()
     with torch.no_grad():
         for p in trained.parameters():
             p.add_(0.1)  # away from the initial weights
     td = SwimmerEnv(flow, num_envs=4, seed=0).reset()
     with set_exploration_type(ExplorationType.DETERMINISTIC):
-        evaluated, own = build_eval_policy(cfg, flow, trained)(td.clone()), trained(td.clone())
+        evaluated, own = ppo.policy(trained)(td.clone()), trained(td.clone())
     assert "action_log_prob" not in evaluated and "action_log_prob" in own
     assert torch.equal(evaluated["action"], own["action"])
     # A2C recomputes the log-probability of the batch's actions: what is stored is not read
-    cfg, data, loss_module, _ = _batch_and_loss("a2c")
+    _, data, loss_module, _ = _batch_and_loss("a2c")
     with torch.no_grad():
         loss_module.value_estimator(data)
         stored = data.clone().set("action_log_prob", torch.full_like(data["action"], float("nan")))

@@ -1,4 +1,7 @@
-# The optimal linear control of white BK, a = P(t) s (flow=bk only).
+# The optimal linear control of white BK, a = P(t) s (Riccati).
+# Schema and ranges: pirl.agents.optimal.OptimalAgentConfig.
 defaults:
-  - base_optimal
+  - /agent_optimal_schema@_here_
   - _self_
+
+name: optimal

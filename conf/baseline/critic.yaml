@@ -1,4 +1,13 @@
-# An MLP critic trained by the loss (A2C / PPO as usual).
+# An MLP critic (TorchRL `ValueOperator`) trained by the loss.
+# Schema and ranges: pirl.agents.baselines.CriticBaselineConfig.
 defaults:
-  - base_critic
+  - /baseline_critic_schema@_here_
   - _self_
+
+name: critic
+# the critic's hidden layers (tanh)
+hidden:
+- 64
+- 64
+# weight of the critic's loss
+coeff: 1.0

@@ -1,4 +1,7 @@
 # A zero value: the advantage is the return-to-go (REINFORCE).
+# Schema and ranges: pirl.agents.baselines.NoBaselineConfig.
 defaults:
-  - base_none
+  - /baseline_none_schema@_here_
   - _self_
+
+name: none

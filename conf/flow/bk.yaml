@@ -1,5 +1,34 @@
-# White-in-time Batchelor–Kraichnan flow (the theory's flow). Defaults and ranges:
-# pirl.physics.config.BKConfig. Set dim: 3 for 3-D.
+# White-in-time Batchelor–Kraichnan flow, d = 2 or 3.
+# Schema and ranges: pirl.physics.flows.bk.BKConfig.
 defaults:
-  - base_bk
+  - /flow_bk_schema@_here_
   - _self_
+
+name: bk
+# space dimension d.
+dim: 2
+# environment step Δ.
+delta: 0.05
+# Euler–Maruyama substep; Δ must be a multiple of it.
+dt: 0.005
+# episode length T.
+horizon: 10.0
+# weight β of |s|² in the cost.
+beta: 0.1
+# diffusivity κ of the separation noise.
+kappa: 0.001
+# strength of the Batchelor–Kraichnan gradient (for ABC: the D the physicist uses, D̃ = D
+# (d+2)(d−1)).
+D: 0.1
+# discount rate ν; the per-step discount is γ = e^{−νΔ}.
+nu: 0.99
+# length of the initial separation (random direction).
+s0: 0.6283185307179586
+# an episode terminates when |s| exceeds it.
+max_separation: 100.0
+# `gain` (scalar φ, force φ s) or `vector` (force in R^d).
+action_mode: gain
+# observation parts, from `separation` and `relative_velocity`, in that order (the
+# physicist and the policies read s from the first d components).
+observe:
+- separation

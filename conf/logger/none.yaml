@@ -1,5 +1,3 @@
-defaults:
-  - base_logger
-  - _self_
-
+# TorchRL logger backend: none (no log).
+# Schema and ranges: pirl.agents.options.LoggerConfig.
 backend: none

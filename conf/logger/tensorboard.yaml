@@ -1,5 +1,3 @@
-defaults:
-  - base_logger
-  - _self_
-
+# TorchRL logger backend: tensorboard (pip install -e '.[tensorboard]').
+# Schema and ranges: pirl.agents.options.LoggerConfig.
 backend: tensorboard

@@ -1,5 +1,3 @@
-defaults:
-  - base_logger
-  - _self_
-
+# TorchRL logger backend: wandb (pip install -e '.[wandb]').
+# Schema and ranges: pirl.agents.options.LoggerConfig.
 backend: wandb

@@ -1,3 +1,8 @@
-defaults:
-  - base_train
-  - _self_
+# The training budget and checkpointing.
+# Schema and ranges: pirl.agents.options.TrainConfig.
+# the budget, in episodes' worth of env steps (T/Δ steps each)
+episodes: 250
+# rewrite checkpoint.pt (and curve.csv) every this many iterations
+checkpoint_every: 10
+# continue from the run directory's checkpoint.pt (give it: hydra.run.dir=<dir>)
+resume: false

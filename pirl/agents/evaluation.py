@@ -1,11 +1,17 @@
-"""The evaluation of a run's agent: its env (seeded apart from training) and its
-``eval.json``.
+"""The evaluation of a run's agent, the one path every caller takes (``pirl.train``,
+``pirl.evaluate``, the ``ap_paper`` learners, the report's figures): its env, seeded
+apart from training, and its ``eval.json``.
 
 ``eval.json`` (a contract other tools read) holds, for each of ``return_paper`` (the
 paper's metric: the undiscounted sum of the step rewards) and ``return_discounted``
-(Σ γ^k r_k, γ = e^{−νΔ}), the keys ``mean``, ``sem`` and ``median``; and
-``episodes``, ``terminated_episodes``, ``flow``, ``agent``, ``baseline``, ``phi`` (the
-prescribed gain, or the physicist baseline's), ``seed``; training adds ``train_seconds``.
+(Σ γ^k r_k, γ = e^{−νΔ}), the keys ``mean``, ``sem`` and ``median``
+(:func:`pirl.stats.summary` over the episodes); and ``episodes``,
+``terminated_episodes``, ``flow``, ``agent``, ``baseline``, ``phi`` (the prescribed
+gain, or the physicist baseline's), ``seed``. Training adds ``train_seconds`` and,
+with ``eval.reference``, ``reference``: prescribed control at the run's gain on the
+same evaluation episodes (the same noise), ``{"phi", "return_paper",
+"return_discounted", "terminated_episodes"}``. ``agent=ap_paper`` adds its learners'
+identity (see :mod:`pirl.agents.ap_paper`).
 """
 
 from __future__ import annotations
@@ -16,11 +22,11 @@ from pathlib import Path
 from omegaconf import DictConfig
 from torchrl.envs import EnvBase, TransformedEnv
 
-from pirl.agents.builders import prescribed_gain
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.envs.transforms import PreviousReward
-from pirl.evaluation import episode_returns
+from pirl.evaluation import Trajectories, episode_returns, record_trajectories
 from pirl.io import write_json
+from pirl.modules.policies import prescribed_control
 from pirl.physics.config import FlowConfig
 from pirl.stats import summary
 
@@ -46,22 +52,47 @@ def evaluation_env(cfg: DictConfig, flow: FlowConfig, policy, episodes: int) -> 
     return TransformedEnv(env, PreviousReward()) if "previous_reward" in policy.in_keys else env
 
 
-def evaluate_policy(cfg: DictConfig, flow: FlowConfig, policy, out_dir: Path, progress: bool = True, **extra) -> dict:
-    """Evaluate ``policy`` on ``cfg.eval.episodes`` episodes of :func:`evaluation_env`;
-    write and return ``eval.json``."""
+def evaluation_returns(cfg: DictConfig, flow: FlowConfig, policy, progress: bool = True) -> dict:
+    """``return_paper``, ``return_discounted`` (each :func:`~pirl.stats.summary`),
+    ``episodes`` and ``terminated_episodes`` of ``policy`` over ``eval.episodes``
+    episodes of :func:`evaluation_env`."""
     env = evaluation_env(cfg, flow, policy, cfg.eval.episodes)
     returns = episode_returns(
         env, policy.to(env.device), cfg.eval.episodes, deterministic=cfg.eval.deterministic, progress=progress
     )
-    result = {
+    return {
         "return_paper": summary(returns.paper),
         "return_discounted": summary(returns.discounted),
         "episodes": int(returns.paper.numel()),
         "terminated_episodes": int(returns.terminated.sum()),
+    }
+
+
+def evaluation_trajectories(cfg: DictConfig, flow: FlowConfig, policy, episodes: int) -> Trajectories:
+    """The first ``episodes`` evaluation episodes of :func:`evaluation_returns`, recorded
+    (the same env, seed and draws: the same returns)."""
+    env = evaluation_env(cfg, flow, policy, episodes)
+    return record_trajectories(env, policy.to(env.device), episodes, deterministic=cfg.eval.deterministic)
+
+
+def reference_returns(cfg: DictConfig, flow: FlowConfig, phi: float, progress: bool = True) -> dict:
+    """Prescribed control at the gain ``phi`` over the run's evaluation episodes (the
+    same noise as the agent's): ``eval.json``'s ``reference``."""
+    result = evaluation_returns(cfg, flow, prescribed_control(flow, phi), progress)
+    return {"phi": phi, **{key: result[key] for key in ("return_paper", "return_discounted", "terminated_episodes")}}
+
+
+def evaluate_policy(
+    cfg: DictConfig, flow: FlowConfig, policy, out_dir: Path, progress: bool = True, *, phi, **extra
+) -> dict:
+    """Evaluate ``policy`` (:func:`evaluation_returns`); write and return ``eval.json``
+    (``phi``: the run's gain, ``extra``: more keys)."""
+    result = {
+        **evaluation_returns(cfg, flow, policy, progress),
         "flow": flow.name,
         "agent": cfg.agent.name,
         "baseline": cfg.baseline.name,
-        "phi": prescribed_gain(cfg, flow),
+        "phi": phi,
         "seed": int(cfg.seed),
         **extra,
     }

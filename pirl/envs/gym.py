@@ -10,8 +10,8 @@ torch inside.
   ``SwimmerEnv`` with ``num_envs=n``, stepped in one call, with gymnasium's
   next-step autoreset.
 
-Importing :mod:`pirl` registers ``pirl/BK-v0``, ``pirl/BKColored-v0`` and
-``pirl/ABC-v0`` (:func:`register_gym_envs`), so that ``gymnasium.make("pirl:pirl/ABC-v0")``
+Importing :mod:`pirl` registers every flow's id, ``pirl/BK-v0``, ``pirl/BKColored-v0``,
+``pirl/ABC-v0``, … (:func:`register_gym_envs`), so that ``gymnasium.make("pirl:pirl/ABC-v0")``
 works in a fresh interpreter and ``gymnasium.make_vec(id, num_envs=n)`` builds the
 native vector env. Constructor keyword arguments are the fields of the flow's
 :class:`~pirl.physics.config.FlowConfig`, validated by it (errors name ``flow.<field>``),
@@ -39,16 +39,19 @@ from gymnasium.vector.utils import batch_space
 from tensordict import TensorDict, TensorDictBase
 
 from pirl.envs.swimmer import SwimmerEnv, resolve_dtype
-from pirl.physics.config import ACTION_BOUND, FlowConfig, flow_config
+from pirl.physics.config import ACTION_BOUND, FlowConfig
+from pirl.physics.flows import FLOWS, flow_config
 from pirl.validation import check_int
 
-#: The registered gymnasium ids and the flow each one builds.
-GYM_IDS: dict[str, str] = {"pirl/BK-v0": "bk", "pirl/BKColored-v0": "bk_colored", "pirl/ABC-v0": "abc"}
+
+def gym_ids() -> dict[str, str]:
+    """Every flow's gymnasium id (the flow's ``gym_id``) and the flow it builds."""
+    return {flow.gym_id: name for name, flow in FLOWS.items()}
 
 
 def register_gym_envs() -> None:
-    """Register every id of :data:`GYM_IDS` with gymnasium; a no-op for ids already there."""
-    for env_id, flow in GYM_IDS.items():
+    """Register every flow's gymnasium id with gymnasium; a no-op for ids already there."""
+    for env_id, flow in gym_ids().items():
         if env_id not in gymnasium.registry:
             gymnasium.register(
                 id=env_id,

@@ -16,6 +16,9 @@ from pirl.physics.config import ACTION_BOUND, FlowConfig
 from pirl.validation import check_int
 
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}
+#: Largest initial mean gain: strictly inside the TanhNormal's (−5, 5), whose mean starts
+#: at ACTION_BOUND · tanh(atanh(init_gain / ACTION_BOUND)).
+MAX_INITIAL_GAIN = 0.998 * ACTION_BOUND
 
 
 class SwimmerFeatures(nn.Module):

@@ -8,6 +8,7 @@ from torch import nn
 
 from pirl.physics import theory
 from pirl.physics.config import ACTION_BOUND, FlowConfig
+from pirl.physics.flows.registry import check_known_optimum
 from pirl.validation import check_real
 
 
@@ -56,6 +57,5 @@ def prescribed_control(config: FlowConfig, phi: float) -> TensorDictModule:
 
 def optimal_control(config: FlowConfig) -> TensorDictModule:
     """The optimal linear control a = P(t) s of white BK (Riccati gain), as a policy."""
-    if config.name != "bk":
-        raise ValueError(f"agent=optimal is the known optimum of flow=bk only, got flow={config.name!r}")
+    check_known_optimum(config, who="optimal_control")
     return TensorDictModule(_RiccatiGain(config), in_keys=["observation", "time"], out_keys=["action"])

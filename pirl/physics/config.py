@@ -1,8 +1,9 @@
-"""Parameters of the three flows, as plain dataclasses.
+"""What every flow's parameters share: :class:`FlowConfig`, and the bounds of the control problem.
 
-The same dataclasses are the Python API (``SwimmerEnv("abc", kappa=0.0)``), the
-gymnasium constructor kwargs and the Hydra structured-config schemas of the
-``flow`` group, so each default lives in exactly one place.
+Each flow's own dataclass (a subclass, beside its stepper in
+:mod:`pirl.physics.flows`) is at once the Python API (``SwimmerEnv("abc", kappa=0.0)``),
+the gymnasium constructor kwargs and the schema of the Hydra ``flow`` group, so each
+default lives in exactly one place.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from pirl.validation import check_choice, check_int, check_real
+from pirl.validation import check_choice, check_option, check_real
 
 OBSERVABLES = ("separation", "relative_velocity")
 ACTION_MODES = ("gain", "vector")
@@ -33,7 +34,8 @@ class FlowConfig:
     """What every flow shares: the control problem and its discretisation.
 
     Attributes:
-        name: flow identifier (``bk``, ``bk_colored`` or ``abc``).
+        name: flow identifier (the subclass's default: ``bk``, ``bk_colored``, ``abc``,
+            ``taylor_green``, …).
         dim: space dimension d.
         delta: environment step Δ.
         dt: Euler–Maruyama substep; Δ must be a multiple of it.
@@ -50,7 +52,7 @@ class FlowConfig:
             that order (the physicist and the policies read s from the first d components).
     """
 
-    name: str = "bk"
+    name: str = ""
     dim: int = 2
     delta: float = 0.05
     dt: float = 0.005
@@ -96,9 +98,7 @@ class FlowConfig:
     def validate(self, prefix: str = "flow") -> FlowConfig:
         """Check every field; raise ``ValueError`` naming ``prefix.field``."""
         p = f"{prefix}."
-        check_choice(p + "name", self.name, FLOW_CONFIGS)
-        if not isinstance(self, FLOW_CONFIGS[self.name]):
-            raise ValueError(f"{p}name={self.name!r} does not match the {type(self).__name__} parameters")
+        check_option(prefix, self)
         for key, bounds in self.RANGES.items():
             check_real(p + key, getattr(self, key), **bounds)
         check_real(p + "dt", self.dt, low=0.0, high=min(self.delta, MAX_DT), low_open=True)
@@ -135,59 +135,3 @@ class FlowConfig:
             allowed = sorted(f.name for f in dataclasses.fields(self))
             raise ValueError(f"unknown parameter(s) {sorted(unknown)} for flow {self.name!r}; allowed: {allowed}")
         return dataclasses.replace(self, **changes).validate()
-
-
-@dataclass
-class BKConfig(FlowConfig):
-    """White-in-time Batchelor–Kraichnan flow, d = 2 or 3."""
-
-    name: str = "bk"
-
-    def validate(self, prefix: str = "flow") -> BKConfig:
-        check_int(f"{prefix}.dim", self.dim, low=2, high=3)
-        return super().validate(prefix)
-
-
-@dataclass
-class BKColoredConfig(BKConfig):
-    """Batchelor–Kraichnan gradient through an Ornstein–Uhlenbeck filter of time τ."""
-
-    name: str = "bk_colored"
-    tau: float = 1.0
-
-    def validate(self, prefix: str = "flow") -> BKColoredConfig:
-        check_real(f"{prefix}.tau", self.tau, low=self.dt, high=1e6)
-        return super().validate(prefix)
-
-
-@dataclass
-class ABCConfig(FlowConfig):
-    """Arnold–Beltrami–Childress flow, 3-D, both particles advected."""
-
-    name: str = "abc"
-    dim: int = 3
-    A: float = 1.0
-    B: float = 0.7
-    C: float = 0.43
-
-    RANGES: ClassVar[dict[str, dict[str, Any]]] = {
-        **FlowConfig.RANGES,
-        **{key: {"low": -100.0, "high": 100.0} for key in ("A", "B", "C")},
-    }
-
-    def validate(self, prefix: str = "flow") -> ABCConfig:
-        check_int(f"{prefix}.dim", self.dim, low=3, high=3)
-        return super().validate(prefix)
-
-
-FLOW_CONFIGS: dict[str, type[FlowConfig]] = {
-    "bk": BKConfig,
-    "bk_colored": BKColoredConfig,
-    "abc": ABCConfig,
-}
-
-
-def flow_config(name: str, **overrides) -> FlowConfig:
-    """The validated configuration of flow ``name`` with ``overrides`` applied."""
-    check_choice("flow.name", name, FLOW_CONFIGS)
-    return FLOW_CONFIGS[name]().replace(**overrides)

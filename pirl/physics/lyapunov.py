@@ -25,7 +25,6 @@ import hashlib
 import json
 import logging
 import math
-from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,7 +35,8 @@ from torch import Tensor
 from pirl.io import write_json
 from pirl.physics import theory
 from pirl.physics.config import FlowConfig
-from pirl.physics.flows import ABCFlow, ColoredBK, Flow, _gradient_increments, make_flow
+from pirl.physics.flows import Flow, make_flow
+from pirl.physics.flows.base import float64_normals
 from pirl.validation import check_int, check_real
 
 logger = logging.getLogger(__name__)
@@ -130,41 +130,9 @@ class LyapunovEstimate:
         }
 
 
-def _normals(shape: tuple[int, ...], generator: torch.Generator, device) -> Tensor:
-    """Standard normals drawn in float32 (several times faster than float64 on CPU), as float64."""
-    return torch.randn(shape, generator=generator, device=device).to(torch.float64)
-
-
-def _gradient_path(flow: Flow, n: int, generator: torch.Generator, device) -> Iterator[Tensor]:
-    r"""Yield :math:`∫ ∇v\, dt'` over successive substeps along ``n`` Lagrangian
-    paths, component-first [d, d, n]: dΣ on white BK, σ dt on colored BK (σ from
-    its stationary law, then its Ornstein–Uhlenbeck update), dt ∇v(x) on ABC with
-    :math:`dx = v\, dt + \sqrt{κ}\, dW` from a uniform start."""
-    cfg = flow.config
-    dt = cfg.dt
-    state = flow.initial_state(n, generator, device, torch.float64)
-    if isinstance(flow, ABCFlow):
-        x = state["passive"]
-        noise_scale = math.sqrt(cfg.kappa * dt)
-        while True:
-            yield flow.velocity_gradient(x, scale=dt)
-            x = x + flow.velocity(x, scale=dt) + noise_scale * _normals(x.shape, generator, device)
-    d = flow.dim
-    sigma = state["gradient"] if isinstance(flow, ColoredBK) else None
-    while True:
-        G = _normals((cfg.n_substeps, d, d, n), generator, device)
-        # dΣ (white), or dΣ/τ (colored): the increments the flow's own substeps use
-        for increment in _gradient_increments(G, cfg.D, math.sqrt(dt) * flow.gradient_scale):
-            if sigma is None:
-                yield increment
-            else:
-                yield sigma * dt
-                sigma = flow.next_gradient(sigma, increment)
-
-
 def _random_frames(n: int, d: int, generator: torch.Generator, device) -> Tensor:
     """``n`` Haar-random orthonormal frames, component-first [d, d, n]."""
-    Q, R = torch.linalg.qr(_normals((n, d, d), generator, device))
+    Q, R = torch.linalg.qr(float64_normals((n, d, d), generator, device))
     Q = Q * R.diagonal(dim1=-2, dim2=-1).sign().unsqueeze(-2)
     return Q.permute(1, 2, 0).contiguous()
 
@@ -201,7 +169,8 @@ def tangent_exponents(
     float64 by the tangent dynamics :math:`W ← (I + ∫_{dt}∇v)\,W`, on one CPU thread.
 
     Args:
-        flow: a flow name, config or built flow (the control settings are ignored).
+        flow: a flow name, config or built flow (the control settings are ignored), whose
+            :meth:`~pirl.physics.flows.base.Flow.tangent_increments` give ∫∇v dt per substep.
         samples: number of paths.
         seed: seed of the generator that draws the starts and the noise.
         time: t, a positive multiple of the flow's dt (default: the horizon T).
@@ -219,7 +188,7 @@ def tangent_exponents(
     with _one_cpu_thread():
         W = _random_frames(samples, flow.dim, generator, device)
         log_growth = torch.zeros((flow.dim, samples), device=device, dtype=torch.float64)
-        path = _gradient_path(flow, samples, generator, device)
+        path = flow.tangent_increments(samples, generator, device)
         for j in range(1, n_substeps + 1):
             dA = next(path)
             W = W + sum(dA[:, k].unsqueeze(1) * W[k].unsqueeze(0) for k in range(flow.dim))

@@ -1,0 +1,230 @@
+"""The baselines: the value in the advantage (the ``baseline`` config group).
+
+``physicist`` (the BK closed form V_φ, :class:`~pirl.modules.PhysicistValue`),
+``critic`` (an MLP trained by the loss) and ``none`` (V ≡ 0: REINFORCE). Each is a
+config dataclass and a :class:`Baseline` registered in :data:`BASELINES`; an agent
+asks its baseline for the value module and for its loss (the baseline decides whether
+the loss trains a critic), so no code outside this module names a baseline.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, ClassVar
+
+from omegaconf import DictConfig
+from tensordict.nn import TensorDictModuleBase
+from torchrl.objectives import LossModule, ValueEstimators
+
+from pirl.modules.baselines import mlp_critic, zero_value
+from pirl.modules.physicist import PhysicistValue
+from pirl.physics import theory
+from pirl.physics.config import ACTION_BOUND, FlowConfig
+from pirl.validation import check_layers, check_option, check_real
+
+if TYPE_CHECKING:
+    from pirl.agents.actor_critic import ActorCriticAgent
+
+
+@dataclass
+class BaselineConfig:
+    """Common to every baseline."""
+
+    name: str = ""
+
+    def validate(self, prefix: str = "baseline") -> BaselineConfig:
+        """Check every field; raise ``ValueError`` naming ``prefix.field``."""
+        check_option(prefix, self)
+        return self
+
+
+class Baseline:
+    """The value of one run's advantage, from the composed config and the flow."""
+
+    config_class: ClassVar[type[BaselineConfig]]
+    #: the ``loss`` options this baseline leaves unread, and why
+    unread_loss_options: ClassVar[dict[str, str]] = {}
+
+    def __init__(self, cfg: DictConfig, flow: FlowConfig):
+        self.cfg, self.flow = cfg, flow
+
+    @classmethod
+    def option(cls) -> str:
+        """The baseline's name (its config's and its YAML's)."""
+        return cls.config_class.__dataclass_fields__["name"].default
+
+    @property
+    def phi(self) -> float | None:
+        """The prescribed gain φ the baseline values (the physicist's), None otherwise."""
+        return None
+
+    def check(self, learns: bool) -> None:
+        """The baseline's own rules that need the flow (``learns``: the agent trains)."""
+
+    def value(self, gamma: float, cache_dir: Path | None = None, phi: Any = None) -> TensorDictModuleBase:
+        """The value module writing ``state_value`` (``phi``: the physicist's gains, one per env)."""
+        raise NotImplementedError
+
+    def loss(self, agent: ActorCriticAgent, actor, value, gamma: float, lmbda: float, **kwargs) -> LossModule:
+        """The agent's loss over ``value``, with GAE(γ, λ) (λ = 0 is TD(0))."""
+        raise NotImplementedError
+
+
+#: Every baseline by name.
+BASELINES: dict[str, type[Baseline]] = {}
+#: Every baseline's config dataclass by name (the Hydra ``baseline`` group's schemas).
+BASELINE_CONFIGS: dict[str, type[BaselineConfig]] = {}
+
+
+def register_baseline(baseline: type[Baseline]) -> type[Baseline]:
+    """Register ``baseline`` under its config's name; a class decorator."""
+    BASELINES[baseline.option()] = baseline
+    BASELINE_CONFIGS[baseline.option()] = baseline.config_class
+    return baseline
+
+
+# ---------------------------------------------------------------- physicist
+@dataclass
+class PhysicistBaselineConfig(BaselineConfig):
+    """The BK closed form V_φ at a fixed φ (null: the flow's φ*). ``dtilde``: ``auto``
+    (default) is 2λ̄₁(1 + 2/d) from the flow's own finite-time Lyapunov exponent
+    (cached in the run directory; 0.29 on bk_colored, 0.45 on abc), null the flow's
+    D(d+2)(d−1) (the paper's choice: 0.4 and 1.0), a number is taken as given."""
+
+    name: str = "physicist"
+    #: the prescribed gain φ the physicist values (null: the flow's φ*)
+    phi: float | None = None
+    #: D̃: auto (the flow's Lyapunov estimate), null (D(d+2)(d−1)) or a number
+    dtilde: Any = "auto"
+    #: where ``dtilde=auto`` caches its estimate (null: the run directory); a sweep
+    #: that shares one directory estimates D̃ once per flow and seed
+    cache_dir: str | None = None
+
+    def validate(self, prefix: str = "baseline") -> PhysicistBaselineConfig:
+        if self.phi is not None:
+            check_real(f"{prefix}.phi", self.phi, low=-ACTION_BOUND, high=ACTION_BOUND)
+        if self.dtilde is not None and self.dtilde != "auto":
+            allowed = "'auto', null or a real number in (0, 100]"
+            if isinstance(self.dtilde, bool) or not isinstance(self.dtilde, (int, float)):
+                raise ValueError(f"{prefix}.dtilde must be {allowed}, got {self.dtilde!r}")
+            check_real(f"{prefix}.dtilde", self.dtilde, low=0.0, high=100.0, low_open=True)
+        return super().validate(prefix)
+
+
+def flow_optimal_gain(flow: FlowConfig) -> float:
+    """φ* of the flow, from its own D̃ = D(d+2)(d−1) and β."""
+    return theory.optimal_gain(theory.dtilde(flow.D, flow.dim), flow.beta)
+
+
+@register_baseline
+class PhysicistBaseline(Baseline):
+    """The physicist V_φ: ``baseline.phi`` (null: φ*), D̃ from ``baseline.dtilde``."""
+
+    config_class = PhysicistBaselineConfig
+
+    @property
+    def phi(self) -> float:
+        phi = self.cfg.baseline.phi
+        return flow_optimal_gain(self.flow) if phi is None else float(phi)
+
+    def dtilde(self, cache_dir: Path | None = None) -> float:
+        """D̃: the flow's D(d+2)(d−1), the given number, or (``auto``) the flow's own
+        finite-time Lyapunov estimate, cached in ``baseline.cache_dir`` or ``cache_dir``."""
+        value = self.cfg.baseline.dtilde
+        if value is None:
+            return theory.dtilde(self.flow.D, self.flow.dim)
+        if value == "auto":
+            from pirl.physics.lyapunov import estimate_dtilde
+
+            cache = self.cfg.baseline.cache_dir or cache_dir
+            return estimate_dtilde(self.flow, seed=int(self.cfg.seed), cache_dir=cache)
+        return float(value)
+
+    def check(self, learns: bool) -> None:
+        # with dtilde=auto the bound is known after the Lyapunov estimate only
+        if learns and self.cfg.baseline.dtilde != "auto":
+            theory.check_gain(self.phi, self.dtilde(), name="baseline.phi")
+
+    def value(self, gamma: float, cache_dir: Path | None = None, phi: Any = None) -> PhysicistValue:
+        """V_φ at the estimator's discount rate ν = −ln(γ)/Δ, so that it values the return
+        the advantage is computed for; its gain is the baseline's φ, or ``phi``."""
+        return PhysicistValue.from_config(
+            self.flow,
+            self.phi if phi is None else phi,
+            self.dtilde(cache_dir),
+            nu=-math.log(gamma) / self.flow.delta,
+        )
+
+    def loss(self, agent, actor, value, gamma, lmbda, **kwargs):
+        return agent.physicist_loss_class(actor, value, value_estimator="gae", lmbda=lmbda, **kwargs)
+
+
+#: Why a baseline other than the physicist leaves ``loss.relative_advantage`` unread.
+_PHYSICIST_ONLY = "it divides the advantage by the physicist's |V_phi(s)|"
+
+
+# ---------------------------------------------------------------- critic
+@dataclass
+class CriticBaselineConfig(BaselineConfig):
+    """An MLP critic (TorchRL ``ValueOperator``) trained by the loss."""
+
+    name: str = "critic"
+    #: the critic's hidden layers (tanh)
+    hidden: list[int] = field(default_factory=lambda: [64, 64])
+    #: weight of the critic's loss
+    coeff: float = 1.0
+
+    def validate(self, prefix: str = "baseline") -> CriticBaselineConfig:
+        check_layers(f"{prefix}.hidden", self.hidden)
+        check_real(f"{prefix}.coeff", self.coeff, low=0.0, low_open=True)
+        return super().validate(prefix)
+
+
+def _gae_loss(loss: LossModule, gamma: float, lmbda: float) -> LossModule:
+    loss.make_value_estimator(ValueEstimators.GAE, gamma=gamma, lmbda=lmbda)
+    return loss
+
+
+@register_baseline
+class CriticBaseline(Baseline):
+    """A learned critic: the agent's TorchRL loss with its critic loss on."""
+
+    config_class = CriticBaselineConfig
+    unread_loss_options: ClassVar[dict[str, str]] = {
+        "relative_advantage": "it divides the advantage by the physicist's |V_phi(s)|"
+    }
+
+    def value(self, gamma, cache_dir=None, phi=None):
+        return mlp_critic(self.flow, self.cfg.baseline.hidden)
+
+    def loss(self, agent, actor, value, gamma, lmbda, **kwargs):
+        loss = agent.loss_class(actor, value, critic_coeff=float(self.cfg.baseline.coeff), **kwargs)
+        return _gae_loss(loss, gamma, lmbda)
+
+
+# ---------------------------------------------------------------- none
+@dataclass
+class NoBaselineConfig(BaselineConfig):
+    """A zero value: the advantage is the return-to-go (REINFORCE)."""
+
+    name: str = "none"
+
+
+@register_baseline
+class NoBaseline(Baseline):
+    """V ≡ 0 with λ = 1: the advantage is the batch's return-to-go (REINFORCE)."""
+
+    config_class = NoBaselineConfig
+    unread_loss_options: ClassVar[dict[str, str]] = {
+        "lmbda": "baseline=none learns from the batch's returns (lambda = 1)",
+        "relative_advantage": _PHYSICIST_ONLY,
+    }
+
+    def value(self, gamma, cache_dir=None, phi=None):
+        return zero_value()
+
+    def loss(self, agent, actor, value, gamma, lmbda, **kwargs):
+        loss = agent.loss_class(actor, value, critic_coeff=agent.critic_off, **kwargs)
+        return _gae_loss(loss, gamma, 1.0)

@@ -1,0 +1,63 @@
+"""The paper's hybrid (``agent=hybrid``): the actor-physicist's actor, falling back to
+prescribed control while the mean physicist advantage of the last steps is poor
+(:class:`~pirl.modules.hybrid.HybridPolicy`). It trains as ``agent=a2c`` does."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from pirl.agents.a2c import A2C, A2CAgentConfig
+from pirl.agents.base import register_agent
+from pirl.modules.hybrid import HybridPolicy
+from pirl.modules.policies import prescribed_control
+from pirl.physics.config import ACTION_BOUND
+from pirl.validation import check_int, check_real
+
+
+@dataclass
+class HybridAgentConfig(A2CAgentConfig):
+    """The trained actor with a fallback to fixed-φ control while the mean physicist
+    advantage over the last ``window`` steps is below ``threshold``."""
+
+    name: str = "hybrid"
+    #: the n of "the mean advantage over the last n steps"
+    window: int = 10
+    #: fall back while that mean is below it
+    threshold: float = 0.0
+    #: fallback gain; null is the baseline's φ
+    phi: float | None = None
+
+    def validate(self, prefix: str = "agent") -> HybridAgentConfig:
+        check_int(f"{prefix}.window", self.window, low=1, high=1_000_000)
+        check_real(f"{prefix}.threshold", self.threshold)
+        if self.phi is not None:
+            check_real(f"{prefix}.phi", self.phi, low=-ACTION_BOUND, high=ACTION_BOUND)
+        return super().validate(prefix)
+
+
+@register_agent
+class Hybrid(A2C):
+    """A2C's training; evaluated as the actor with the fixed-φ fallback."""
+
+    config_class = HybridAgentConfig
+    baselines = ("physicist",)
+    baselines_reason = "needs the physicist's advantage"
+
+    def fallback_gain(self) -> float:
+        """The fixed-φ control: ``agent.phi``, null → the baseline's φ."""
+        return self.baseline.phi if self.cfg.agent.phi is None else float(self.cfg.agent.phi)
+
+    def check(self) -> None:
+        super().check()
+        check_int("agent.window", self.cfg.agent.window, low=1, high=self.flow.n_steps)
+        if self.cfg.agent.phi is None:
+            check_real("agent.phi (null: the baseline phi)", self.fallback_gain(), low=-ACTION_BOUND, high=ACTION_BOUND)
+
+    def policy(self, trained=None, cache_dir=None):
+        return HybridPolicy(
+            super().policy(trained),
+            prescribed_control(self.flow, self.fallback_gain()),
+            self.baseline.value(self.gamma, cache_dir),
+            window=self.cfg.agent.window,
+            threshold=self.cfg.agent.threshold,
+        )

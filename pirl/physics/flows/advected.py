@@ -1,0 +1,130 @@
+r"""Pairs of particles both advected by a steady, 2π-periodic velocity field v(x).
+
+:math:`dx_p = v(x_p)\, dt + \sqrt{κ}\, dW_p`, :math:`dx_a = v(x_a)\, dt + a\, dt + \sqrt{κ}\, dW_a`;
+the separation :math:`s = x_p − x_a` diffuses with 2κ. A flow of this kind (ABC,
+Taylor–Green) is a subclass that gives the field (:meth:`AdvectedPair.velocity`, its
+gradient and a scalar form for the numpy stepper).
+"""
+
+from __future__ import annotations
+
+import math
+from abc import abstractmethod
+from collections.abc import Iterator
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from pirl.physics.config import FlowConfig
+from pirl.physics.flows.base import Flow, NumpyStepper, float64_normals
+
+
+class AdvectedPair(Flow):
+    r"""Both particles advected by :meth:`velocity`, each with its own noise √κ dW.
+
+    The state keeps x_p (wrapped to [−π, π)^d each step, v being 2π-periodic) and s,
+    with x_a = x_p − s, so s keeps full precision however far the pair drifts. The
+    passive particle starts uniform in [−π, π)^d. Each substep draws 2d normals of
+    standard deviation √(κ dt): the passive particle's d, then the active one's.
+    """
+
+    def __init__(self, config: FlowConfig):
+        super().__init__(config)
+        self.normals_per_substep = 2 * self.dim
+
+    @abstractmethod
+    def velocity(self, x: Tensor, scale: float = 1.0, out: Tensor | None = None) -> Tensor:
+        """``scale`` times the velocity at component-first positions ``x`` [d, ...]; with
+        ``out`` (of ``x``'s shape, not differentiable) written into it."""
+
+    @abstractmethod
+    def velocity_gradient(self, x: Tensor, scale: float = 1.0) -> Tensor:
+        r"""``scale`` times :math:`∂v_i/∂x_j` at component-first positions ``x`` [d, ...],
+        shape [d, d, ...]."""
+
+    @abstractmethod
+    def numpy_velocity(self, x: list[float]) -> list[float]:
+        """The velocity at one point, in scalar math (the numpy stepper's)."""
+
+    @property
+    def separation_diffusivity(self) -> float:
+        return 2 * self.config.kappa
+
+    def _pair_velocity(self, state, scale: float = 1.0) -> tuple[Tensor, Tensor]:
+        """``scale`` times v(x_p) − v(x_a) and v(x_p), component-first [d, N] each."""
+        xp = state["passive"]
+        if torch.compiler.is_compiling():  # the compiler fuses the stacks away; out= would hinder it
+            v = self.velocity(torch.stack((xp, xp - state["separation"]), dim=1), scale)
+        else:  # eager: (x_p, x_a) and the velocity written in place, without the stacks' copies
+            x = xp.new_empty((self.dim, 2, *xp.shape[1:]))
+            x_passive, x_active = x.unbind(1)
+            x_passive.copy_(xp)
+            torch.sub(xp, state["separation"], out=x_active)
+            v = self.velocity(x, scale, out=torch.empty_like(x))
+        vp, va = v.unbind(1)
+        return vp - va, vp
+
+    def _initial_extra(self, separation, generator):
+        xp = torch.rand(separation.shape, generator=generator, device=separation.device, dtype=separation.dtype)
+        return {"passive": (2 * xp - 1) * math.pi}
+
+    @property
+    def noise_std(self) -> float:
+        return math.sqrt(self.config.kappa * self.config.dt)
+
+    def _increments(self, noise):
+        d = self.dim
+        passive = noise[:, :d]
+        return passive, passive - noise[:, d:]
+
+    def _substep(self, state, control, increments):
+        passive_noise, separation_noise = increments
+        moved, passive_moved = self._pair_velocity(state, scale=self.config.dt)
+        state = dict(
+            state,
+            passive=(state["passive"] + passive_moved).add_(passive_noise),
+            separation=(state["separation"] + moved).add_(control).add_(separation_noise),
+        )
+        return state, moved
+
+    def _end_step(self, state):
+        state["passive"] = torch.remainder(state["passive"] + math.pi, 2 * math.pi) - math.pi
+        return state
+
+    def relative_velocity(self, state):
+        """v(x_p) − v(x_a) at the current time."""
+        return self._pair_velocity(state)[0].T
+
+    def tangent_increments(self, n: int, generator: torch.Generator, device=None) -> Iterator[Tensor]:
+        """dt ∇v(x) along Lagrangian paths :math:`dx = v\\, dt + \\sqrt{κ}\\, dW` from the
+        flow's uniform start."""
+        cfg = self.config
+        x = self.initial_state(n, generator, device, torch.float64)["passive"]
+        noise_scale = math.sqrt(cfg.kappa * cfg.dt)
+        while True:
+            yield self.velocity_gradient(x, scale=cfg.dt)
+            x = x + self.velocity(x, scale=cfg.dt) + noise_scale * float64_normals(x.shape, generator, device)
+
+    def numpy_stepper(self, state: dict[str, np.ndarray]) -> NumpyStepper:
+        cfg, d = self.config, self.dim
+        weights, dt, velocity = self.cost_weights, cfg.dt, self.numpy_velocity
+        own = {key: np.asarray(state[key]).tolist() for key in ("separation", "passive")}
+        gain_mode = self.gain_mode
+        step_cost = self.numpy_cost
+
+        def step(action: np.ndarray, noise: np.ndarray) -> float:
+            s, xp = own["separation"], own["passive"]
+            action, cost = [float(x) for x in action], 0.0
+            for j, row in enumerate(noise.tolist()):
+                force = [action[0] * x for x in s] if gain_mode else action
+                vp = velocity(xp)
+                va = velocity([xp[i] - s[i] for i in range(d)])
+                xp = [xp[i] + vp[i] * dt + row[i] for i in range(d)]
+                s = [s[i] + (vp[i] - va[i]) * dt - force[i] * dt + row[i] - row[d + i] for i in range(d)]
+                cost += weights[j] * step_cost(s, action)
+            own["separation"], own["passive"] = s, [(x + math.pi) % (2 * math.pi) - math.pi for x in xp]
+            return cost
+
+        step.state = own
+        return step

@@ -1,0 +1,218 @@
+r"""Batched Euler–Maruyama steppers of the separation s = x_passive − x_active.
+
+Plain torch, no TorchRL. A flow holds its validated :class:`FlowConfig`; its state is
+a ``dict`` of tensors with a leading batch dimension N. :meth:`Flow.step` advances
+one environment step Δ in Δ/dt substeps and returns the step's cost
+
+.. math::  c_k = \sum_{j=1}^{Δ/dt} dt\, e^{-ν j\, dt}\,\bigl(|a_j|^2 + β |s_j|^2\bigr),
+
+the right-endpoint sum of :math:`\int_{t_k}^{t_k+Δ} (|a|^2 + β|s|^2) e^{-ν(t'-t_k)} dt'`.
+The force is ``a = φ s`` in ``gain`` mode (φ held over the step, s the current
+separation) and a constant vector in ``vector`` mode; it enters as ``ds = … − a dt``.
+Every step draws its noise in one ``normal_`` call (the normals scaled by the flow's
+``noise_std`` in the same pass) from the generator passed in, so a seeded generator
+gives a bit-reproducible trajectory. The normals are drawn into one buffer that the
+flow keeps and the next step overwrites, so a flow's increments and substeps must
+return new tensors, never views of them.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Iterator
+from typing import ClassVar
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from pirl.physics.config import FlowConfig
+
+State = dict[str, Tensor]
+#: One environment of a flow as a plain numpy loop: ``step(action, noise)`` advances Δ
+#: under the gain (or force) ``action`` with the step's normals ``noise``
+#: [Δ/dt, normals_per_substep] (standard deviation ``noise_std``) and returns its cost;
+#: ``step.state`` holds the env's state (the flow state's keys, as nested lists).
+NumpyStepper = Callable[[np.ndarray, np.ndarray], float]
+
+
+def random_directions(n: int, dim: int, generator: torch.Generator, device, dtype) -> Tensor:
+    """``n`` unit vectors uniform on the sphere S^{dim−1}, shape [n, dim]."""
+    v = torch.randn((n, dim), generator=generator, device=device, dtype=dtype)
+    return v / v.norm(dim=-1, keepdim=True).clamp_min(torch.finfo(dtype).tiny)
+
+
+def float64_normals(shape: tuple[int, ...], generator: torch.Generator, device) -> Tensor:
+    """Standard normals drawn in float32 (several times faster than float64 on CPU), as
+    float64: the noise of the tangent dynamics (:mod:`pirl.physics.lyapunov`)."""
+    return torch.randn(shape, generator=generator, device=device).to(torch.float64)
+
+
+class Flow(ABC):
+    """A batched SDE for the separation and whatever else the flow carries.
+
+    The state stores each vector component-first (separation shape [d, N], the
+    gradient [d, d, N]) so that every elementwise op runs over contiguous rows of
+    N; :meth:`separation` and :meth:`relative_velocity` return batch-first [N, d].
+
+    A flow is one module of :mod:`pirl.physics.flows` holding its config dataclass
+    (:attr:`config_class`) and this stepper; what the rest of pirl needs to know of a
+    flow is an attribute or a method here: its gym id, the separation's diffusivity,
+    whether its optimal control is known, its tangent dynamics (for the Lyapunov
+    estimate of D̃) and its numpy reference stepper (the bench's baseline).
+    """
+
+    #: The flow's parameters (a :class:`FlowConfig` subclass whose ``name`` is the flow's).
+    config_class: ClassVar[type[FlowConfig]]
+    #: Its gymnasium id (``pirl/<Name>-v0``).
+    gym_id: ClassVar[str]
+    #: Normals each substep draws per environment.
+    normals_per_substep: int
+    #: True where the relative velocity has no pointwise value (white noise), so the
+    #: observed one is the mean over the last step.
+    velocity_from_steps = False
+    #: True where the optimal control of the flow is known in closed form (the Riccati
+    #: gain of white BK, :func:`pirl.physics.theory.riccati_gain`).
+    has_known_optimum: ClassVar[bool] = False
+
+    def __init__(self, config: FlowConfig):
+        self.config = config.validate()
+        self.dim = config.dim
+        # dt e^{-ν j dt}, j = 1..Δ/dt: the right-endpoint weights of the step's cost.
+        self.cost_weights = [config.dt * math.exp(-config.nu * (j + 1) * config.dt) for j in range(config.n_substeps)]
+        self.gain_mode = config.action_mode == "gain"
+        self.action_dim = 1 if self.gain_mode else config.dim
+        self.mean_velocity = "relative_velocity" in config.observe and self.velocity_from_steps
+        self._noise: Tensor | None = None
+
+    def initial_state(self, n: int, generator: torch.Generator, device=None, dtype=torch.float32) -> State:
+        """A fresh state for ``n`` environments: |s| = s0 in a uniform direction."""
+        s = (self.config.s0 * random_directions(n, self.dim, generator, device, dtype)).T.contiguous()
+        state = {"separation": s, **self._initial_extra(s, generator)}
+        if self.mean_velocity:
+            state["mean_velocity"] = torch.zeros_like(s)
+        return state
+
+    def _initial_extra(self, separation: Tensor, generator: torch.Generator) -> State:
+        """Flow-specific state besides the separation [d, N] (none by default)."""
+        return {}
+
+    @property
+    @abstractmethod
+    def noise_std(self) -> float:
+        """The standard deviation the step's normals are drawn with (a scale common to
+        all of them, folded into the draw instead of a pass over the noise)."""
+
+    @abstractmethod
+    def _increments(self, noise: Tensor) -> tuple[Tensor, ...]:
+        """Turn the step's normals [n_sub, normals_per_substep, N], of standard deviation
+        :attr:`noise_std`, into per-substep increments."""
+
+    @abstractmethod
+    def _substep(self, state: State, control: Tensor, increments: tuple[Tensor, ...]) -> tuple[State, Tensor]:
+        """One Euler–Maruyama substep with the swimmer's displacement ``control`` = −a dt.
+
+        Returns the new state and the flow's relative displacement of the pair.
+        """
+
+    def _end_step(self, state: State) -> State:
+        """Hook applied once per environment step (none by default)."""
+        return state
+
+    def compile(self, **options) -> Flow:
+        """Compile the deterministic part of :meth:`step` with ``torch.compile`` (the
+        noise stays outside, drawn by torch's own generator, so a seed gives the same
+        normals; results agree with eager to float rounding). The first step then
+        costs the compile, seconds to tens of seconds."""
+        self._advance = torch.compile(self._advance, dynamic=False, **options)
+        return self
+
+    @property
+    def separation_diffusivity(self) -> float:
+        """The diffusivity of the separation s: κ where one particle carries the noise
+        (the BK flows), 2κ where both do (the advected pairs)."""
+        return self.config.kappa
+
+    def tangent_increments(self, n: int, generator: torch.Generator, device=None) -> Iterator[Tensor]:
+        r"""Yield :math:`∫ ∇v\, dt'` over successive substeps along ``n`` Lagrangian paths
+        from the flow's start, component-first [d, d, n] in float64: the tangent dynamics
+        :math:`dW = (∫∇v)\, W` that :mod:`pirl.physics.lyapunov` integrates."""
+        raise NotImplementedError(
+            f"flow {self.config.name!r} has no tangent dynamics: give the physicist's D̃ (baseline.dtilde=<number>)"
+        )
+
+    def numpy_stepper(self, state: dict[str, np.ndarray]) -> NumpyStepper | None:
+        """One environment of this flow as a plain-Python loop (scalar math per substep, the
+        step's normals drawn by the caller), started from ``state`` (one env's state: the
+        flow state's arrays without their batch axis). An independent implementation of
+        the dynamics: the bench's single-env baseline and the tests' reference. None where
+        a flow has none."""
+        return None
+
+    def numpy_cost(self, separation: list[float], action: list[float]) -> float:
+        """The integrand |a|² + β|s|² of the step cost at a substep's right end, for the
+        numpy steppers: s the new separation; in gain mode a = φ s there (φ = ``action[0]``),
+        as :meth:`step` weighs it, else the force ``action`` held over the step."""
+        s2 = sum(x * x for x in separation)
+        if self.gain_mode:
+            return (action[0] * action[0] + self.config.beta) * s2
+        return self.config.beta * s2 + sum(a * a for a in action)
+
+    def separation(self, state: State) -> Tensor:
+        """The separation s = x_passive − x_active, shape [N, d]."""
+        return state["separation"].T
+
+    def relative_velocity(self, state: State) -> Tensor:
+        """Relative flow velocity v(x_passive) − v(x_active), shape [N, d]."""
+        return state["mean_velocity"].T
+
+    @torch.no_grad()
+    def step(self, state: State, action: Tensor, generator: torch.Generator) -> tuple[State, Tensor]:
+        """Advance every environment by Δ under ``action`` [N, 1] (gain) or [N, d]
+        (force); return the new state and the step's cost, shape [N]. No autograd graph
+        is built through the state: an action that requires grad enters as its value."""
+        s = state["separation"]
+        shape = (len(self.cost_weights), self.normals_per_substep, s.shape[-1])
+        noise = self._noise_buffer(shape, s).normal_(0.0, self.noise_std, generator=generator)
+        return self._advance(state, action, noise)
+
+    def _noise_buffer(self, shape: tuple[int, ...], like: Tensor) -> Tensor:
+        """The buffer the step's normals are drawn into, kept from step to step (a fresh
+        4 MB one per step cost the env a quarter of its speed at 16384 colored-BK envs);
+        a new one when the shape, device or dtype changes."""
+        noise = self._noise
+        if noise is None or noise.shape != shape or noise.device != like.device or noise.dtype != like.dtype:
+            noise = self._noise = like.new_empty(shape)
+        return noise
+
+    def _advance(self, state: State, action: Tensor, noise: Tensor) -> tuple[State, Tensor]:
+        """The deterministic part of :meth:`step`, given the step's normals."""
+        s = state["separation"]
+        dt = self.config.dt
+        increments = self._increments(noise)
+        if self.gain_mode:
+            minus_gain_dt = action.squeeze(-1) * -dt
+        else:
+            control = action.T * -dt
+        weighted_s2 = torch.zeros_like(s)
+        displacement = torch.zeros_like(s) if self.mean_velocity else None
+        # each substep's slices of the increments, taken in one unbind per increment
+        per_substep = zip(*(x.unbind(0) for x in increments), strict=True)
+        for weight, substep_increments in zip(self.cost_weights, per_substep, strict=True):
+            if self.gain_mode:
+                control = state["separation"] * minus_gain_dt
+            state, moved = self._substep(state, control, substep_increments)
+            sep = state["separation"]
+            weighted_s2.addcmul_(sep, sep, value=weight)  # in place: these are this call's own
+            if displacement is not None:
+                displacement.add_(moved)
+        beta = self.config.beta
+        weighted_s2 = weighted_s2.sum(0)
+        if self.gain_mode:
+            cost = (action.squeeze(-1).square() + beta) * weighted_s2
+        else:
+            cost = beta * weighted_s2 + sum(self.cost_weights) * action.square().sum(-1)
+        if displacement is not None:
+            state["mean_velocity"] = displacement / self.config.delta
+        return self._end_step(state), cost

@@ -1,0 +1,150 @@
+r"""The white-in-time Batchelor–Kraichnan flow (``bk``), the theory's flow, d = 2 or 3.
+
+:math:`ds = dΣ\, s − a\, dt + \sqrt{κ}\, dW`, with the velocity-gradient increment
+:math:`E[dΣ_{ij} dΣ_{kl}] = D[(d+1)δ_{ik}δ_{jl} − δ_{ij}δ_{kl} − δ_{il}δ_{jk}]\,dt`.
+Itô and Stratonovich agree for this gradient, and
+:math:`dE|s|^2/dt = (\tilde D − 2φ) E|s|^2 + dκ` under the gain φ,
+:math:`\tilde D = D(d+2)(d−1)`. Its optimal control is known (the Riccati gain).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from pirl.physics.config import FlowConfig
+from pirl.physics.flows.base import Flow, NumpyStepper, State, float64_normals
+from pirl.physics.flows.registry import register_flow
+from pirl.validation import check_int
+
+
+@dataclass
+class BKConfig(FlowConfig):
+    """White-in-time Batchelor–Kraichnan flow, d = 2 or 3."""
+
+    name: str = "bk"
+
+    def validate(self, prefix: str = "flow") -> BKConfig:
+        check_int(f"{prefix}.dim", self.dim, low=2, high=3)
+        return super().validate(prefix)
+
+
+def gradient_coefficients(D: float, d: int, scale: float = 1.0) -> tuple[float, float, float]:
+    r"""The coefficients (a, b, c) of :math:`dΣ = a G + b G^\top − c\,\mathrm{tr}(G) I`:
+    :math:`a, b = (\sqrt{Dd} \pm \sqrt{D(d+2)})/2`, :math:`c = \sqrt{D/d}`, times ``scale``."""
+    a = scale * (math.sqrt(D * d) + math.sqrt(D * (d + 2))) / 2
+    b = scale * (math.sqrt(D * d) - math.sqrt(D * (d + 2))) / 2
+    return a, b, scale * math.sqrt(D / d)
+
+
+def gradient_increments(G: Tensor, D: float, scale: float = 1.0) -> Tensor:
+    r"""BK velocity-gradient increments from iid normal matrices ``G`` [..., d, d, N],
+    times ``scale`` (folded into the coefficients: no pass of its own).
+
+    :math:`dΣ = a G + b G^\top - \sqrt{D/d}\,\mathrm{tr}(G) I` (:func:`gradient_coefficients`),
+    so that :math:`E[dΣ_{ij} dΣ_{kl}] = D[(d+1)δ_{ik}δ_{jl} − δ_{ij}δ_{kl} − δ_{il}δ_{jk}]\,\mathrm{Var}(G)`;
+    it is traceless.
+    """
+    a, b, c = gradient_coefficients(D, G.shape[-2], scale)
+    out = torch.add(a * G, G.transpose(-2, -3), alpha=b)
+    trace = G.diagonal(dim1=-3, dim2=-2).sum(-1)
+    diagonal = out.diagonal(dim1=-3, dim2=-2)
+    diagonal -= c * trace.unsqueeze(-1)
+    return out
+
+
+def matvec(M: Tensor, s: Tensor) -> Tensor:
+    """Batched M s for component-first matrices [d, d, N] and vectors [d, N]."""
+    return (M * s.unsqueeze(0)).sum(1)
+
+
+class BKFlow(Flow):
+    """Noise layout shared by the BK flows: d² gradient normals then d thermal ones,
+    all drawn with standard deviation √dt; the gradient increments are those of
+    :func:`gradient_increments` times ``gradient_scale``."""
+
+    #: factor on the gradient increments dΣ (1/τ for the colored flow)
+    gradient_scale = 1.0
+
+    def __init__(self, config: BKConfig):
+        super().__init__(config)
+        self.normals_per_substep = self.dim * self.dim + self.dim
+
+    @property
+    def noise_std(self) -> float:
+        return math.sqrt(self.config.dt)
+
+    def _increments(self, noise: Tensor) -> tuple[Tensor, Tensor]:
+        d = self.dim
+        G = noise[:, : d * d].unflatten(1, (d, d))
+        thermal = noise[:, d * d :] * math.sqrt(self.config.kappa)
+        return gradient_increments(G, self.config.D, self.gradient_scale), thermal
+
+    def tangent_increments(self, n: int, generator: torch.Generator, device=None) -> Iterator[Tensor]:
+        """The gradient increments the flow's own substeps use (dΣ, or σ dt on the
+        colored flow), along paths started from the flow's start."""
+        cfg = self.config
+        state = self.initial_state(n, generator, device, torch.float64)
+        while True:
+            G = float64_normals((cfg.n_substeps, self.dim, self.dim, n), generator, device)
+            for increment in gradient_increments(G, cfg.D, math.sqrt(cfg.dt) * self.gradient_scale):
+                yield self._tangent(state, increment)
+
+    def _tangent(self, state: State, increment: Tensor) -> Tensor:
+        """The tangent increment of one substep from the scaled gradient increment
+        (updating ``state`` where the flow carries one)."""
+        return increment
+
+
+@register_flow
+class WhiteBK(BKFlow):
+    r"""White-in-time Batchelor–Kraichnan flow: :math:`ds = dΣ\, s − a\, dt + \sqrt{κ}\, dW`.
+
+    The observed relative velocity is the mean over the last step, Σ dΣ s / Δ.
+    """
+
+    config_class = BKConfig
+    gym_id = "pirl/BK-v0"
+    velocity_from_steps = True
+    has_known_optimum = True
+
+    def _substep(self, state, control, increments):
+        dsigma, thermal = increments
+        s = state["separation"]
+        moved = matvec(dsigma, s)
+        return dict(state, separation=(s + moved).add_(control).add_(thermal)), moved
+
+    def numpy_stepper(self, state: dict[str, np.ndarray]) -> NumpyStepper:
+        cfg, d = self.config, self.dim
+        a, b, c = gradient_coefficients(cfg.D, d)
+        weights, dt, thermal = self.cost_weights, cfg.dt, math.sqrt(cfg.kappa)
+        own = {"separation": np.asarray(state["separation"]).tolist()}
+        gain_mode = self.gain_mode
+        step_cost = self.numpy_cost
+
+        def step(action: np.ndarray, noise: np.ndarray) -> float:
+            s = own["separation"]
+            action, cost = [float(x) for x in action], 0.0
+            for j, row in enumerate(noise.tolist()):
+                G = [row[i * d : (i + 1) * d] for i in range(d)]
+                trace = sum(G[i][i] for i in range(d))
+                force = [action[0] * x for x in s] if gain_mode else action
+                s = [
+                    s[i]
+                    + sum((a * G[i][k] + b * G[k][i]) * s[k] for k in range(d))
+                    - c * trace * s[i]
+                    - force[i] * dt
+                    + thermal * row[d * d + i]
+                    for i in range(d)
+                ]
+                cost += weights[j] * step_cost(s, action)
+            own["separation"] = s
+            return cost
+
+        step.state = own
+        return step

@@ -1,0 +1,114 @@
+r"""The colored Batchelor–Kraichnan flow (``bk_colored``): the BK gradient through an
+Ornstein–Uhlenbeck filter of correlation time τ, what the authors' code simulates and
+what the paper's BK numbers come from.
+
+:math:`dσ = −σ/τ\, dt + dΣ/τ`, :math:`ds = σ s\, dt − a\, dt + \sqrt{κ}\, dW`, dΣ the
+white gradient increment of :mod:`pirl.physics.flows.bk`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from pirl.physics.flows.base import NumpyStepper, State
+from pirl.physics.flows.bk import BKConfig, BKFlow, gradient_coefficients, gradient_increments, matvec
+from pirl.physics.flows.registry import register_flow
+from pirl.validation import check_real
+
+
+@dataclass
+class BKColoredConfig(BKConfig):
+    """Batchelor–Kraichnan gradient through an Ornstein–Uhlenbeck filter of time τ."""
+
+    name: str = "bk_colored"
+    #: correlation time τ of the Ornstein–Uhlenbeck filter of the gradient
+    tau: float = 1.0
+
+    def validate(self, prefix: str = "flow") -> BKColoredConfig:
+        check_real(f"{prefix}.tau", self.tau, low=self.dt, high=1e6)
+        return super().validate(prefix)
+
+
+@register_flow
+class ColoredBK(BKFlow):
+    r"""BK gradient through an Ornstein–Uhlenbeck filter of correlation time τ:
+
+    :math:`dσ = −σ/τ\, dt + dΣ/τ`, :math:`ds = σ s\, dt − a\, dt + \sqrt{κ}\, dW`.
+    σ starts from the stationary law of the discretised filter, covariance
+    :math:`E[dΣ dΣ]/(dt (2τ − dt))`, so it is exactly stationary under the scheme.
+    """
+
+    config_class = BKColoredConfig
+    gym_id = "pirl/BKColored-v0"
+
+    def __init__(self, config: BKColoredConfig):
+        super().__init__(config)
+        self.gradient_scale = 1.0 / config.tau
+
+    def _initial_extra(self, separation, generator):
+        cfg = self.config
+        d, n = separation.shape
+        G = torch.randn((d, d, n), generator=generator, device=separation.device, dtype=separation.dtype)
+        return {"gradient": gradient_increments(G, cfg.D, 1.0 / math.sqrt(2 * cfg.tau - cfg.dt))}
+
+    def next_gradient(self, sigma: Tensor, dsigma_over_tau: Tensor) -> Tensor:
+        """The filter's substep :math:`σ + (dΣ − σ dt)/τ`, from the increment dΣ/τ."""
+        return torch.add(dsigma_over_tau, sigma, alpha=1 - self.config.dt / self.config.tau)
+
+    def _substep(self, state, control, increments):
+        dsigma_over_tau, thermal = increments
+        s, sigma = state["separation"], state["gradient"]
+        moved = matvec(sigma, s) * self.config.dt
+        state = dict(
+            state,
+            separation=(s + moved).add_(control).add_(thermal),
+            gradient=self.next_gradient(sigma, dsigma_over_tau),
+        )
+        return state, moved
+
+    def _tangent(self, state: State, increment: Tensor) -> Tensor:
+        tangent = state["gradient"] * self.config.dt
+        state["gradient"] = self.next_gradient(state["gradient"], increment)
+        return tangent
+
+    def relative_velocity(self, state):
+        """σ s at the current time."""
+        return matvec(state["gradient"], state["separation"]).T
+
+    def numpy_stepper(self, state: dict[str, np.ndarray]) -> NumpyStepper:
+        cfg, d = self.config, self.dim
+        a, b, c = gradient_coefficients(cfg.D, d, self.gradient_scale)
+        weights, dt, thermal, keep = self.cost_weights, cfg.dt, math.sqrt(cfg.kappa), 1 - cfg.dt / cfg.tau
+        own = {
+            "separation": np.asarray(state["separation"]).tolist(),
+            "gradient": np.asarray(state["gradient"]).tolist(),
+        }
+        gain_mode = self.gain_mode
+        step_cost = self.numpy_cost
+
+        def step(action: np.ndarray, noise: np.ndarray) -> float:
+            s, sigma = own["separation"], own["gradient"]
+            action, cost = [float(x) for x in action], 0.0
+            for j, row in enumerate(noise.tolist()):
+                G = [row[i * d : (i + 1) * d] for i in range(d)]
+                trace = sum(G[i][i] for i in range(d))
+                force = [action[0] * x for x in s] if gain_mode else action
+                s = [
+                    s[i] + sum(sigma[i][k] * s[k] for k in range(d)) * dt - force[i] * dt + thermal * row[d * d + i]
+                    for i in range(d)
+                ]
+                sigma = [
+                    [a * G[i][k] + b * G[k][i] - (c * trace if i == k else 0.0) + keep * sigma[i][k] for k in range(d)]
+                    for i in range(d)
+                ]
+                cost += weights[j] * step_cost(s, action)
+            own["separation"], own["gradient"] = s, sigma
+            return cost
+
+        step.state = own
+        return step

@@ -1,0 +1,57 @@
+"""The YAML files under ``conf/`` show their group's values: each agrees with the
+dataclass that is its schema, names it, and no schema shows among the options."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from omegaconf import OmegaConf
+
+from pirl.agents import options
+from pirl.schema import GROUP_SCHEMAS, schema_name
+
+CONF = Path(__file__).resolve().parent.parent / "conf"
+OPTIONS = [(group, option, cls) for group, schemas in GROUP_SCHEMAS.items() for option, cls in schemas.items()]
+FIXED = {
+    "eval": options.EvalConfig,
+    "collector": options.CollectorConfig,
+    "optim": options.OptimConfig,
+    "loss": options.LossConfig,
+    "train": options.TrainConfig,
+}
+
+
+def _values(path: Path) -> dict:
+    node = OmegaConf.to_container(OmegaConf.load(path))
+    node.pop("defaults", None)
+    return node
+
+
+@pytest.mark.parametrize(("group", "option", "schema"), OPTIONS, ids=[f"{g}/{o}" for g, o, _ in OPTIONS])
+def test_an_option_yaml_is_its_schema_with_every_default(group, option, schema):
+    path = CONF / group / f"{option}.yaml"
+    assert _values(path) == OmegaConf.to_container(OmegaConf.structured(schema))
+    assert OmegaConf.load(path).defaults == [f"/{schema_name(group, option)}@_here_", "_self_"]
+
+
+@pytest.mark.parametrize("group", FIXED)
+def test_a_shared_group_yaml_is_its_dataclass_with_every_default(group):
+    assert _values(CONF / group / "default.yaml") == OmegaConf.to_container(OmegaConf.structured(FIXED[group]))
+
+
+def test_every_yaml_of_a_choice_group_is_a_registered_option():
+    for group, schemas in GROUP_SCHEMAS.items():
+        assert sorted(p.stem for p in (CONF / group).glob("*.yaml")) == sorted(schemas), group
+    loggers = {p.stem: _values(p) for p in (CONF / "logger").glob("*.yaml")}
+    assert loggers == {backend: {"backend": backend} for backend in options.LOGGER_BACKENDS}
+
+
+def test_help_offers_the_options_and_no_schema():
+    out = subprocess.run([sys.executable, "-m", "pirl.train", "--help"], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    groups = out.stdout.split("== Configuration groups ==")[1].split("== Config ==")[0]
+    for group, schemas in GROUP_SCHEMAS.items():
+        line = next(line for line in groups.splitlines() if line.startswith(f"{group}: "))
+        assert line == f"{group}: {', '.join(sorted(schemas))}"
+    assert "schema" not in groups and "base_" not in groups
