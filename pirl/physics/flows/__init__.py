@@ -11,7 +11,7 @@ is its module, its YAML under ``conf/flow/`` and its name on the import line bel
 from pirl.physics.config import FlowConfig
 
 # importing a flow's module registers it
-from pirl.physics.flows import abc, bk, bk_colored  # noqa: F401
+from pirl.physics.flows import abc, bk, bk_colored, taylor_green  # noqa: F401
 from pirl.physics.flows.base import Flow, State, random_directions
 from pirl.physics.flows.registry import FLOW_CONFIGS, FLOWS, flow_config, make_flow, register_flow
 
