@@ -1,6 +1,6 @@
 """The paper's Fig. ABC: the law of the finite-time leading Lyapunov exponent λ₁(T) in
 the ABC flow (1, 0.7, 0.43), with the Cramér fit near its minimum (the figure
-``pirl.figures.make_abc`` draws for the report).
+``pirl.report.figures.abc.make_abc`` draws for the report).
 
     python docs/abc_lyapunov.py            # writes docs/abc_lyapunov.png, logs the numbers
 """
@@ -10,8 +10,9 @@ import logging
 from pathlib import Path
 
 from pirl import flow_config
-from pirl.figures import lyapunov_caption, plot_lyapunov, save_png
+from pirl.io import save_png
 from pirl.physics.lyapunov import estimate_lyapunov
+from pirl.report.figures.abc import lyapunov_caption, plot_lyapunov
 
 logger = logging.getLogger("abc_lyapunov")
 

@@ -1,5 +1,5 @@
-"""pirl.figures: every figure in quick mode from tiny jobs, its cache, and the library
-pieces the figures rely on (recorded trajectories, the separation law and its fit)."""
+"""pirl.report.figures: every figure in quick mode from tiny jobs, its cache, and the
+library pieces the figures rely on (recorded trajectories, the separation law and its fit)."""
 
 import json
 
@@ -11,12 +11,14 @@ from hydra import compose, initialize_config_module
 from scipy import stats
 from torchrl.objectives.value.functional import reward2go
 
-from pirl import SwimmerEnv, figures
+from pirl import SwimmerEnv
 from pirl.evaluation import episode_returns, record_trajectories
 from pirl.io import write_json
 from pirl.modules.policies import prescribed_control
 from pirl.physics import theory
 from pirl.physics.lyapunov import LyapunovEstimate
+from pirl.report import runs as report_runs
+from pirl.report.figures import abc, common, pen_n_sep, return_val, returns, s_dist, sep, short
 from pirl.train import run as train
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -33,6 +35,14 @@ TINY_AP = [
     "collector.num_envs=4",
     "eval.episodes=8",
     "logger=none",
+]
+#: Where each figure's inputs are computed: none may run when its cache is there.
+COMPUTATIONS = [
+    (common, "tangent_exponents"),
+    (s_dist, "record_trajectories"),
+    (return_val, "record_trajectories"),
+    (report_runs, "record_trajectories"),
+    (report_runs, "build_eval_policy"),
 ]
 
 
@@ -73,13 +83,13 @@ def out_dir(tmp_path_factory):
 
 def _calls(ap_job, runs):
     return {
-        "ABC": lambda out: figures.make_abc(out, quick=True),
-        "s_dist": lambda out: figures.make_s_dist(out, quick=True),
-        "return_val": lambda out: figures.make_return_val(out, quick=True),
-        "sep": lambda out: figures.make_sep(out, quick=True, runs=runs),
-        "return": lambda out: figures.make_return(out, quick=True, job=ap_job),
-        "short": lambda out: figures.make_short(out, quick=True, jobs={1.1: ap_job, 1.6: ap_job}),
-        "pen_n_sep": lambda out: figures.make_pen_n_sep(out, quick=True, job=ap_job, phi=1.1),
+        "ABC": lambda out: abc.make_abc(out, quick=True),
+        "s_dist": lambda out: s_dist.make_s_dist(out, quick=True),
+        "return_val": lambda out: return_val.make_return_val(out, quick=True),
+        "sep": lambda out: sep.make_sep(out, quick=True, runs=runs),
+        "return": lambda out: returns.make_return(out, quick=True, job=ap_job),
+        "short": lambda out: short.make_short(out, quick=True, jobs={1.1: ap_job, 1.6: ap_job}),
+        "pen_n_sep": lambda out: pen_n_sep.make_pen_n_sep(out, quick=True, job=ap_job, phi=1.1),
     }
 
 
@@ -98,8 +108,8 @@ def test_figure_in_quick_mode_and_from_its_cache(name, out_dir, ap_job, runs, mo
     assert image.ndim == 3 and min(image.shape[:2]) > 200 and image.std() > 0
     assert len(figure.caption) > 200 and "\n" not in figure.caption and any(c.isdigit() for c in figure.caption)
     assert stamps
-    for target in ("record_trajectories", "tangent_exponents", "build_eval_policy"):
-        monkeypatch.setattr(figures, target, _recomputing)
+    for module, target in COMPUTATIONS:
+        monkeypatch.setattr(module, target, _recomputing)
     monkeypatch.setattr(torch, "load", _recomputing)
     again = make(out_dir)
     assert again.caption == figure.caption
@@ -108,18 +118,18 @@ def test_figure_in_quick_mode_and_from_its_cache(name, out_dir, ap_job, runs, mo
 
 def test_job_figures_evaluate_with_the_jobs_flow(out_dir, ap_job):
     """The AP/PC/hybrid rollouts run the job's 2-unit horizon (40 steps), not the default T."""
-    figures.make_return(out_dir, quick=True, job=ap_job)
+    returns.make_return(out_dir, quick=True, job=ap_job)
     rollouts = sorted(out_dir.joinpath("data", "rollouts").glob("abc-*.npz"))
     assert {p.name.split("-")[1] for p in rollouts} >= {"a2c", "pc", "hybrid"}
     for path in rollouts:
         with np.load(path) as stored:
-            assert stored["reward"].shape == (figures.QUICK.episodes, 40)
-            assert stored["distance"].shape == (figures.QUICK.episodes, 41)
+            assert stored["reward"].shape == (common.QUICK.episodes, 40)
+            assert stored["distance"].shape == (common.QUICK.episodes, 41)
             assert json.loads(str(stored["key"]))["cfg"]["flow"]["horizon"] == 2.0
 
 
 def test_sep_caption_has_each_methods_mean(out_dir, runs):
-    caption = figures.make_sep(out_dir, quick=True, runs=runs).caption
+    caption = sep.make_sep(out_dir, quick=True, runs=runs).caption
     assert "A2C -2.5000 ± 0.5000 (2 seeds)" in caption and "PPO -1.5000 ± 0.0100 (1 seed)" in caption
 
 
@@ -163,7 +173,7 @@ def test_fit_of_the_separation_law_recovers_its_tail_exponent(d, b):
     repeating each path's sample adds no information, and the clustered error says so."""
     rng = np.random.default_rng(1)
     s = np.sqrt(stats.betaprime.rvs(d / 2, b, scale=0.01, size=(4000, 1), random_state=rng))
-    alpha, se = figures.fit_separation_law(s, d)
+    alpha, se = s_dist.fit_separation_law(s, d)
     assert abs(alpha - (2 * b + 1)) < 4 * se and 0 < se < 0.1 * alpha
-    _, clustered = figures.fit_separation_law(np.repeat(s, 4, axis=1), d)
+    _, clustered = s_dist.fit_separation_law(np.repeat(s, 4, axis=1), d)
     assert clustered == pytest.approx(se, rel=1e-4)

@@ -1,5 +1,6 @@
 """``python -m pirl.report report.quick=true``: the whole report at smoke size, twice."""
 
+import importlib.util
 import json
 import re
 import subprocess
@@ -9,7 +10,7 @@ import matplotlib.image
 import pytest
 from hydra import compose, initialize_config_module
 
-from pirl.report import validate
+from pirl.report.validate import validate
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -66,6 +67,7 @@ def test_quick_report_has_every_number_and_figure_and_reruns_nothing(tmp_path):
         ("experiment.methods.hybrid.checkpoint_from=nope", "experiment.methods.hybrid.checkpoint_from must be one of"),
         ("experiment.methods.pc.entry=fit", "experiment.methods.pc.entry must be one of"),
         ("report.parallel=0", "report.parallel must be"),
+        ("threads=0", "threads must be"),
         ("experiment.quick.horizon=0.07", "experiment.quick.horizon: flow.horizon must be an integer multiple"),
         ("experiment.full.horizon=-1", "experiment.full.horizon: flow.horizon must be"),
     ],
@@ -78,10 +80,8 @@ def test_bad_report_config_is_named(override, message):
 
 
 def test_a_launcher_whose_plugin_is_missing_is_named(monkeypatch):
-    import pirl.report
-
     with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
         cfg = compose(config_name="report", overrides=["report.launcher=ray_cluster"])
-    monkeypatch.setattr(pirl.report.importlib.util, "find_spec", lambda name: None)
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name: None)
     with pytest.raises(ValueError, match=r"report.launcher=ray_cluster needs the Hydra plugin hydra-ray-launcher"):
         validate(cfg)

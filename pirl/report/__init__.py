@@ -1,0 +1,97 @@
+"""The paper's Table II and figures, with ours beside them: ``python -m pirl.report``.
+
+A report is a run directory that holds
+
+- ``jobs/<method>/<flow>/phi_<φ>/seed_<s>/``: every training and evaluation the
+  experiment (``conf/experiment/<name>.yaml``) asks for, each a job of a Hydra multirun
+  (``python -m pirl.train -m`` or ``python -m pirl.evaluate -m``) over flow × φ × seed,
+  launched through ``hydra/launcher=<report.launcher>`` (:mod:`~.plan`, :mod:`~.jobs`);
+- ``table2.csv`` and ``REPORT.md``: Table II extended, each cell the mean ± SE over
+  seeds of the jobs' ``eval.json`` (:mod:`~.results`, :mod:`~.tables`), the references,
+  then one PNG per figure with its caption (:mod:`~.figures`, :mod:`~.render`);
+- ``data/``: the figures' simulations (:mod:`~.cache`), and ``runs.json``, the report's
+  own runs.
+
+A job whose ``eval.json`` is there is reused and a figure whose inputs are unchanged
+reads its cache, so a report interrupted at any point continues where it stopped and a
+finished one recomputes nothing. :mod:`~.validate` holds the config's rules,
+:mod:`~.schema` its dataclasses, :mod:`~.cli` the command line.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import DictConfig
+
+from pirl.io import atomic_write_bytes
+from pirl.report.figures.abc import make_abc
+from pirl.report.figures.common import Figure
+from pirl.report.figures.pen_n_sep import make_pen_n_sep
+from pirl.report.figures.return_val import make_return_val
+from pirl.report.figures.returns import make_return
+from pirl.report.figures.s_dist import make_s_dist
+from pirl.report.figures.sep import make_sep
+from pirl.report.figures.short import make_short
+from pirl.report.jobs import run_jobs
+from pirl.report.plan import Job, Plan
+from pirl.report.render import record_run, render
+from pirl.report.results import load_results, results
+from pirl.report.schema import register_configs
+from pirl.report.tables import divergence, references, table2
+from pirl.report.validate import validate
+
+register_configs()  # the schemas conf/report.yaml builds on, before anything composes it
+
+
+def make_figures(plan: Plan, out_dir: Path) -> list[Figure]:
+    """The paper's figures, from the flows alone and from the report's trained runs
+    (the jobs of ``experiment.figures``, seed 0's for those of one job)."""
+    cfg, quick = plan.cfg.experiment.figures, plan.cfg.report.quick
+
+    def ap_job(flow: str, phi: float) -> Path:
+        return Job("ap", flow, float(phi), 0).path(plan.jobs_dir)
+
+    methods = plan.cfg.experiment.methods
+    runs = {
+        flow: {
+            methods[m].label: [Job(m, flow, float(phi), s).path(plan.jobs_dir) for s in plan.seeds]
+            for m in cfg.sep_methods
+        }
+        for flow, phi in cfg.phi.items()
+    }
+    phi = float(cfg.phi[cfg.flow])
+    return [
+        make_s_dist(out_dir, quick=quick),
+        make_return_val(out_dir, quick=quick),
+        make_sep(out_dir, quick=quick, runs=runs),
+        make_return(out_dir, quick=quick, job=ap_job(cfg.flow, phi), phi=phi),
+        make_short(out_dir, quick=quick, jobs={p: ap_job(cfg.flow, p) for p in plan.row_phis(cfg.flow)}),
+        make_pen_n_sep(out_dir, quick=quick, job=ap_job(cfg.flow, phi), phi=phi),
+        make_abc(out_dir, quick=quick),
+    ]
+
+
+def write_report(cfg: DictConfig, out_dir: Path, progress: bool = True) -> dict[str, Any]:
+    """Validate ``cfg`` (``conf/report.yaml`` composed), run the missing jobs, make the
+    figures (on ``cfg.threads`` torch threads), write ``table2.csv`` and ``REPORT.md``
+    in ``out_dir``; return the jobs run and reused, the seconds and the figures' files."""
+    validate(cfg)
+    torch.set_num_threads(cfg.threads)
+    start = time.perf_counter()
+    plan = Plan(cfg, out_dir / "jobs")
+    counts = run_jobs(plan, progress)
+    loaded = load_results(plan)
+    res = results(loaded)
+    table_md, table_csv = table2(plan, res)
+    atomic_write_bytes(out_dir / "table2.csv", table_csv.encode())
+    figures = make_figures(plan, out_dir)
+    seconds = time.perf_counter() - start
+    runs = record_run(out_dir, {**counts, "seconds": round(seconds, 1)})
+    refs = references(plan, res, results(loaded, "return_discounted"))
+    text = render(cfg, plan, table_md + "\n" + divergence(plan, res) + "\n", refs, figures, runs)
+    atomic_write_bytes(out_dir / "REPORT.md", text.encode())
+    return {**counts, "seconds": seconds, "figures": [f.path.name for f in figures]}

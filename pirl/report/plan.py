@@ -1,0 +1,122 @@
+"""The jobs a report needs: one :class:`Job` per method, flow, gain and seed, where each
+lands under ``<run dir>/jobs/``, and the overrides of the multirun that runs a group of them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from omegaconf import DictConfig
+
+
+def phi_str(phi: float) -> str:
+    """φ as it appears in overrides and job directory names (Hydra prints floats so)."""
+    return repr(float(phi))
+
+
+@dataclass
+class Job:
+    """One Hydra job of a method's multirun."""
+
+    method: str
+    flow: str
+    phi: float | None
+    seed: int
+
+    def path(self, jobs_dir: Path) -> Path:
+        """``<jobs_dir>/<method>/<flow>/[phi_<φ>/]seed_<s>``, the job's Hydra output directory."""
+        phi = "" if self.phi is None else f"phi_{phi_str(self.phi)}/"
+        return jobs_dir / self.method / self.flow / f"{phi}seed_{self.seed}"
+
+
+def method_flows(experiment: DictConfig, method: str, extra_phis: bool) -> list[str]:
+    """The flows a method's jobs run: its own ``flows``, else the rows' flows and, with
+    ``extra_phis``, those of its extra gains."""
+    spec = experiment.methods[method]
+    if spec.flows:
+        return list(spec.flows)
+    rows = [r.flow for r in experiment.rows]
+    return list(dict.fromkeys([*rows, *(spec.extra_phis if extra_phis else ())]))
+
+
+@dataclass
+class Plan:
+    """The jobs a report needs, and how to launch each method's sweep."""
+
+    cfg: DictConfig
+    jobs_dir: Path
+
+    @property
+    def sizes(self) -> DictConfig:
+        """The experiment's ``quick`` sizes under ``report.quick``, else its ``full`` ones."""
+        return self.cfg.experiment.quick if self.cfg.report.quick else self.cfg.experiment.full
+
+    @property
+    def seeds(self) -> list[int]:
+        return list(range(self.sizes.seeds))
+
+    def row_phis(self, flow: str) -> list[float]:
+        """The gains of the rows of ``flow``, in order."""
+        return [float(r.phi) for r in self.cfg.experiment.rows if r.flow == flow]
+
+    @property
+    def flows(self) -> list[str]:
+        """The rows' flows, in order."""
+        return list(dict.fromkeys(r.flow for r in self.cfg.experiment.rows))
+
+    def extra_phis(self, method: str) -> dict[str, list[float]]:
+        return dict(self.cfg.experiment.methods[method].extra_phis) if self.sizes.extra_phis else {}
+
+    def method_flows(self, method: str) -> list[str]:
+        return method_flows(self.cfg.experiment, method, extra_phis=self.sizes.extra_phis)
+
+    def phis(self, method: str, flow: str) -> list[float | None]:
+        """The gains of a method on a flow (``[None]`` for a method without ``phi_key``)."""
+        if self.cfg.experiment.methods[method].phi_key is None:
+            return [None]
+        return sorted(set(self.row_phis(flow)) | {float(p) for p in self.extra_phis(method).get(flow, [])})
+
+    def jobs(self, method: str) -> list[Job]:
+        """Every job of a method (one per flow for ``learners``: all seeds and gains in one)."""
+        if self.cfg.experiment.methods[method].learners:
+            return [Job(method, flow, None, 0) for flow in self.method_flows(method)]
+        return [
+            Job(method, flow, phi, seed)
+            for flow in self.method_flows(method)
+            for phi in self.phis(method, flow)
+            for seed in self.seeds
+        ]
+
+    def common_overrides(self, spec: DictConfig) -> list[str]:
+        """The overrides every multirun of the method ``spec`` shares: sizes, logger, cache, launcher."""
+        out = [f"eval.episodes={self.sizes.eval_episodes}", "logger=none"]
+        if self.sizes.horizon is not None:
+            out.append(f"flow.horizon={self.sizes.horizon}")
+        if spec.entry == "train":
+            episodes = self.sizes.ap_paper_episodes if spec.learners else self.sizes.train_episodes
+            out.append(f"train.episodes={episodes}")
+        if not any(o in ("baseline=critic", "baseline=none") for o in spec.overrides):
+            out.append(f"baseline.cache_dir={self.jobs_dir / 'cache'}")
+        if self.cfg.report.launcher:
+            out.append(f"hydra/launcher={self.cfg.report.launcher}")
+        return out
+
+    def overrides(self, method: str, flow: str, phis: list[float | None], seeds: list[int]) -> list[str]:
+        """The overrides of the multirun of ``method`` on ``flow`` over ``phis`` × ``seeds``
+        (a ``learners`` method: all the flow's row gains and seeds in one job)."""
+        spec = self.cfg.experiment.methods[method]
+        sweep_dir = self.jobs_dir / method / flow
+        out = [*spec.overrides, *self.common_overrides(spec), f"flow={flow}", f"hydra.sweep.dir={sweep_dir}"]
+        if spec.learners:
+            phi_list = ",".join(phi_str(p) for p in self.row_phis(flow))
+            return [*out, f"agent.learners={self.sizes.seeds}", f"agent.phis=[{phi_list}]", "hydra.sweep.subdir=seed_0"]
+        out.append(f"seed={','.join(map(str, seeds))}")
+        if phis == [None]:
+            return [*out, "hydra.sweep.subdir=seed_${seed}"]
+        key = spec.phi_key
+        out += [f"{key}={','.join(phi_str(p) for p in phis)}", f"hydra.sweep.subdir=phi_${{{key}}}/seed_${{seed}}"]
+        if spec.checkpoint_from:
+            source = self.jobs_dir / spec.checkpoint_from / "${flow.name}" / f"phi_${{{key}}}" / "seed_${seed}"
+            out.append(f"agent.checkpoint={source}/checkpoint.pt")
+        return out

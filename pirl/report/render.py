@@ -1,0 +1,90 @@
+"""The text of ``REPORT.md``, and ``runs.json``, the record of the report's own runs
+(date, commit, machine, jobs run and reused, seconds) that its first lines list.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig
+
+from pirl.io import write_json
+from pirl.report.figures.common import Figure
+from pirl.report.plan import Plan
+
+
+def _commit() -> str:
+    """The short hash of the checkout pirl runs from (``unknown`` outside git)."""
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=Path(__file__).parent
+        )
+        return out.stdout.strip() or "unknown"
+    except OSError:
+        return "unknown"
+
+
+def _machine() -> str:
+    return f"{platform.system()} {platform.machine()}, {os.cpu_count()} CPUs, torch {torch.__version__}"
+
+
+def record_run(out_dir: Path, entry: dict) -> list[dict]:
+    """Append this run (date, commit, machine, jobs, seconds) to ``runs.json``; return them all."""
+    path = out_dir / "runs.json"
+    runs = json.loads(path.read_text()) if path.is_file() else []
+    runs.append({"date": time.strftime("%Y-%m-%d %H:%M"), "commit": _commit(), "machine": _machine(), **entry})
+    write_json(path, runs)
+    return runs
+
+
+def render(
+    cfg: DictConfig, plan: Plan, table_md: str, refs_md: str, figures: Sequence[Figure], runs: list[dict]
+) -> str:
+    """``REPORT.md``: the runs, Table II with its protocol, the references, then each figure with its caption."""
+    sizes = plan.sizes
+    episode_length = "" if sizes.horizon is None else f" of T = {sizes.horizon:g}, not the flow's own"
+    command = (
+        f"python -m pirl.report experiment={cfg.experiment.name}{' report.quick=true' if cfg.report.quick else ''}"
+    )
+    parts = [
+        f"# {cfg.experiment.name}: Table II and figures{' (quick)' if cfg.report.quick else ''}",
+        "",
+        f"Produced by `{command}`; its runs in this directory (`runs.json`):",
+        "",
+        *(
+            f"- {r['date']}, commit `{r['commit']}`, {r['machine']}: {r['jobs_run']} jobs run, "
+            f"{r['jobs_reused']} reused, {r['seconds']:.0f} s"
+            for r in runs
+        ),
+        "",
+        "## Table II, extended",
+        "",
+        f"`return_paper` (the paper's metric: the undiscounted sum of the step rewards over an "
+        f"episode{episode_length}), mean ± SE over {sizes.seeds} seeds, each seed a "
+        f"{sizes.eval_episodes}-episode "
+        f"evaluation of the deterministic policy; learning agents trained for {sizes.train_episodes} "
+        f"episodes (`ap_paper`: {sizes.ap_paper_episodes}). Columns: the paper's PC and AP, then ours: "
+        "PC (prescribed control at φ), the actor-physicist (A2C with the physicist at φ as the "
+        "baseline), `ap_paper` (the authors' algorithm), A2C and PPO with learned critics "
+        "(actors started at the gain φ), PPO with the physicist, and the hybrid (the "
+        "actor-physicist's actor with the fixed-φ fallback). AP − PC compares gains over PC "
+        "measured in one simulator, the comparison DESIGN.md asks for.",
+        "",
+        table_md,
+        "References, mean ± SE over seeds: the best constant gain of each flow, and white BK's "
+        "prescribed control at φ* beside its known optimum. The Riccati control maximises the "
+        "discounted return (`return_discounted`, Σ γ^k r_k with γ = e^{−νΔ}), the objective it "
+        "solves; `return_paper` is the undiscounted sum, for which neither is optimal.",
+        "",
+        refs_md,
+    ]
+    for fig in figures:
+        parts += [f"## Fig. {fig.name}", "", f"![{fig.name}]({fig.path.name})", "", fig.caption, ""]
+    return "\n".join(parts)

@@ -1,0 +1,108 @@
+"""The schemas of ``conf/report.yaml`` and ``conf/experiment/*.yaml``.
+
+Hydra checks every key and type of a report's config against these dataclasses;
+:func:`pirl.report.validate.validate` then checks the ranges and the cross-references.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
+
+
+@dataclass
+class RowConfig:
+    """One row of Table II: a flow, a gain and the paper's figures there."""
+
+    flow: str = MISSING
+    phi: float = MISSING
+    paper_pc: float = MISSING
+    paper_ap: float = MISSING
+
+
+@dataclass
+class MethodConfig:
+    """A multirun of ``pirl.<entry>`` with ``overrides`` over flow × φ × seed: the rows'
+    flows and gains (plus ``extra_phis``), φ set through ``phi_key`` (null: no gain,
+    one job per flow and seed). ``learners`` trains all seeds and gains of a flow in
+    one ``ap_paper`` job; ``checkpoint_from`` evaluates another method's actors;
+    ``column: false`` lists the method among the references instead of in Table II."""
+
+    label: str = MISSING
+    entry: str = MISSING
+    overrides: list[str] = field(default_factory=list)
+    phi_key: str | None = None
+    extra_phis: dict[str, list[float]] = field(default_factory=dict)
+    learners: bool = False
+    checkpoint_from: str | None = None
+    column: bool = True
+    #: the flows (null: the rows' flows and those of ``extra_phis``)
+    flows: list[str] | None = None
+
+
+@dataclass
+class SizeConfig:
+    """Seeds per cell, evaluation episodes per seed, training episodes per run,
+    whether the methods' ``extra_phis`` (the references) are run, and the episode
+    length T of every job (null: the flow's)."""
+
+    seeds: int = 5
+    eval_episodes: int = 1000
+    train_episodes: int = 250
+    ap_paper_episodes: int = 250
+    extra_phis: bool = True
+    horizon: float | None = None
+
+
+@dataclass
+class FiguresConfig:
+    """Which trained runs the figures show: Fig. sep compares ``sep_methods`` at the row
+    ``phi[flow]`` of every flow; Figs. return and pen_n_sep show ``flow`` at that row,
+    Fig. short every row of ``flow`` (seed 0's runs)."""
+
+    flow: str = "abc"
+    phi: dict[str, float] = field(default_factory=lambda: {"bk_colored": 0.574, "abc": 1.1})
+    sep_methods: list[str] = field(default_factory=lambda: ["ap", "a2c", "ppo"])
+
+
+@dataclass
+class ExperimentConfig:
+    """The rows, the methods (columns) and the sizes of a report."""
+
+    name: str = MISSING
+    rows: list[RowConfig] = field(default_factory=list)
+    methods: dict[str, MethodConfig] = field(default_factory=dict)
+    full: SizeConfig = field(default_factory=SizeConfig)
+    quick: SizeConfig = field(default_factory=SizeConfig)
+    figures: FiguresConfig = field(default_factory=FiguresConfig)
+
+
+@dataclass
+class ReportSettings:
+    """``quick`` shrinks every size; ``launcher`` is the ``hydra/launcher`` of the sweeps
+    (``local``: joblib over the local cores, ``slurm``, ``ray_cluster``; null: Hydra's
+    basic launcher, one job after another)."""
+
+    quick: bool = False
+    launcher: str | None = "local"
+    #: multiruns launched at once (each runs its jobs through the launcher)
+    parallel: int = 2
+
+
+@dataclass
+class ReportRunConfig:
+    """The schema of ``python -m pirl.report``."""
+
+    experiment: ExperimentConfig = MISSING
+    report: ReportSettings = field(default_factory=ReportSettings)
+    #: torch threads of the figures' simulations (the jobs set their own)
+    threads: int = 1
+
+
+def register_configs() -> None:
+    """Register ``experiment/base_experiment`` and ``report_schema``, which the YAML files build on."""
+    cs = ConfigStore.instance()
+    cs.store(group="experiment", name="base_experiment", node=ExperimentConfig)
+    cs.store(name="report_schema", node=ReportRunConfig)

@@ -1,0 +1,84 @@
+"""The report's tables, from the cells of :func:`pirl.report.results.results`: Table II
+extended (markdown and ``table2.csv``), the references (best constant gain, cells
+outside Table II) and which methods diverged.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+
+from pirl.report.plan import Plan
+from pirl.report.results import Results
+
+
+def divergence(plan: Plan, res: Results) -> str:
+    """Which methods lost the target in some seeds (episodes terminated at max_separation)."""
+    counts = []
+    for method, spec in plan.cfg.experiment.methods.items():
+        cells = [c for c in res[method].values() if c]
+        diverged, seeds = sum(c["diverged"] for c in cells), sum(c["n"] for c in cells)
+        if diverged:
+            counts.append(f"{spec.label} {diverged} of {seeds}")
+    if not counts:
+        return "No evaluation episode of any seed was terminated at `max_separation`."
+    return (
+        "Seeds whose evaluation had episodes terminated at `max_separation` (a policy that lost "
+        f"its target, whose cost then dominates the mean): {', '.join(counts)}."
+    )
+
+
+def _fmt(cell: dict | None, signed: bool = False) -> str:
+    """``mean ± se`` to 4 decimals (no SE for one seed); ``failed`` where no seed finished."""
+    if cell is None:
+        return "failed"
+    se = "" if math.isnan(cell["se"]) else f" ± {cell['se']:.4f}"
+    return f"{cell['mean']:{'+' if signed else ''}.4f}{se}"
+
+
+def table2(plan: Plan, res: Results) -> tuple[str, str]:
+    """Table II extended, as markdown and as CSV. AP − PC is the difference of the two
+    cells' means with the SE √(se_AP² + se_PC²) (independent seeds)."""
+    methods = {name: spec for name, spec in plan.cfg.experiment.methods.items() if spec.column}
+    header = ["flow", "φ", "paper PC", "paper AP", *(m.label for m in methods.values()), "AP − PC", "paper AP − PC"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    buffer = io.StringIO()
+    writer = csv.writer(buffer)
+    writer.writerow(["flow", "phi", "paper_pc", "paper_ap", *(f"{m}_{s}" for m in methods for s in ("mean", "se"))])
+    for row in plan.cfg.experiment.rows:
+        key = (row.flow, float(row.phi))
+        cells = [res[m].get(key) for m in methods]
+        pc, ap = res["pc"].get(key), res["ap"].get(key)
+        gain = {"mean": ap["mean"] - pc["mean"], "se": (ap["se"] ** 2 + pc["se"] ** 2) ** 0.5} if pc and ap else None
+        out = [row.flow, f"{row.phi:g}", f"{row.paper_pc:.5f}", f"{row.paper_ap:.5f}", *map(_fmt, cells)]
+        out += [_fmt(gain, signed=True), f"{row.paper_ap - row.paper_pc:+.4f}"]
+        lines.append("| " + " | ".join(out) + " |")
+        flat = [v for c in cells for v in ((c["mean"], c["se"]) if c else ("", ""))]
+        writer.writerow([row.flow, row.phi, row.paper_pc, row.paper_ap, *flat])
+    return "\n".join(lines) + "\n", buffer.getvalue()
+
+
+def references(plan: Plan, res: Results, discounted: Results) -> str:
+    """The best constant gain of each row flow (over PC's gains), then every cell
+    outside Table II (other flows, methods with ``column: false``), in both metrics."""
+    lines = [
+        "| flow | controller | φ | return_paper | return_discounted |",
+        "|---|---|---|---|---|",
+    ]
+    for flow in plan.flows:
+        candidates = {phi: c for (f, phi), c in res["pc"].items() if f == flow and c}
+        if candidates:
+            best = max(candidates, key=lambda p: candidates[p]["mean"])
+            gains = ", ".join(f"{p:g}" for p in sorted(candidates))
+            lines.append(
+                f"| {flow} | best PC over φ ∈ {{{gains}}} | {best:g} | {_fmt(candidates[best])} | "
+                f"{_fmt(discounted['pc'][(flow, best)])} |"
+            )
+    for method, spec in plan.cfg.experiment.methods.items():
+        for key, cell in sorted(res[method].items(), key=lambda kv: (kv[0][0], kv[0][1] or 0.0)):
+            flow, phi = key
+            if not spec.column or flow not in plan.flows:
+                gain = "—" if phi is None else f"{phi:.4g}"
+                lines.append(f"| {flow} | {spec.label} | {gain} | {_fmt(cell)} | {_fmt(discounted[method][key])} |")
+    return "\n".join(lines) + "\n"

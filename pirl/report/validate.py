@@ -1,0 +1,88 @@
+"""The report's config rules, all checked here before any job is launched: ranges of
+the sizes and settings, the launcher's plugin, and what the methods and the figures
+refer to. A broken rule raises ``ValueError`` naming the key and the value.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+
+from omegaconf import DictConfig
+
+from pirl.physics.config import flow_config
+from pirl.report.plan import method_flows
+from pirl.validation import check_choice, check_int
+
+#: The Hydra plugin (module under ``hydra_plugins``) each launcher config needs.
+LAUNCHER_PLUGINS = {
+    "local": "hydra_joblib_launcher",
+    "joblib": "hydra_joblib_launcher",
+    "slurm": "hydra_submitit_launcher",
+    "submitit_local": "hydra_submitit_launcher",
+    "submitit_slurm": "hydra_submitit_launcher",
+    "ray_cluster": "hydra_ray_launcher",
+}
+
+
+def _check_launcher(launcher: str | None) -> None:
+    """The sweeps' launcher must be installed: a missing plugin would fail every job."""
+    plugin = LAUNCHER_PLUGINS.get(launcher)
+    if plugin is not None and importlib.util.find_spec(f"hydra_plugins.{plugin}") is None:
+        raise ValueError(
+            f"report.launcher={launcher} needs the Hydra plugin {plugin.replace('_', '-')} "
+            "(pip install -e '.[sweep]'); or report.launcher=null for Hydra's basic launcher"
+        )
+
+
+def _check_sizes(experiment: DictConfig, name: str) -> None:
+    """``experiment.<name>``: counts in range, and a horizon every flow that a job of any method runs allows."""
+    sizes = experiment[name]
+    check_int(f"experiment.{name}.seeds", sizes.seeds, low=1, high=1000)
+    for key in ("eval_episodes", "train_episodes", "ap_paper_episodes"):
+        check_int(f"experiment.{name}.{key}", sizes[key], low=1, high=10**7)
+    if sizes.horizon is not None:
+        flows = {flow for m in experiment.methods for flow in method_flows(experiment, m, sizes.extra_phis)}
+        for flow in sorted(flows):
+            try:
+                flow_config(flow, horizon=sizes.horizon)
+            except ValueError as err:
+                raise ValueError(f"experiment.{name}.horizon: {err}") from None
+
+
+def _check_methods(experiment: DictConfig) -> None:
+    """Each method's entry point and ``checkpoint_from``; Table II's PC and AP columns present."""
+    for method, spec in experiment.methods.items():
+        check_choice(f"experiment.methods.{method}.entry", spec.entry, ("train", "evaluate"))
+        if spec.checkpoint_from is not None and spec.checkpoint_from not in experiment.methods:
+            raise ValueError(
+                f"experiment.methods.{method}.checkpoint_from must be one of {list(experiment.methods)}, "
+                f"got {spec.checkpoint_from!r}"
+            )
+    for required in ("pc", "ap"):
+        if required not in experiment.methods:
+            raise ValueError(f"experiment.methods must include {required!r} (Table II's PC and AP columns)")
+
+
+def _check_figures(experiment: DictConfig) -> None:
+    """The figures' runs are jobs of the report: a row's gain per flow, methods of the experiment."""
+    figures = experiment.figures
+    rows = {(r.flow, float(r.phi)) for r in experiment.rows}
+    for flow, phi in figures.phi.items():
+        if (flow, float(phi)) not in rows:
+            raise ValueError(f"experiment.figures.phi.{flow} must be the gain of one of the rows, got {phi!r}")
+    check_choice("experiment.figures.flow", figures.flow, list(figures.phi))
+    for method in figures.sep_methods:
+        check_choice("experiment.figures.sep_methods", method, list(experiment.methods))
+
+
+def validate(cfg: DictConfig) -> None:
+    """Check a report's config (``conf/report.yaml`` composed); raise ``ValueError`` naming the broken rule."""
+    _check_launcher(cfg.report.launcher)
+    check_int("report.parallel", cfg.report.parallel, low=1, high=1024)
+    check_int("threads", cfg.threads, low=1, high=1024)
+    for name in ("full", "quick"):
+        _check_sizes(cfg.experiment, name)
+    _check_methods(cfg.experiment)
+    if not cfg.experiment.rows:
+        raise ValueError("experiment.rows must list at least one (flow, phi) row")
+    _check_figures(cfg.experiment)
