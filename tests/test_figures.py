@@ -2,23 +2,24 @@
 library pieces the figures rely on (recorded trajectories, the separation law and its fit)."""
 
 import json
+import math
 
 import matplotlib.image
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_module
+from fixture_runs import curves_from_checkpoints, write_curve, write_eval
 from scipy import stats
 from torchrl.objectives.value.functional import reward2go
 
 from pirl import SwimmerEnv
 from pirl.evaluation import episode_returns, record_trajectories
-from pirl.io import write_json
 from pirl.modules.policies import prescribed_control
 from pirl.physics import theory
 from pirl.physics.lyapunov import LyapunovEstimate
 from pirl.report import runs as report_runs
 from pirl.report.figures import abc, common, pen_n_sep, return_val, returns, s_dist, sep, short
+from pirl.schema import compose_config
 from pirl.train import run as train
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -36,30 +37,29 @@ TINY_AP = [
     "eval.episodes=8",
     "logger=none",
 ]
-#: Where each figure's inputs are computed: none may run when its cache is there.
+#: Where each figure's inputs are computed or read: none may run when its cache is there.
 COMPUTATIONS = [
     (common, "tangent_exponents"),
     (s_dist, "record_trajectories"),
     (return_val, "record_trajectories"),
     (report_runs, "record_trajectories"),
     (report_runs, "build_eval_policy"),
+    (sep, "read_curve"),
 ]
 
 
 @pytest.fixture(scope="module")
 def ap_job(tmp_path_factory):
     job = tmp_path_factory.mktemp("ap_job")
-    with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
-        cfg = compose("train", overrides=TINY_AP)
-    train(cfg, job, progress=False)
+    train(compose_config("train", TINY_AP), job, progress=False)
+    curves_from_checkpoints(job)
     return job
 
 
 def _fake_job(path, mean, curve):
-    """A finished job as Fig. sep reads it: eval.json and a checkpoint with a curve."""
-    path.mkdir(parents=True)
-    write_json(path / "eval.json", {"return_paper": {"mean": mean, "sem": 0.01, "median": mean}, "episodes": 500})
-    torch.save({"curve": {"episodes": list(range(1, len(curve) + 1)), "mean_return": curve}}, path / "checkpoint.pt")
+    """A finished job as Fig. sep reads it: eval.json and curve.csv (a whole episode per iteration)."""
+    write_eval(path, mean)
+    write_curve(path, list(range(1, len(curve) + 1)), curve)
     return path
 
 
@@ -131,6 +131,33 @@ def test_job_figures_evaluate_with_the_jobs_flow(out_dir, ap_job):
 def test_sep_caption_has_each_methods_mean(out_dir, runs):
     caption = sep.make_sep(out_dir, quick=True, runs=runs).caption
     assert "A2C -2.5000 ± 0.5000 (2 seeds)" in caption and "PPO -1.5000 ± 0.0100 (1 seed)" in caption
+
+
+def test_sep_reads_the_curves_of_curve_csv_and_recomputes_when_it_changes(tmp_path):
+    """The learning curve is the mean return of the rows of curve.csv where whole episodes
+    ended, binned on the episodes (4 episodes: bins [0, 1), …, [3, 4], the last closed);
+    a changed curve.csv or eval.json is read again; no checkpoint.pt is needed."""
+    jobs = [tmp_path / "jobs" / "a", tmp_path / "jobs" / "b"]
+    for job, mean in zip(jobs, (-0.4, -0.6), strict=True):
+        write_eval(job, mean)
+    write_curve(jobs[0], [0, 1, 1, 2, 4], [math.nan, -0.5, math.nan, -0.4, -0.3])
+    write_curve(jobs[1], [1, 2, 3, 4], [-0.9, -0.8, -0.7, -0.6])
+    runs = {"abc": {"AP": jobs}}
+
+    def stored_curve():
+        with np.load(tmp_path / "out" / "data" / "sep.npz") as data:
+            return data["abc|AP|curve"]
+
+    caption = sep.make_sep(tmp_path / "out", quick=True, runs=runs).caption
+    nan = np.nan
+    np.testing.assert_allclose(stored_curve(), [[nan, -0.5, -0.4, -0.3], [nan, -0.9, -0.8, -0.65]])
+    assert "AP -0.5000 ± 0.1000 (2 seeds)" in caption
+
+    write_curve(jobs[1], [1, 2, 3, 4], [-0.8, -0.7, -0.6, -0.5])
+    sep.make_sep(tmp_path / "out", quick=True, runs=runs)
+    np.testing.assert_allclose(stored_curve()[1], [nan, -0.8, -0.7, -0.55])
+    write_eval(jobs[1], -0.8)
+    assert "AP -0.6000 ± 0.2000 (2 seeds)" in sep.make_sep(tmp_path / "out", quick=True, runs=runs).caption
 
 
 # ---------------------------------------------------------------- library pieces

@@ -1,22 +1,32 @@
-"""``python -m pirl.report report.quick=true``: the whole report at smoke size, twice."""
+"""pirl.report: a whole quick report (twice, the second reusing everything) and the config's rules."""
 
+import csv
 import importlib.util
+import io
 import json
 import re
 import subprocess
 import sys
+from pathlib import Path
 
 import matplotlib.image
 import pytest
-from hydra import compose, initialize_config_module
+from fixture_runs import curves_from_checkpoints
 
+import pirl.report
+from pirl.curve import CURVE_FILE
 from pirl.report.validate import validate
+from pirl.schema import compose_config
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+#: tests/conf/experiment/small.yaml: one row per flow, PC and the actor-physicist.
+SMALL = [f"hydra.searchpath=[file://{Path(__file__).parent / 'conf'}]", "experiment=small"]
+QUICK = [*SMALL, "report.quick=true", "report.launcher=null"]
+FIGURES = ["s_dist.png", "return_val.png", "sep.png", "return.png", "short.png", "pen_n_sep.png", "ABC.png"]
 
 
-def _report(out_dir):
-    cmd = [sys.executable, "-m", "pirl.report", "report.quick=true", "report.launcher=null", f"hydra.run.dir={out_dir}"]
+def _report_cli(out_dir):
+    cmd = [sys.executable, "-m", "pirl.report", *QUICK, f"hydra.run.dir={out_dir}"]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     return done.stdout
@@ -29,34 +39,60 @@ def _table2(text: str) -> list[list[str]]:
     return [[c.strip() for c in line.strip("|").split("|")] for line in table.splitlines()[2:]]
 
 
-def test_quick_report_has_every_number_and_figure_and_reruns_nothing(tmp_path):
-    stdout = _report(tmp_path)
-    assert re.search(r"\d+ jobs run, 0 reused", stdout), stdout
+def _without_runs(text: str) -> str:
+    """REPORT.md without the list of the report's runs (dates, seconds)."""
+    return "\n".join(line for line in text.splitlines() if not line.startswith("- "))
+
+
+def test_quick_report_has_every_number_and_figure_and_reruns_nothing(tmp_path, monkeypatch):
+    """The first run in-process (its jobs through subprocesses), the second through the CLI."""
+
+    def run_jobs_then_curves(plan, progress):
+        counts = run_jobs(plan, progress)
+        curves_from_checkpoints(plan.jobs_dir)
+        return counts
+
+    run_jobs = pirl.report.run_jobs
+    monkeypatch.setattr(pirl.report, "run_jobs", run_jobs_then_curves)
+    done = pirl.report.write_report(compose_config("report", QUICK), tmp_path, progress=False)
+    assert done["jobs_run"] == 4 and done["jobs_reused"] == 0  # PC and AP on two flows, one seed
+    assert done["figures"] == FIGURES
     text = (tmp_path / "REPORT.md").read_text()
     rows = _table2(text)
-    assert len(rows) == 8  # the paper's rows
+    assert [row[:2] for row in rows] == [["bk_colored", "0.574"], ["abc", "1.1"]]
     number = re.compile(r"^[+-]?\d+\.\d+( ± \d+\.\d+)?$")
     for row in rows:
+        assert len(row) == 8  # flow, φ, paper PC and AP, PC, AP, AP − PC, paper AP − PC
         for cell in row[2:]:
             assert number.match(cell), (row, cell)
-    figures = re.findall(r"!\[[^]]*\]\(([^)]+\.png)\)", text)
-    assert len(figures) >= 7
-    for name in figures:
+    assert re.findall(r"!\[[^]]*\]\(([^)]+\.png)\)", text) == FIGURES
+    for name in FIGURES:
         data = (tmp_path / name).read_bytes()
         assert data.startswith(PNG_SIGNATURE) and len(data) > 5000, name
         assert matplotlib.image.imread(tmp_path / name).size > 0
+    csv_rows = list(csv.reader(io.StringIO((tmp_path / "table2.csv").read_text())))
+    assert len(csv_rows) == 3 and all(cell != "" for cell in csv_rows[1] + csv_rows[2])
 
-    def results():  # what the jobs and the figures computed (runs.json logs the report's own runs)
-        files = (p for p in tmp_path.rglob("*") if p.suffix in (".json", ".npz", ".pt") and p.name != "runs.json")
+    def results_files():  # what the jobs and the figures computed (runs.json logs the report's own runs)
+        files = (
+            p
+            for p in tmp_path.rglob("*")
+            if (p.suffix in (".json", ".npz", ".pt") or p.name == CURVE_FILE) and p.name != "runs.json"
+        )
         return {p: p.stat().st_mtime_ns for p in files}
 
-    cached = results()
+    cached = results_files()
+    pngs = {name: (tmp_path / name).read_bytes() for name in FIGURES}
 
-    stdout = _report(tmp_path)
-    assert re.search(r": 0 jobs run, \d+ reused", stdout), stdout
-    assert results() == cached  # nothing recomputed, nothing rewritten
+    stdout = _report_cli(tmp_path)
+    assert re.search(r": 0 jobs run, 4 reused, 7 figures", stdout), stdout
+    assert results_files() == cached  # nothing recomputed, nothing rewritten
+    again = (tmp_path / "REPORT.md").read_text()
+    assert _without_runs(again) == _without_runs(text)  # the same numbers and captions
+    assert {name: (tmp_path / name).read_bytes() for name in FIGURES} == pngs  # the same figures
     runs = json.loads((tmp_path / "runs.json").read_text())
-    assert len(runs) == 2 and runs[0]["jobs_run"] > 0 and runs[1]["jobs_run"] == 0
+    assert len(runs) == 2 and runs[0]["jobs_run"] == 4 and runs[1]["jobs_run"] == 0
+    assert again.count("jobs run") == 2
 
 
 @pytest.mark.parametrize(
@@ -73,15 +109,13 @@ def test_quick_report_has_every_number_and_figure_and_reruns_nothing(tmp_path):
     ],
 )
 def test_bad_report_config_is_named(override, message):
-    with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
-        cfg = compose(config_name="report", overrides=[override])
+    cfg = compose_config("report", [override])
     with pytest.raises(ValueError, match=re.escape(message)):
         validate(cfg)
 
 
 def test_a_launcher_whose_plugin_is_missing_is_named(monkeypatch):
-    with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
-        cfg = compose(config_name="report", overrides=["report.launcher=ray_cluster"])
+    cfg = compose_config("report", ["report.launcher=ray_cluster"])
     monkeypatch.setattr(importlib.util, "find_spec", lambda name: None)
     with pytest.raises(ValueError, match=r"report.launcher=ray_cluster needs the Hydra plugin hydra-ray-launcher"):
         validate(cfg)

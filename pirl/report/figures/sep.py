@@ -1,5 +1,6 @@
 r"""Fig. sep: the post-training return of each method and its learning curves, from
-finished training jobs: their ``eval.json`` and ``checkpoint.pt``. Nothing is simulated.
+finished training jobs: their ``eval.json`` and ``curve.csv`` (:mod:`pirl.curve`).
+Nothing is simulated.
 """
 
 from __future__ import annotations
@@ -9,9 +10,9 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
-import torch
 from matplotlib.figure import Figure as MplFigure
 
+from pirl.curve import CURVE_FILE, read_curve
 from pirl.io import save_png
 from pirl.report.cache import cache_key, cached, stamp
 from pirl.report.figures.common import Figure
@@ -20,7 +21,7 @@ from pirl.stats import mean_se
 #: Colours of the methods of Fig. sep, in the order given (the paper: AP red, A2C blue, PPO green).
 METHOD_COLOURS = ("tab:red", "tab:blue", "tab:green", "tab:purple", "tab:orange", "tab:brown")
 #: The run outputs Fig. sep reads from each job.
-SEP_INPUTS = ("eval.json", "checkpoint.pt")
+SEP_INPUTS = ("eval.json", CURVE_FILE)
 
 
 def _binned_curve(episodes: np.ndarray, values: np.ndarray, edges: np.ndarray) -> np.ndarray:
@@ -33,19 +34,17 @@ def _binned_curve(episodes: np.ndarray, values: np.ndarray, edges: np.ndarray) -
 
 def _read_sep(runs: Mapping[str, Mapping[str, Sequence[Path]]]) -> dict[str, np.ndarray]:
     """Per flow and method: each seed's final return (mean, SE, episodes of its
-    ``eval.json``) and its learning curve (its checkpoint's) binned on common episode bins."""
+    ``eval.json``) and its learning curve (``curve.csv``) binned on common episode bins."""
     out = {}
     for flow, methods in runs.items():
         for method, jobs in methods.items():
             evals = [json.loads((Path(job) / "eval.json").read_text()) for job in jobs]
-            curves = [
-                torch.load(Path(job) / "checkpoint.pt", map_location="cpu", weights_only=False)["curve"] for job in jobs
-            ]
+            curves = [read_curve(job).returns() for job in jobs]
             # a tiny budget may end before any whole episode (its curve is then empty)
-            last = max(1, *(max(c["episodes"], default=0) for c in curves))
+            last = max(1, *(max(episodes, default=0) for episodes, _ in curves))
             edges = np.linspace(0, last, min(25, last) + 1)
             binned = np.stack(
-                [_binned_curve(np.asarray(c["episodes"]), np.asarray(c["mean_return"]), edges) for c in curves]
+                [_binned_curve(np.asarray(episodes), np.asarray(returns), edges) for episodes, returns in curves]
             )
             out |= {
                 f"{flow}|{method}|final": np.array([e["return_paper"]["mean"] for e in evals]),
@@ -67,7 +66,7 @@ def _mean_and_error(values: np.ndarray, sems: np.ndarray) -> tuple[float, float]
 def make_sep(out_dir: Path, *, quick: bool, runs: Mapping[str, Mapping[str, Sequence[Path]]]) -> Figure:
     """Fig. sep: post-training average return per method and the learning curves (mean
     and the seeds' range), from finished jobs, ``runs[flow][method] = [job dirs]``
-    (each with ``eval.json`` and ``checkpoint.pt``); nothing is simulated, and
+    (each with ``eval.json`` and ``curve.csv``); nothing is simulated, and
     ``quick`` changes nothing."""
     stamps = {
         flow: {m: [stamp(Path(j) / f) for j in jobs for f in SEP_INPUTS] for m, jobs in ms.items()}

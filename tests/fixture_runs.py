@@ -1,0 +1,37 @@
+"""Run directories written by hand for the report's tests: the documented run outputs
+(``eval.json``, ``curve.csv``) that the report's tables and Fig. sep read."""
+
+from pathlib import Path
+
+from pirl.curve import CURVE_FILE, LearningCurve
+from pirl.io import load_checkpoint, write_json
+
+
+def write_eval(job: Path, paper: float, *, discounted: float | None = None, terminated: int = 0, sem: float = 0.01):
+    """An ``eval.json`` with the per-seed means ``paper`` (``return_paper``) and
+    ``discounted`` (``return_discounted``, default ``paper``) over 500 episodes."""
+    result = {
+        "return_paper": {"mean": paper, "sem": sem, "median": paper},
+        "return_discounted": {"mean": paper if discounted is None else discounted, "sem": sem, "median": paper},
+        "episodes": 500,
+        "terminated_episodes": terminated,
+    }
+    return write_json(Path(job) / "eval.json", result)
+
+
+def write_curve(job: Path, episodes: list[int], mean_return: list[float]) -> Path:
+    """A ``curve.csv`` of one row per iteration (NaN ``mean_return``: no whole episode ended in it)."""
+    curve = LearningCurve()
+    for i, (e, r) in enumerate(zip(episodes, mean_return, strict=True)):
+        curve.append(iteration=i + 1, env_steps=0, episodes=e, mean_return=r)
+    return curve.write(job)
+
+
+def curves_from_checkpoints(jobs_dir: Path) -> None:
+    """Write ``curve.csv`` from ``checkpoint.pt`` in each training run under ``jobs_dir``
+    that has none. Until ``pirl.train`` writes ``curve.csv`` itself (being landed
+    separately), this stands in for it; it then does nothing and can be deleted."""
+    for checkpoint in Path(jobs_dir).rglob("checkpoint.pt"):
+        if not (checkpoint.parent / CURVE_FILE).is_file():
+            curve = load_checkpoint(checkpoint)["curve"]
+            write_curve(checkpoint.parent, curve["episodes"], curve["mean_return"])
