@@ -1,9 +1,11 @@
-"""pirl.report: a whole quick report (twice, the second reusing everything) and the config's rules."""
+"""pirl.report: a whole quick report (twice, the second reusing everything), Table II
+and the references from hand-written jobs with known numbers, and the config's rules."""
 
 import csv
 import importlib.util
 import io
 import json
+import math
 import re
 import subprocess
 import sys
@@ -11,10 +13,13 @@ from pathlib import Path
 
 import matplotlib.image
 import pytest
-from fixture_runs import curves_from_checkpoints
+from fixture_runs import curves_from_checkpoints, write_eval
 
 import pirl.report
 from pirl.curve import CURVE_FILE
+from pirl.report.plan import Job, Plan
+from pirl.report.results import load_results, results
+from pirl.report.tables import divergence, references, table2
 from pirl.report.validate import validate
 from pirl.schema import compose_config
 
@@ -93,6 +98,74 @@ def test_quick_report_has_every_number_and_figure_and_reruns_nothing(tmp_path, m
     runs = json.loads((tmp_path / "runs.json").read_text())
     assert len(runs) == 2 and runs[0]["jobs_run"] == 4 and runs[1]["jobs_run"] == 0
     assert again.count("jobs run") == 2
+
+
+#: Hand-written per-seed results, (method, flow, φ) → [(return_paper, return_discounted), ...]
+#: for seeds 0, 1, …; PC's abc row misses seed 2, AP's abc row every seed.
+FIXTURE_RUNS = {
+    ("pc", "bk_colored", 0.4): [(-0.20, -0.05), (-0.21, -0.05), (-0.22, -0.05)],
+    ("pc", "bk_colored", 0.574): [(-0.17, -0.10), (-0.18, -0.11), (-0.19, -0.12)],
+    ("pc", "bk_colored", 0.9): [(-0.16, -0.09), (-0.17, -0.10), (-0.18, -0.11)],
+    ("pc", "abc", 0.8): [(-0.31, -0.20), (-0.33, -0.20), (-0.35, -0.20)],
+    ("pc", "abc", 1.1): [(-0.30, -0.25), (-0.34, -0.27)],
+    ("pc", "bk", 0.574): [(-0.14, -0.07), (-0.16, -0.09)],
+    ("ap", "bk_colored", 0.574): [(-0.15, -0.10), (-0.16, -0.10), (-0.20, -0.10)],
+}
+
+
+@pytest.fixture
+def fixture_plan(tmp_path):
+    """The small experiment at its full sizes (3 seeds, the references' gains) over :data:`FIXTURE_RUNS`;
+    AP's seed 1 on bk_colored had 3 episodes terminated at max_separation."""
+    plan = Plan(compose_config("report", SMALL), tmp_path / "jobs")
+    for (method, flow, phi), seeds in FIXTURE_RUNS.items():
+        for seed, (paper, discounted) in enumerate(seeds):
+            terminated = 3 if (method, seed) == ("ap", 1) else 0
+            write_eval(
+                Job(method, flow, phi, seed).path(plan.jobs_dir), paper, discounted=discounted, terminated=terminated
+            )
+    return plan
+
+
+def test_table2_cells_are_mean_and_se_over_seeds(fixture_plan):
+    """Each cell is mean ± std(ddof=1)/√n over seeds; AP − PC's SE is √(se_AP² + se_PC²);
+    a cell without a finished job is ``failed``; the CSV holds the unrounded numbers."""
+    markdown, table_csv = table2(fixture_plan, results(load_results(fixture_plan)))
+    assert markdown.splitlines() == [
+        "| flow | φ | paper PC | paper AP | PC | actor-physicist | AP − PC | paper AP − PC |",
+        "|---|---|---|---|---|---|---|---|",
+        "| bk_colored | 0.574 | -0.17589 | -0.18143 | -0.1800 ± 0.0058 | -0.1700 ± 0.0153 | +0.0100 ± 0.0163 "
+        "| -0.0055 |",
+        "| abc | 1.1 | -0.32381 | -0.36321 | -0.3200 ± 0.0200 | failed | failed | -0.0394 |",
+    ]
+    header, bk_colored, abc = csv.reader(io.StringIO(table_csv))
+    assert header == ["flow", "phi", "paper_pc", "paper_ap", "pc_mean", "pc_se", "ap_mean", "ap_se"]
+    assert bk_colored[:4] == ["bk_colored", "0.574", "-0.17589", "-0.18143"]
+    expected = [-0.18, 0.01 / math.sqrt(3), -0.17, math.sqrt(0.0007 / 3)]
+    assert [float(v) for v in bk_colored[4:]] == pytest.approx(expected, rel=1e-9)
+    assert abc[:4] == ["abc", "1.1", "-0.32381", "-0.36321"] and abc[6:] == ["", ""]
+    assert [float(v) for v in abc[4:6]] == pytest.approx([-0.32, 0.02], rel=1e-9)
+
+
+def test_references_pick_the_best_pc_by_return_paper(fixture_plan):
+    """The best constant gain is PC's highest mean return_paper (not the discounted one,
+    which peaks elsewhere), shown in both metrics; a flow outside the rows is listed as is."""
+    loaded = load_results(fixture_plan)
+    text = references(fixture_plan, results(loaded), results(loaded, "return_discounted"))
+    assert text.splitlines() == [
+        "| flow | controller | φ | return_paper | return_discounted |",
+        "|---|---|---|---|---|",
+        "| bk_colored | best PC over φ ∈ {0.4, 0.574, 0.9} | 0.9 | -0.1700 ± 0.0058 | -0.1000 ± 0.0058 |",
+        "| abc | best PC over φ ∈ {0.8, 1.1} | 1.1 | -0.3200 ± 0.0200 | -0.2600 ± 0.0100 |",
+        "| bk | PC | 0.574 | -0.1500 ± 0.0100 | -0.0800 ± 0.0100 |",
+    ]
+
+
+def test_divergence_counts_the_seeds_with_terminated_episodes(fixture_plan):
+    assert divergence(fixture_plan, results(load_results(fixture_plan))) == (
+        "Seeds whose evaluation had episodes terminated at `max_separation` (a policy that lost "
+        "its target, whose cost then dominates the mean): actor-physicist 1 of 3."
+    )
 
 
 @pytest.mark.parametrize(
