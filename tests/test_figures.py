@@ -10,7 +10,6 @@ import pytest
 import torch
 from fixture_runs import curves_from_checkpoints, write_curve, write_eval
 from scipy import stats
-from torchrl.objectives.value.functional import reward2go
 
 from pirl import SwimmerEnv
 from pirl.evaluation import episode_returns, record_trajectories
@@ -162,22 +161,30 @@ def test_sep_reads_the_curves_of_curve_csv_and_recomputes_when_it_changes(tmp_pa
 
 # ---------------------------------------------------------------- library pieces
 def test_recorded_trajectories_are_the_evaluated_episodes():
-    """Same draws as episode_returns (terminations included); the return-to-go is
-    TorchRL's reward2go, and at t = 0 it is the discounted return."""
+    """Same draws as episode_returns (terminations included); the return-to-go is the
+    discounted sum of the recorded rewards G_k = r_k + γ G_{k+1} (G_K = 0), computed here
+    by a plain loop, and the returns are those of episode_returns on the same seed."""
     env_kwargs = dict(num_envs=16, seed=4, max_separation=0.7)
-    policy = prescribed_control(SwimmerEnv("bk", **env_kwargs).config, 0.3)
+    config = SwimmerEnv("bk", **env_kwargs).config
+    policy = prescribed_control(config, 0.3)
     returns = episode_returns(SwimmerEnv("bk", **env_kwargs), policy, 40, progress=False)
     paths = record_trajectories(SwimmerEnv("bk", **env_kwargs), policy, 40)
     assert paths.separation.shape == (40, 201, 2) and paths.reward.shape == (40, 200)
     assert returns.terminated.any() and torch.equal(paths.terminated, returns.terminated)
+    rewards, gamma = paths.reward.numpy(), paths.gamma
+    assert gamma == pytest.approx(math.exp(-config.nu * config.delta), rel=1e-12)
+    expected = np.zeros_like(rewards)
+    later = np.zeros(len(rewards))
+    for k in reversed(range(rewards.shape[1])):
+        later = rewards[:, k] + gamma * later
+        expected[:, k] = later
+    np.testing.assert_allclose(paths.return_to_go().numpy(), expected, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(returns.paper.numpy(), rewards.sum(1), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(returns.discounted.numpy(), expected[:, 0], rtol=1e-12, atol=1e-15)
     assert torch.equal(paths.accumulated(discounted=False)[:, -1], returns.paper)
     assert torch.equal(paths.accumulated()[:, -1], returns.discounted)
-    torch.testing.assert_close(paths.return_to_go()[:, 0], returns.discounted, rtol=1e-12, atol=1e-15)
-    done = torch.zeros_like(paths.alive)
-    done[:, -1] = True
-    expected = reward2go(paths.reward.unsqueeze(-1), done.unsqueeze(-1), paths.gamma, time_dim=-2)[..., 0]
-    torch.testing.assert_close(paths.return_to_go(), expected, rtol=1e-12, atol=1e-15)
     assert (~paths.alive[returns.terminated].all(-1)).any() and paths.alive[~returns.terminated].all()
+    assert (paths.reward[~paths.alive] == 0).all()
     torch.testing.assert_close(paths.distance[:, 0], torch.full((40,), paths.distance[0, 0].item()))
 
 
