@@ -54,6 +54,7 @@ class Plan:
 
     @property
     def seeds(self) -> list[int]:
+        """The seeds of every cell: 0, 1, …"""
         return list(range(self.sizes.seeds))
 
     def row_phis(self, flow: str) -> list[float]:
@@ -66,9 +67,11 @@ class Plan:
         return list(dict.fromkeys(r.flow for r in self.cfg.experiment.rows))
 
     def extra_phis(self, method: str) -> dict[str, list[float]]:
+        """The method's gains beyond the rows' per flow (none where the sizes skip them)."""
         return dict(self.cfg.experiment.methods[method].extra_phis) if self.sizes.extra_phis else {}
 
     def method_flows(self, method: str) -> list[str]:
+        """:func:`method_flows` at these sizes."""
         return method_flows(self.cfg.experiment, method, extra_phis=self.sizes.extra_phis)
 
     def phis(self, method: str, flow: str) -> list[float | None]:

@@ -32,6 +32,7 @@ def _commit() -> str:
 
 
 def _machine() -> str:
+    """The OS, architecture, CPU count and torch version, for the runs' record."""
     return f"{platform.system()} {platform.machine()}, {os.cpu_count()} CPUs, torch {torch.__version__}"
 
 

@@ -19,6 +19,7 @@ Results = dict[str, dict[tuple[str, float | None], dict]]
 
 
 def _load(path: Path) -> dict | None:
+    """The JSON at ``path``, or None where the job has not finished."""
     return json.loads(path.read_text()) if path.is_file() else None
 
 

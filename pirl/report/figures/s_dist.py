@@ -76,6 +76,7 @@ def fit_separation_law(s: np.ndarray, d: int) -> tuple[float, float]:
 
 
 def _s_dist_flow(name: str, sizes: Sizes) -> FlowConfig:
+    """The flow ``name`` started at |s| = :data:`S_DIST_S0`, run for the burn-in and the sampling window."""
     return flow_config(name, s0=S_DIST_S0, horizon=sizes.s_dist_burn_in + sizes.s_dist_window)
 
 
