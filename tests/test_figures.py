@@ -1,22 +1,24 @@
-"""pirl.figures: every figure in quick mode from tiny jobs, its cache, and the library
-pieces the figures rely on (recorded trajectories, the separation law and its fit)."""
+"""pirl.report.figures: every figure in quick mode from tiny jobs, its cache, and the
+library pieces the figures rely on (recorded trajectories, the separation law and its fit)."""
 
 import json
+import math
 
 import matplotlib.image
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_module
+from fixture_runs import write_curve, write_eval
 from scipy import stats
-from torchrl.objectives.value.functional import reward2go
 
-from pirl import SwimmerEnv, figures
+from pirl import SwimmerEnv
 from pirl.evaluation import episode_returns, record_trajectories
-from pirl.io import write_json
 from pirl.modules.policies import prescribed_control
 from pirl.physics import theory
 from pirl.physics.lyapunov import LyapunovEstimate
+from pirl.report import runs as report_runs
+from pirl.report.figures import abc, common, pen_n_sep, return_val, returns, s_dist, sep, short
+from pirl.schema import compose_config
 from pirl.train import run as train
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -34,22 +36,28 @@ TINY_AP = [
     "eval.episodes=8",
     "logger=none",
 ]
+#: Where each figure's inputs are computed or read: none may run when its cache is there.
+COMPUTATIONS = [
+    (common, "tangent_exponents"),
+    (s_dist, "record_trajectories"),
+    (return_val, "record_trajectories"),
+    (report_runs, "evaluation_trajectories"),
+    (report_runs, "check_run"),
+    (sep, "read_curve"),
+]
 
 
 @pytest.fixture(scope="module")
 def ap_job(tmp_path_factory):
     job = tmp_path_factory.mktemp("ap_job")
-    with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
-        cfg = compose("train", overrides=TINY_AP)
-    train(cfg, job, progress=False)
+    train(compose_config("train", TINY_AP), job, progress=False)
     return job
 
 
 def _fake_job(path, mean, curve):
-    """A finished job as Fig. sep reads it: eval.json and a checkpoint with a curve."""
-    path.mkdir(parents=True)
-    write_json(path / "eval.json", {"return_paper": {"mean": mean, "sem": 0.01, "median": mean}, "episodes": 500})
-    torch.save({"curve": {"episodes": list(range(1, len(curve) + 1)), "mean_return": curve}}, path / "checkpoint.pt")
+    """A finished job as Fig. sep reads it: eval.json and curve.csv (a whole episode per iteration)."""
+    write_eval(path, mean)
+    write_curve(path, list(range(1, len(curve) + 1)), curve)
     return path
 
 
@@ -73,13 +81,13 @@ def out_dir(tmp_path_factory):
 
 def _calls(ap_job, runs):
     return {
-        "ABC": lambda out: figures.make_abc(out, quick=True),
-        "s_dist": lambda out: figures.make_s_dist(out, quick=True),
-        "return_val": lambda out: figures.make_return_val(out, quick=True),
-        "sep": lambda out: figures.make_sep(out, quick=True, runs=runs),
-        "return": lambda out: figures.make_return(out, quick=True, job=ap_job),
-        "short": lambda out: figures.make_short(out, quick=True, jobs={1.1: ap_job, 1.6: ap_job}),
-        "pen_n_sep": lambda out: figures.make_pen_n_sep(out, quick=True, job=ap_job, phi=1.1),
+        "ABC": lambda out: abc.make_abc(out, quick=True),
+        "s_dist": lambda out: s_dist.make_s_dist(out, quick=True),
+        "return_val": lambda out: return_val.make_return_val(out, quick=True),
+        "sep": lambda out: sep.make_sep(out, quick=True, runs=runs),
+        "return": lambda out: returns.make_return(out, quick=True, job=ap_job),
+        "short": lambda out: short.make_short(out, quick=True, jobs={1.1: ap_job, 1.6: ap_job}),
+        "pen_n_sep": lambda out: pen_n_sep.make_pen_n_sep(out, quick=True, job=ap_job, phi=1.1),
     }
 
 
@@ -98,8 +106,8 @@ def test_figure_in_quick_mode_and_from_its_cache(name, out_dir, ap_job, runs, mo
     assert image.ndim == 3 and min(image.shape[:2]) > 200 and image.std() > 0
     assert len(figure.caption) > 200 and "\n" not in figure.caption and any(c.isdigit() for c in figure.caption)
     assert stamps
-    for target in ("record_trajectories", "tangent_exponents", "evaluation_trajectories"):
-        monkeypatch.setattr(figures, target, _recomputing)
+    for module, target in COMPUTATIONS:
+        monkeypatch.setattr(module, target, _recomputing)
     monkeypatch.setattr(torch, "load", _recomputing)
     again = make(out_dir)
     assert again.caption == figure.caption
@@ -108,39 +116,74 @@ def test_figure_in_quick_mode_and_from_its_cache(name, out_dir, ap_job, runs, mo
 
 def test_job_figures_evaluate_with_the_jobs_flow(out_dir, ap_job):
     """The AP/PC/hybrid rollouts run the job's 2-unit horizon (40 steps), not the default T."""
-    figures.make_return(out_dir, quick=True, job=ap_job)
+    returns.make_return(out_dir, quick=True, job=ap_job)
     rollouts = sorted(out_dir.joinpath("data", "rollouts").glob("abc-*.npz"))
     assert {p.name.split("-")[1] for p in rollouts} >= {"a2c", "pc", "hybrid"}
     for path in rollouts:
         with np.load(path) as stored:
-            assert stored["reward"].shape == (figures.QUICK.episodes, 40)
-            assert stored["distance"].shape == (figures.QUICK.episodes, 41)
+            assert stored["reward"].shape == (common.QUICK.episodes, 40)
+            assert stored["distance"].shape == (common.QUICK.episodes, 41)
             assert json.loads(str(stored["key"]))["cfg"]["flow"]["horizon"] == 2.0
 
 
 def test_sep_caption_has_each_methods_mean(out_dir, runs):
-    caption = figures.make_sep(out_dir, quick=True, runs=runs).caption
+    caption = sep.make_sep(out_dir, quick=True, runs=runs).caption
     assert "A2C -2.5000 ± 0.5000 (2 seeds)" in caption and "PPO -1.5000 ± 0.0100 (1 seed)" in caption
+
+
+def test_sep_reads_the_curves_of_curve_csv_and_recomputes_when_it_changes(tmp_path):
+    """The learning curve is the mean return of the rows of curve.csv where whole episodes
+    ended, binned on the episodes (4 episodes: bins [0, 1), …, [3, 4], the last closed);
+    a changed curve.csv or eval.json is read again; no checkpoint.pt is needed."""
+    jobs = [tmp_path / "jobs" / "a", tmp_path / "jobs" / "b"]
+    for job, mean in zip(jobs, (-0.4, -0.6), strict=True):
+        write_eval(job, mean)
+    write_curve(jobs[0], [0, 1, 1, 2, 4], [math.nan, -0.5, math.nan, -0.4, -0.3])
+    write_curve(jobs[1], [1, 2, 3, 4], [-0.9, -0.8, -0.7, -0.6])
+    runs = {"abc": {"AP": jobs}}
+
+    def stored_curve():
+        with np.load(tmp_path / "out" / "data" / "sep.npz") as data:
+            return data["abc|AP|curve"]
+
+    caption = sep.make_sep(tmp_path / "out", quick=True, runs=runs).caption
+    nan = np.nan
+    np.testing.assert_allclose(stored_curve(), [[nan, -0.5, -0.4, -0.3], [nan, -0.9, -0.8, -0.65]])
+    assert "AP -0.5000 ± 0.1000 (2 seeds)" in caption
+
+    write_curve(jobs[1], [1, 2, 3, 4], [-0.8, -0.7, -0.6, -0.5])
+    sep.make_sep(tmp_path / "out", quick=True, runs=runs)
+    np.testing.assert_allclose(stored_curve()[1], [nan, -0.8, -0.7, -0.55])
+    write_eval(jobs[1], -0.8)
+    assert "AP -0.6000 ± 0.2000 (2 seeds)" in sep.make_sep(tmp_path / "out", quick=True, runs=runs).caption
 
 
 # ---------------------------------------------------------------- library pieces
 def test_recorded_trajectories_are_the_evaluated_episodes():
-    """Same draws as episode_returns (terminations included); the return-to-go is
-    TorchRL's reward2go, and at t = 0 it is the discounted return."""
+    """Same draws as episode_returns (terminations included); the return-to-go is the
+    discounted sum of the recorded rewards G_k = r_k + γ G_{k+1} (G_K = 0), computed here
+    by a plain loop, and the returns are those of episode_returns on the same seed."""
     env_kwargs = dict(num_envs=16, seed=4, max_separation=0.7)
-    policy = prescribed_control(SwimmerEnv("bk", **env_kwargs).config, 0.3)
+    config = SwimmerEnv("bk", **env_kwargs).config
+    policy = prescribed_control(config, 0.3)
     returns = episode_returns(SwimmerEnv("bk", **env_kwargs), policy, 40, progress=False)
     paths = record_trajectories(SwimmerEnv("bk", **env_kwargs), policy, 40)
     assert paths.separation.shape == (40, 201, 2) and paths.reward.shape == (40, 200)
     assert returns.terminated.any() and torch.equal(paths.terminated, returns.terminated)
+    rewards, gamma = paths.reward.numpy(), paths.gamma
+    assert gamma == pytest.approx(math.exp(-config.nu * config.delta), rel=1e-12)
+    expected = np.zeros_like(rewards)
+    later = np.zeros(len(rewards))
+    for k in reversed(range(rewards.shape[1])):
+        later = rewards[:, k] + gamma * later
+        expected[:, k] = later
+    np.testing.assert_allclose(paths.return_to_go().numpy(), expected, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(returns.paper.numpy(), rewards.sum(1), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(returns.discounted.numpy(), expected[:, 0], rtol=1e-12, atol=1e-15)
     assert torch.equal(paths.accumulated(discounted=False)[:, -1], returns.paper)
     assert torch.equal(paths.accumulated()[:, -1], returns.discounted)
-    torch.testing.assert_close(paths.return_to_go()[:, 0], returns.discounted, rtol=1e-12, atol=1e-15)
-    done = torch.zeros_like(paths.alive)
-    done[:, -1] = True
-    expected = reward2go(paths.reward.unsqueeze(-1), done.unsqueeze(-1), paths.gamma, time_dim=-2)[..., 0]
-    torch.testing.assert_close(paths.return_to_go(), expected, rtol=1e-12, atol=1e-15)
     assert (~paths.alive[returns.terminated].all(-1)).any() and paths.alive[~returns.terminated].all()
+    assert (paths.reward[~paths.alive] == 0).all()
     torch.testing.assert_close(paths.distance[:, 0], torch.full((40,), paths.distance[0, 0].item()))
 
 
@@ -163,7 +206,7 @@ def test_fit_of_the_separation_law_recovers_its_tail_exponent(d, b):
     repeating each path's sample adds no information, and the clustered error says so."""
     rng = np.random.default_rng(1)
     s = np.sqrt(stats.betaprime.rvs(d / 2, b, scale=0.01, size=(4000, 1), random_state=rng))
-    alpha, se = figures.fit_separation_law(s, d)
+    alpha, se = s_dist.fit_separation_law(s, d)
     assert abs(alpha - (2 * b + 1)) < 4 * se and 0 < se < 0.1 * alpha
-    _, clustered = figures.fit_separation_law(np.repeat(s, 4, axis=1), d)
+    _, clustered = s_dist.fit_separation_law(np.repeat(s, 4, axis=1), d)
     assert clustered == pytest.approx(se, rel=1e-4)

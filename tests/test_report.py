@@ -1,21 +1,37 @@
-"""``python -m pirl.report report.quick=true``: the whole report at smoke size, twice."""
+"""pirl.report: a whole quick report (twice, the second reusing everything), Table II
+and the references from hand-written jobs with known numbers, and the config's rules."""
 
+import csv
+import importlib.util
+import io
 import json
+import math
 import re
 import subprocess
 import sys
+from pathlib import Path
 
 import matplotlib.image
 import pytest
-from hydra import compose, initialize_config_module
+from fixture_runs import write_eval
 
-from pirl.report import validate
+import pirl.report
+from pirl.curve import CURVE_FILE
+from pirl.report.plan import Job, Plan
+from pirl.report.results import load_results, results
+from pirl.report.tables import divergence, references, table2
+from pirl.report.validate import validate
+from pirl.schema import compose_config
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+#: tests/conf/experiment/small.yaml: one row per flow, PC and the actor-physicist.
+SMALL = [f"hydra.searchpath=[file://{Path(__file__).parent / 'conf'}]", "experiment=small"]
+QUICK = [*SMALL, "report.quick=true", "report.launcher=null"]
+FIGURES = ["s_dist.png", "return_val.png", "sep.png", "return.png", "short.png", "pen_n_sep.png", "ABC.png"]
 
 
-def _report(out_dir):
-    cmd = [sys.executable, "-m", "pirl.report", "report.quick=true", "report.launcher=null", f"hydra.run.dir={out_dir}"]
+def _report_cli(out_dir):
+    cmd = [sys.executable, "-m", "pirl.report", *QUICK, f"hydra.run.dir={out_dir}"]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     return done.stdout
@@ -28,34 +44,120 @@ def _table2(text: str) -> list[list[str]]:
     return [[c.strip() for c in line.strip("|").split("|")] for line in table.splitlines()[2:]]
 
 
+def _without_runs(text: str) -> str:
+    """REPORT.md without the list of the report's runs (dates, seconds)."""
+    return "\n".join(line for line in text.splitlines() if not line.startswith("- "))
+
+
 def test_quick_report_has_every_number_and_figure_and_reruns_nothing(tmp_path):
-    stdout = _report(tmp_path)
-    assert re.search(r"\d+ jobs run, 0 reused", stdout), stdout
+    """The first run in-process (its jobs through subprocesses), the second through the CLI."""
+    done = pirl.report.write_report(compose_config("report", QUICK), tmp_path, progress=False)
+    assert done["jobs_run"] == 4 and done["jobs_reused"] == 0  # PC and AP on two flows, one seed
+    assert done["figures"] == FIGURES
     text = (tmp_path / "REPORT.md").read_text()
     rows = _table2(text)
-    assert len(rows) == 8  # the paper's rows
+    assert [row[:2] for row in rows] == [["bk_colored", "0.574"], ["abc", "1.1"]]
     number = re.compile(r"^[+-]?\d+\.\d+( ± \d+\.\d+)?$")
     for row in rows:
+        assert len(row) == 8  # flow, φ, paper PC and AP, PC, AP, AP − PC, paper AP − PC
         for cell in row[2:]:
             assert number.match(cell), (row, cell)
-    figures = re.findall(r"!\[[^]]*\]\(([^)]+\.png)\)", text)
-    assert len(figures) >= 7
-    for name in figures:
+    assert re.findall(r"!\[[^]]*\]\(([^)]+\.png)\)", text) == FIGURES
+    for name in FIGURES:
         data = (tmp_path / name).read_bytes()
         assert data.startswith(PNG_SIGNATURE) and len(data) > 5000, name
         assert matplotlib.image.imread(tmp_path / name).size > 0
+    csv_rows = list(csv.reader(io.StringIO((tmp_path / "table2.csv").read_text())))
+    assert len(csv_rows) == 3 and all(cell != "" for cell in csv_rows[1] + csv_rows[2])
 
-    def results():  # what the jobs and the figures computed (runs.json logs the report's own runs)
-        files = (p for p in tmp_path.rglob("*") if p.suffix in (".json", ".npz", ".pt") and p.name != "runs.json")
+    def results_files():  # what the jobs and the figures computed (runs.json logs the report's own runs)
+        files = (
+            p
+            for p in tmp_path.rglob("*")
+            if (p.suffix in (".json", ".npz", ".pt") or p.name == CURVE_FILE) and p.name != "runs.json"
+        )
         return {p: p.stat().st_mtime_ns for p in files}
 
-    cached = results()
+    cached = results_files()
+    pngs = {name: (tmp_path / name).read_bytes() for name in FIGURES}
 
-    stdout = _report(tmp_path)
-    assert re.search(r": 0 jobs run, \d+ reused", stdout), stdout
-    assert results() == cached  # nothing recomputed, nothing rewritten
+    stdout = _report_cli(tmp_path)
+    assert re.search(r": 0 jobs run, 4 reused, 7 figures", stdout), stdout
+    assert results_files() == cached  # nothing recomputed, nothing rewritten
+    again = (tmp_path / "REPORT.md").read_text()
+    assert _without_runs(again) == _without_runs(text)  # the same numbers and captions
+    assert {name: (tmp_path / name).read_bytes() for name in FIGURES} == pngs  # the same figures
     runs = json.loads((tmp_path / "runs.json").read_text())
-    assert len(runs) == 2 and runs[0]["jobs_run"] > 0 and runs[1]["jobs_run"] == 0
+    assert len(runs) == 2 and runs[0]["jobs_run"] == 4 and runs[1]["jobs_run"] == 0
+    assert again.count("jobs run") == 2
+
+
+#: Hand-written per-seed results, (method, flow, φ) → [(return_paper, return_discounted), ...]
+#: for seeds 0, 1, …; PC's abc row misses seed 2, AP's abc row every seed.
+FIXTURE_RUNS = {
+    ("pc", "bk_colored", 0.4): [(-0.20, -0.05), (-0.21, -0.05), (-0.22, -0.05)],
+    ("pc", "bk_colored", 0.574): [(-0.17, -0.10), (-0.18, -0.11), (-0.19, -0.12)],
+    ("pc", "bk_colored", 0.9): [(-0.16, -0.09), (-0.17, -0.10), (-0.18, -0.11)],
+    ("pc", "abc", 0.8): [(-0.31, -0.20), (-0.33, -0.20), (-0.35, -0.20)],
+    ("pc", "abc", 1.1): [(-0.30, -0.25), (-0.34, -0.27)],
+    ("pc", "bk", 0.574): [(-0.14, -0.07), (-0.16, -0.09)],
+    ("ap", "bk_colored", 0.574): [(-0.15, -0.10), (-0.16, -0.10), (-0.20, -0.10)],
+}
+
+
+@pytest.fixture
+def fixture_plan(tmp_path):
+    """The small experiment at its full sizes (3 seeds, the references' gains) over :data:`FIXTURE_RUNS`;
+    AP's seed 1 on bk_colored had 3 episodes terminated at max_separation."""
+    plan = Plan(compose_config("report", SMALL), tmp_path / "jobs")
+    for (method, flow, phi), seeds in FIXTURE_RUNS.items():
+        for seed, (paper, discounted) in enumerate(seeds):
+            terminated = 3 if (method, seed) == ("ap", 1) else 0
+            write_eval(
+                Job(method, flow, phi, seed).path(plan.jobs_dir), paper, discounted=discounted, terminated=terminated
+            )
+    return plan
+
+
+def test_table2_cells_are_mean_and_se_over_seeds(fixture_plan):
+    """Each cell is mean ± std(ddof=1)/√n over seeds; AP − PC's SE is √(se_AP² + se_PC²);
+    a cell without a finished job is ``failed``; the CSV holds the unrounded numbers."""
+    markdown, table_csv = table2(fixture_plan, results(load_results(fixture_plan)))
+    assert markdown.splitlines() == [
+        "| flow | φ | paper PC | paper AP | PC | actor-physicist | AP − PC | paper AP − PC |",
+        "|---|---|---|---|---|---|---|---|",
+        "| bk_colored | 0.574 | -0.17589 | -0.18143 | -0.1800 ± 0.0058 | -0.1700 ± 0.0153 | +0.0100 ± 0.0163 "
+        "| -0.0055 |",
+        "| abc | 1.1 | -0.32381 | -0.36321 | -0.3200 ± 0.0200 | failed | failed | -0.0394 |",
+    ]
+    header, bk_colored, abc = csv.reader(io.StringIO(table_csv))
+    assert header == ["flow", "phi", "paper_pc", "paper_ap", "pc_mean", "pc_se", "ap_mean", "ap_se"]
+    assert bk_colored[:4] == ["bk_colored", "0.574", "-0.17589", "-0.18143"]
+    expected = [-0.18, 0.01 / math.sqrt(3), -0.17, math.sqrt(0.0007 / 3)]
+    assert [float(v) for v in bk_colored[4:]] == pytest.approx(expected, rel=1e-9)
+    assert abc[:4] == ["abc", "1.1", "-0.32381", "-0.36321"] and abc[6:] == ["", ""]
+    assert [float(v) for v in abc[4:6]] == pytest.approx([-0.32, 0.02], rel=1e-9)
+
+
+def test_references_pick_the_best_pc_by_return_paper(fixture_plan):
+    """The best constant gain is PC's highest mean return_paper (not the discounted one,
+    which peaks elsewhere), shown in both metrics; a flow outside the rows is listed as is."""
+    loaded = load_results(fixture_plan)
+    text = references(fixture_plan, results(loaded), results(loaded, "return_discounted"))
+    assert text.splitlines() == [
+        "| flow | controller | φ | return_paper | return_discounted |",
+        "|---|---|---|---|---|",
+        "| bk_colored | best PC over φ ∈ {0.4, 0.574, 0.9} | 0.9 | -0.1700 ± 0.0058 | -0.1000 ± 0.0058 |",
+        "| abc | best PC over φ ∈ {0.8, 1.1} | 1.1 | -0.3200 ± 0.0200 | -0.2600 ± 0.0100 |",
+        "| bk | PC | 0.574 | -0.1500 ± 0.0100 | -0.0800 ± 0.0100 |",
+    ]
+
+
+def test_divergence_counts_the_seeds_with_terminated_episodes(fixture_plan):
+    assert divergence(fixture_plan, results(load_results(fixture_plan))) == (
+        "Seeds whose evaluation had episodes terminated at `max_separation` (a policy that lost "
+        "its target, whose cost then dominates the mean): actor-physicist 1 of 3."
+    )
 
 
 @pytest.mark.parametrize(
@@ -66,22 +168,19 @@ def test_quick_report_has_every_number_and_figure_and_reruns_nothing(tmp_path):
         ("experiment.methods.hybrid.checkpoint_from=nope", "experiment.methods.hybrid.checkpoint_from must be one of"),
         ("experiment.methods.pc.entry=fit", "experiment.methods.pc.entry must be one of"),
         ("report.parallel=0", "report.parallel must be"),
+        ("threads=0", "threads must be"),
         ("experiment.quick.horizon=0.07", "experiment.quick.horizon: flow.horizon must be an integer multiple"),
         ("experiment.full.horizon=-1", "experiment.full.horizon: flow.horizon must be"),
     ],
 )
 def test_bad_report_config_is_named(override, message):
-    with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
-        cfg = compose(config_name="report", overrides=[override])
+    cfg = compose_config("report", [override])
     with pytest.raises(ValueError, match=re.escape(message)):
         validate(cfg)
 
 
 def test_a_launcher_whose_plugin_is_missing_is_named(monkeypatch):
-    import pirl.report
-
-    with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
-        cfg = compose(config_name="report", overrides=["report.launcher=ray_cluster"])
-    monkeypatch.setattr(pirl.report.importlib.util, "find_spec", lambda name: None)
+    cfg = compose_config("report", ["report.launcher=ray_cluster"])
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name: None)
     with pytest.raises(ValueError, match=r"report.launcher=ray_cluster needs the Hydra plugin hydra-ray-launcher"):
         validate(cfg)
