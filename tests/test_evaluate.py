@@ -7,9 +7,13 @@ import sys
 
 import pytest
 from hydra import compose, initialize_config_dir
+from scipy.integrate import solve_ivp
 
+from pirl import SwimmerEnv
 from pirl.conf import CONF_DIR
 from pirl.evaluate import run
+from pirl.evaluation import episode_returns
+from pirl.modules.policies import optimal_control, prescribed_control
 
 #: DESIGN.md, Table II: prescribed control, the paper's figures.
 PAPER_PC = [
@@ -24,6 +28,8 @@ PAPER_PC = [
 ]
 KEYS = {"return_paper", "return_discounted", "episodes", "terminated_episodes"}
 KEYS |= {"flow", "agent", "baseline", "phi", "seed"}
+#: DESIGN.md: the initial separation |s0| = 2π/10.
+S0 = 2 * math.pi / 10
 
 
 def _compose(*overrides):
@@ -45,13 +51,78 @@ def test_table_ii_prescribed_control(tmp_path, flow, phi, paper):
     assert r["mean"] < result["return_discounted"]["mean"] < 0
 
 
-def test_optimal_agent_beats_prescribed_on_white_bk(tmp_path):
-    pc = run(_compose("flow=bk", "agent=pc", "eval.episodes=4000"), tmp_path / "pc", progress=False)
-    opt = run(_compose("flow=bk", "agent=optimal", "eval.episodes=4000"), tmp_path / "opt", progress=False)
-    d = opt["return_discounted"]["mean"] - pc["return_discounted"]["mean"]
-    se = math.hypot(opt["return_discounted"]["sem"], pc["return_discounted"]["sem"])
-    assert d > -4 * se  # the optimum is never worse than φ*, to the resolution of the sample
-    assert opt["phi"] is None and opt["agent"] == "optimal"
+def _riccati(
+    dim: int, nu: float = 0.99, beta: float = 0.1, kappa: float = 0.001, D: float = 0.1, horizon: float = 10.0
+):
+    """The optimal cost-to-go P(t)|s|² + q(t) of white BK, by integrating
+    dP/dt = P² + (ν − D̃)P − β and dq/dt = νq − dκP backwards from P(T) = q(T) = 0
+    (D̃ = D(d+2)(d−1)); the solution is dense in t."""
+    dtilde = D * (dim + 2) * (dim - 1)
+
+    def rhs(t, y):
+        P, q = y
+        return [P * P + (nu - dtilde) * P - beta, nu * q - dim * kappa * P]
+
+    sol = solve_ivp(rhs, (horizon, 0.0), [0.0, 0.0], method="DOP853", rtol=1e-12, atol=1e-15, dense_output=True)
+    assert sol.success
+    return sol.sol
+
+
+def _scheme_return(gain, dim: int, nu=0.99, beta=0.1, kappa=0.001, D=0.1, delta=0.05, dt=0.005, steps=200):
+    """E[Σ γ^k r_k] of the env's own discretisation under the gain φ_k = gain(kΔ) held
+    over each step: Euler–Maruyama has the exact moment recursion
+    E|s_{j+1}|² = ((1 − φ dt)² + D̃ dt) E|s_j|² + dκ dt, and the cost is the
+    right-endpoint sum of dt e^{−ν t_j} (φ² + β) E|s_j|²."""
+    dtilde = D * (dim + 2) * (dim - 1)
+    m, total = S0**2, 0.0
+    for k in range(steps):
+        phi = gain(k * delta)
+        for j in range(1, round(delta / dt) + 1):
+            m = ((1 - phi * dt) ** 2 + dtilde * dt) * m + dim * kappa * dt
+            total -= dt * math.exp(-nu * (k * delta + j * dt)) * (phi * phi + beta) * m
+    return total
+
+
+def test_riccati_reference_is_the_known_2d_value():
+    P0, q0 = _riccati(2)(0.0)
+    assert abs(P0 - 0.1374) < 5e-5
+    assert abs(-(P0 * S0**2 + q0) - -0.05453) < 5e-6
+
+
+@pytest.mark.parametrize(("dim", "episodes"), [(2, 5000), (3, 2000)])
+def test_optimal_agent_attains_the_riccati_cost_to_go_on_white_bk(tmp_path, dim, episodes):
+    """agent=optimal's mean discounted return equals −(P(0)|s0|² + q(0)) within 4 SE."""
+    overrides = ("flow=bk", f"flow.dim={dim}", "flow.max_separation=1e5", "agent=optimal")
+    overrides += (f"eval.episodes={episodes}", f"eval.num_envs={episodes}")
+    result = run(_compose(*overrides, "seed=0"), tmp_path, progress=False)
+    assert result["phi"] is None and result["agent"] == "optimal" and result["terminated_episodes"] == 0
+    riccati = _riccati(dim)
+    P0, q0 = riccati(0.0)
+    expected = -(P0 * S0**2 + q0)
+    r = result["return_discounted"]
+    assert abs(r["mean"] - expected) < 4 * r["sem"], (r, expected)
+    # The scheme's O(dt) bias (Euler–Maruyama, right-endpoint cost), from its exact
+    # moment recursion under the same gains, is below one SE (about 0.3 SE at d = 2,
+    # 0.05 SE at d = 3): the comparison resolves the continuous-time optimum.
+    assert abs(_scheme_return(lambda t: riccati(t)[0], dim) - expected) < r["sem"]
+
+
+def test_optimal_control_beats_prescribed_phi_star_on_the_same_noise():
+    """The paired difference of the discounted returns, optimal minus PC at φ*, over
+    the same episodes (one env seed: the same initial directions and normals, since
+    every step draws the same normals whatever the action), exceeds 4 SE of the
+    per-episode differences."""
+    config = SwimmerEnv("bk").config
+    phi_star = (0.4 + math.sqrt(0.4**2 + 4 * 0.1)) / 2  # D̃ = 0.4, β = 0.1
+    episodes = 1000
+
+    def returns(policy):
+        env = SwimmerEnv("bk", num_envs=episodes, seed=11)
+        return episode_returns(env, policy, episodes, progress=False).discounted
+
+    difference = returns(optimal_control(config)) - returns(prescribed_control(config, phi_star))
+    se = difference.std().item() / math.sqrt(episodes)
+    assert difference.mean().item() > 4 * se, (difference.mean().item(), se)
 
 
 def test_optimal_on_other_flows_is_an_error(tmp_path):
