@@ -2,7 +2,9 @@
 
 import math
 
+import numpy as np
 import torch
+from tensordict import TensorDict
 from torchrl.envs import TransformedEnv
 
 from pirl import SwimmerEnv
@@ -45,10 +47,76 @@ def test_hybrid_takes_over_from_a_bad_actor_and_improves_the_return():
     assert diff > 4 * se
 
 
-def test_hybrid_keeps_a_good_actor():
-    config = SwimmerEnv("abc").config
-    good = prescribed_control(config, 1.1)
-    physicist = PhysicistValue.from_config(config, phi=1.1)
-    hybrid = HybridPolicy(good, prescribed_control(config, 3.0), physicist, window=10, threshold=-1e9)
-    td = _env(3).rollout(50, hybrid, break_when_any_done=False)
-    assert not td["fallback"].any()
+#: The fallback rule by hand: window n = 3, threshold −0.5. Call k of each env sees the
+#: advantage A_{k−1} of the step just taken (none at an episode's first call, time 0);
+#: the fallback acts at call k iff the episode has n advantages and the mean of the
+#: last n is below the threshold.
+WINDOW, THRESHOLD = 3, -0.5
+#: A margin far above the float64 rounding of the advantages and far below any error
+#: in them (a γ left out shifts an advantage by (1 − γ)V ≈ 1e-2 here).
+EPS = 1e-9
+#: Per call: (time step of env 0, A of env 0, fallback of env 0, time step of env 1,
+#: A of env 1, fallback of env 1). A is None at an episode's first call (its
+#: previous_reward is then set to −100: were that step's advantage kept, the window
+#: after the reset would be poor and known).
+CALLS = [
+    (0, None, False, 0, None, False),
+    (1, -3.0, False, 1, -1.0, False),  # one advantage known: nothing falls back
+    (2, -3.0, False, 2, -0.5, False),  # two: still nothing (a window of 2 would: means −3, −0.75)
+    # full: mean(−3, −3, 2.5) = −1.17 < −0.5 (a window of 2: −0.25); env 1: −0.5 − ε
+    (3, 2.5, True, 3, -3 * EPS, True),
+    # env 0 off: mean(−3, 2.5, 0.5) = 0 (a window of 4: −0.75); env 1 off: −0.5 + ε
+    (4, 0.5, False, 4, -1 + 6 * EPS, False),
+    (5, -2.2, False, 0, None, False),  # mean(2.5, 0.5, −2.2) = 0.27; env 1 starts a new episode
+    (6, -0.1, True, 1, -1.0, False),  # env 0 on again: mean(0.5, −2.2, −0.1) = −0.6 (a window of 4: 0.175)
+    (7, 0.6, True, 2, -1.0, False),  # mean(−2.2, −0.1, 0.6) = −0.57 (a window of 2: 0.25)
+    (8, 0.9, False, 3, -1.0, True),  # mean(−0.1, 0.6, 0.9) = 0.47; env 1's new window is full
+    (0, None, False, 4, -1.0, True),  # env 0 starts a new episode
+    (1, -4.0, False, 5, -1.0, True),
+    (2, -4.0, False, 6, -1.0, True),
+    (3, -4.0, True, 7, -1.0, True),
+]
+
+
+def _hand_value(time: np.ndarray, s2: np.ndarray, phi: float, config) -> np.ndarray:
+    """V_φ(t, s) = −(B|s|² + C), τ = T − t (DESIGN.md, "The physicist"), in float64 numpy."""
+    dtilde = config.D * (config.dim + 2) * (config.dim - 1)
+    beta, kappa, nu, d = config.beta, config.kappa, config.nu, config.dim
+    g, tau = 2 * phi - dtilde, config.horizon - time
+    B = (beta + phi**2) * (1 - np.exp(-(nu + g) * tau)) / (nu + g)
+    C = d * kappa * (beta + phi**2) * (1 - np.exp(-nu * tau)) / (nu * g) - d * kappa * B / g
+    return -(B * s2 + C)
+
+
+def test_hybrid_fallback_rule_by_hand():
+    """A hand-made sequence of observations, times and previous rewards whose
+    physicist advantages r_{k−1} + γV(s_k) − V(s_{k−1}) are the chosen values of
+    CALLS: the fallback acts exactly where the rule by hand says."""
+    config = SwimmerEnv("bk").config
+    phi = 0.574
+    physicist = PhysicistValue.from_config(config, phi=phi, dtype=torch.float64)
+    actor, fallback = prescribed_control(config, 1.0), prescribed_control(config, 3.0)
+    hybrid = HybridPolicy(actor, fallback, physicist, window=WINDOW, threshold=THRESHOLD)
+    gamma = math.exp(-config.nu * config.delta)
+    rng = np.random.default_rng(5)
+    separations = rng.uniform(-0.8, 0.8, size=(len(CALLS), 2, 2))  # [call, env, d]
+    values = _hand_value(
+        np.array([[c[0], c[3]] for c in CALLS]) * config.delta, (separations**2).sum(-1), phi, config
+    )  # [call, env]
+    for k, call in enumerate(CALLS):
+        steps, advantages, expected = call[0::3], call[1::3], call[2::3]
+        # r_{k−1} = A_{k−1} − γ V(s_k) + V(s_{k−1}), so that the advantage is A_{k−1}
+        reward = [
+            -100.0 if a is None else a - gamma * values[k, e] + values[k - 1, e] for e, a in enumerate(advantages)
+        ]
+        td = TensorDict(
+            {
+                "observation": torch.tensor(separations[k]),
+                "time": torch.tensor(steps, dtype=torch.float64).unsqueeze(-1) * config.delta,
+                "previous_reward": torch.tensor(reward).unsqueeze(-1),
+            },
+            batch_size=[2],
+        )
+        out = hybrid(td)
+        assert out["fallback"].squeeze(-1).tolist() == list(expected), f"call {k}: {call}"
+        assert out["action"].squeeze(-1).tolist() == [3.0 if f else 1.0 for f in expected], f"call {k}"
