@@ -113,7 +113,7 @@ ROLLOUTS = dict(
 )
 
 
-@settings(max_examples=120, deadline=None)
+@settings(max_examples=120, deadline=None, derandomize=True)
 @given(**ROLLOUTS, reset_probability=st.sampled_from([0.0, 0.1, 0.5, 1.0]))
 def test_random_configs_and_resets(flow, num_envs, dtype, seed, reset_probability):
     steps = min(flow.n_steps + 3, 15)  # past the horizon when it is short
@@ -129,7 +129,7 @@ def test_random_configs_and_resets(flow, num_envs, dtype, seed, reset_probabilit
     assert (first == again).all(), "the same seed gave another rollout"
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=30, deadline=None, derandomize=True)
 @given(**ROLLOUTS)
 def test_time_counts_steps_since_the_last_reset(flow, num_envs, dtype, seed):
     """Without random resets, each env's time is k Δ, k the steps since its episode

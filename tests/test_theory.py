@@ -42,13 +42,27 @@ def test_value_equals_quadrature_of_the_discounted_second_moment(d, nu):
         np.testing.assert_allclose(got, expected, rtol=1e-8, atol=0, err_msg=f"phi={phi}, s={s}")
 
 
-def test_value_vanishes_at_the_horizon_and_is_linear_in_s2():
-    dtilde = theory.dtilde(D, 2)
-    phi = theory.optimal_gain(dtilde, BETA)
-    assert theory.value(0.0, 4.0, phi, BETA, KAPPA, NU, dtilde, 2).item() == 0.0
-    B, C = theory.value_coefficients(torch.tensor(TAUS), phi, BETA, KAPPA, NU, dtilde, 2)
-    V = theory.value(torch.tensor(TAUS), 2.5, phi, BETA, KAPPA, NU, dtilde, 2)
-    torch.testing.assert_close(V, -(2.5 * B + C), rtol=1e-15, atol=0)
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("nu", [0.0, NU])
+def test_value_coefficients_solve_the_backward_equation(d, nu):
+    """B and C each against the backward (Feynman–Kac) equation of the cost-to-go
+    B(τ)|s|² + C(τ), with the generator L|s|² = (D̃ − 2φ)|s|² + dκ of white BK:
+    dB/dτ = (β+φ²) − (ν + 2φ − D̃)B, dC/dτ = dκB − νC, B(0) = C(0) = 0, integrated
+    numerically (another equation than the forward second moment of the test above);
+    and V vanishes at the horizon for any s."""
+    dtilde = theory.dtilde(D, d)
+    for phi in _gains(dtilde):
+
+        def rhs(tau, y, phi=phi):
+            B, C = y
+            return [BETA + phi * phi - (nu + 2 * phi - dtilde) * B, d * KAPPA * B - nu * C]
+
+        sol = solve_ivp(rhs, (0.0, TAUS[-1]), [0.0, 0.0], method="DOP853", t_eval=TAUS, rtol=1e-13, atol=1e-30)
+        assert sol.success
+        B, C = theory.value_coefficients(torch.tensor(TAUS), phi, BETA, KAPPA, nu, dtilde, d)
+        np.testing.assert_allclose(B.numpy(), sol.y[0], rtol=1e-9, atol=0, err_msg=f"B, phi={phi}")
+        np.testing.assert_allclose(C.numpy(), sol.y[1], rtol=1e-8, atol=0, err_msg=f"C, phi={phi}")
+        assert theory.value(0.0, 4.0, phi, BETA, KAPPA, nu, dtilde, d).item() == 0.0
 
 
 def test_second_moment_solves_its_ode_for_either_sign_of_the_growth():
