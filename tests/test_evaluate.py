@@ -83,12 +83,6 @@ def _scheme_return(gain, dim: int, nu=0.99, beta=0.1, kappa=0.001, D=0.1, delta=
     return total
 
 
-def test_riccati_reference_is_the_known_2d_value():
-    P0, q0 = _riccati(2)(0.0)
-    assert abs(P0 - 0.1374) < 5e-5
-    assert abs(-(P0 * S0**2 + q0) - -0.05453) < 5e-6
-
-
 @pytest.mark.parametrize(("dim", "episodes"), [(2, 5000), (3, 2000)])
 def test_optimal_agent_attains_the_riccati_cost_to_go_on_white_bk(tmp_path, dim, episodes):
     """agent=optimal's mean discounted return equals −(P(0)|s0|² + q(0)) within 4 SE."""
@@ -99,6 +93,8 @@ def test_optimal_agent_attains_the_riccati_cost_to_go_on_white_bk(tmp_path, dim,
     riccati = _riccati(dim)
     P0, q0 = riccati(0.0)
     expected = -(P0 * S0**2 + q0)
+    if dim == 2:  # the reference itself: V(0, s0) ≈ −0.05453 with P(0) ≈ 0.1374
+        assert abs(P0 - 0.1374) < 5e-5 and abs(expected - -0.05453) < 5e-6
     r = result["return_discounted"]
     assert abs(r["mean"] - expected) < 4 * r["sem"], (r, expected)
     # The scheme's O(dt) bias (Euler–Maruyama, right-endpoint cost), from its exact
