@@ -24,6 +24,8 @@ def mean_se(values: Sequence[float] | np.ndarray | torch.Tensor) -> tuple[float,
 
 
 def summary(values: Sequence[float] | np.ndarray | torch.Tensor) -> dict[str, float]:
-    """``mean``, ``sem`` (:func:`mean_se`) and ``median`` of a sample, as ``eval.json`` holds them."""
+    """``mean``, ``sem`` (:func:`mean_se`) and ``median`` of a sample, as ``eval.json`` holds them
+    (the median of an even sample is the mean of its two middle values, as numpy's;
+    ``torch.median`` would give the lower one)."""
     mean, sem = mean_se(values)
-    return {"mean": mean, "sem": sem, "median": _as_float64(values).median().item()}
+    return {"mean": mean, "sem": sem, "median": _as_float64(values).quantile(0.5).item()}

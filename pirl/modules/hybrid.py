@@ -55,7 +55,8 @@ class HybridPolicy(TensorDictModuleBase):
         first = tensordict["time"].squeeze(-1) == 0
         if self._history is None or self._history.shape[:-1] != value.shape:
             self._history = value.new_full((*value.shape, self.window), float("nan"))
-            self._last_value = torch.zeros_like(value)
+            # the step before the first call is unknown: its advantage too (NaN, not counted)
+            self._last_value = torch.full_like(value, float("nan"))
         advantage = tensordict["previous_reward"].squeeze(-1).to(value.dtype) + self.physicist.gamma * value
         advantage = advantage - self._last_value
         history = torch.cat((self._history[..., 1:], advantage.unsqueeze(-1)), -1)
