@@ -23,6 +23,14 @@ def mean_se(values: Sequence[float] | np.ndarray | torch.Tensor) -> tuple[float,
     return x.mean().item(), sem
 
 
+def mean_se_along(values: np.ndarray, axis: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`mean_se` of each slice of ``values`` along ``axis`` (e.g. each time of many episodes)."""
+    x = np.asarray(values, dtype=np.float64)
+    if x.shape[axis] < 2:
+        raise ValueError(f"mean_se_along needs at least two values along axis {axis}, got shape {x.shape}")
+    return x.mean(axis), x.std(axis, ddof=1) / math.sqrt(x.shape[axis])
+
+
 def summary(values: Sequence[float] | np.ndarray | torch.Tensor) -> dict[str, float]:
     """``mean``, ``sem`` (:func:`mean_se`) and ``median`` of a sample, as ``eval.json`` holds them
     (the median of an even sample is the mean of its two middle values, as numpy's;

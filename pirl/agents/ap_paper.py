@@ -67,7 +67,7 @@ from pirl.envs.swimmer import SwimmerEnv
 from pirl.io import save_checkpoint
 from pirl.modules.actor import LearnerPool, gain_actor, learner_actor
 from pirl.objectives import ActorPhysicistLoss
-from pirl.physics.config import ACTION_BOUND
+from pirl.physics.config import check_action_gain
 from pirl.validation import check_int, check_layers, check_real
 
 log = logging.getLogger(__name__)
@@ -105,7 +105,7 @@ class APPaperAgentConfig(AgentConfig):
             if not self.phis:
                 raise ValueError(f"{prefix}.phis must be null or a non-empty list of gains, got []")
             for j, phi in enumerate(self.phis):
-                check_real(f"{prefix}.phis[{j}]", phi, low=-ACTION_BOUND, high=ACTION_BOUND)
+                check_action_gain(f"{prefix}.phis[{j}]", phi)
         return super().validate(prefix)
 
 

@@ -21,7 +21,7 @@ from torchrl.objectives import LossModule, ValueEstimators
 from pirl.modules.baselines import mlp_critic, zero_value
 from pirl.modules.physicist import PhysicistValue
 from pirl.physics import theory
-from pirl.physics.config import ACTION_BOUND, FlowConfig
+from pirl.physics.config import FlowConfig, check_action_gain
 from pirl.validation import check_layers, check_option, check_real
 
 if TYPE_CHECKING:
@@ -104,7 +104,7 @@ class PhysicistBaselineConfig(BaselineConfig):
 
     def validate(self, prefix: str = "baseline") -> PhysicistBaselineConfig:
         if self.phi is not None:
-            check_real(f"{prefix}.phi", self.phi, low=-ACTION_BOUND, high=ACTION_BOUND)
+            check_action_gain(f"{prefix}.phi", self.phi)
         if self.dtilde is not None and self.dtilde != "auto":
             allowed = "'auto', null or a real number in (0, 100]"
             if isinstance(self.dtilde, bool) or not isinstance(self.dtilde, (int, float)):

@@ -10,7 +10,7 @@ from pirl.agents.a2c import A2C, A2CAgentConfig
 from pirl.agents.base import register_agent
 from pirl.modules.hybrid import HybridPolicy
 from pirl.modules.policies import prescribed_control
-from pirl.physics.config import ACTION_BOUND
+from pirl.physics.config import check_action_gain
 from pirl.validation import check_int, check_real
 
 
@@ -31,7 +31,7 @@ class HybridAgentConfig(A2CAgentConfig):
         check_int(f"{prefix}.window", self.window, low=1, high=1_000_000)
         check_real(f"{prefix}.threshold", self.threshold)
         if self.phi is not None:
-            check_real(f"{prefix}.phi", self.phi, low=-ACTION_BOUND, high=ACTION_BOUND)
+            check_action_gain(f"{prefix}.phi", self.phi)
         return super().validate(prefix)
 
 
@@ -51,7 +51,7 @@ class Hybrid(A2C):
         super().check()
         check_int("agent.window", self.cfg.agent.window, low=1, high=self.flow.n_steps)
         if self.cfg.agent.phi is None:
-            check_real("agent.phi (null: the baseline phi)", self.fallback_gain(), low=-ACTION_BOUND, high=ACTION_BOUND)
+            check_action_gain("agent.phi (null: the baseline phi)", self.fallback_gain())
 
     def policy(self, trained=None, cache_dir=None):
         return HybridPolicy(

@@ -7,8 +7,7 @@ from dataclasses import dataclass
 from pirl.agents.base import Agent, AgentConfig, register_agent
 from pirl.agents.baselines import flow_optimal_gain
 from pirl.modules.policies import prescribed_control
-from pirl.physics.config import ACTION_BOUND
-from pirl.validation import check_real
+from pirl.physics.config import check_action_gain
 
 
 @dataclass
@@ -21,7 +20,7 @@ class PrescribedAgentConfig(AgentConfig):
 
     def validate(self, prefix: str = "agent") -> PrescribedAgentConfig:
         if self.phi is not None:
-            check_real(f"{prefix}.phi", self.phi, low=-ACTION_BOUND, high=ACTION_BOUND)
+            check_action_gain(f"{prefix}.phi", self.phi)
         return super().validate(prefix)
 
 
@@ -40,7 +39,7 @@ class PrescribedControl(Agent):
 
     def check(self) -> None:
         if self.cfg.agent.phi is None:  # an explicit agent.phi is checked by its schema
-            check_real("agent.phi (null: the phi*)", self.phi, low=-ACTION_BOUND, high=ACTION_BOUND)
+            check_action_gain("agent.phi (null: the phi*)", self.phi)
 
     def policy(self, trained=None, cache_dir=None):
         return prescribed_control(self.flow, self.phi)

@@ -7,9 +7,8 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from pirl.physics import theory
-from pirl.physics.config import ACTION_BOUND, FlowConfig
+from pirl.physics.config import ACTION_BOUND, FlowConfig, check_action_gain
 from pirl.physics.flows.registry import check_known_optimum
-from pirl.validation import check_real
 
 
 class _GainToAction(nn.Module):
@@ -51,7 +50,7 @@ class _RiccatiGain(_GainToAction):
 
 def prescribed_control(config: FlowConfig, phi: float) -> TensorDictModule:
     """The constant gain φ (force φ s), as a TorchRL policy."""
-    check_real("agent.phi", phi, low=-ACTION_BOUND, high=ACTION_BOUND)
+    check_action_gain("agent.phi", phi)
     return TensorDictModule(_PrescribedGain(config, phi), in_keys=["observation"], out_keys=["action"])
 
 

@@ -19,6 +19,13 @@ OBSERVABLES = ("separation", "relative_velocity")
 ACTION_MODES = ("gain", "vector")
 #: Bound of the gain φ and of each component of the vector force.
 ACTION_BOUND = 5.0
+
+
+def check_action_gain(name: str, value) -> float:
+    """Return the gain ``value``, or raise unless it is a real in [−ACTION_BOUND, ACTION_BOUND]."""
+    return check_real(name, value, low=-ACTION_BOUND, high=ACTION_BOUND)
+
+
 #: Largest substep dt: 1 − φ dt ≥ 3/4 for every gain, D̃ dt ≤ 1/2 for every D.
 MAX_DT = 0.05
 #: Longest horizon T.

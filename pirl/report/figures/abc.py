@@ -16,6 +16,7 @@ from pirl.physics.config import FlowConfig
 from pirl.physics.flows import flow_config
 from pirl.physics.lyapunov import LyapunovEstimate
 from pirl.report.figures.common import Figure, figure_sizes, flow_lyapunov
+from pirl.stats import mean_se
 
 
 def plot_lyapunov(estimate: LyapunovEstimate, flow: FlowConfig) -> MplFigure:
@@ -62,13 +63,14 @@ def lyapunov_caption(estimate: LyapunovEstimate, flow: FlowConfig) -> str:
     lam = estimate.exponents[:, 0].double()
     n = lam.numel()
     spectrum = ", ".join(f"{v:+.4f}" for v in estimate.exponents.mean(0).tolist())
+    mean, se = mean_se(lam)
     return (
         f"Finite-time leading Lyapunov exponent λ₁(T) = ln|W(T) ê|/T at T = {estimate.time:g} in the "
         f"{flow.name} flow (A, B, C = {flow.A:g}, {flow.B:g}, {flow.C:g}) from {n:,} paths of the tangent "
         f"dynamics dW/dt = ∇v W, with the Cramér function fitted near its minimum, "
         f"S₁ ≈ S''₁(λ − λ̄₁)²/2: λ̄₁ = {estimate.lambda1:.4f} ± {estimate.lambda1_se:.4f}, "
         f"S''₁ = {estimate.curvature:.2f} ± {estimate.curvature_se:.2f}. The law is skewed to the right "
-        f"(sample mean {lam.mean():.4f} ± {lam.std() / math.sqrt(n):.4f}, standard deviation {lam.std():.4f}, "
+        f"(sample mean {mean:.4f} ± {se:.4f}, standard deviation {lam.std():.4f}, "
         f"1/(T var) = {1 / (estimate.time * lam.var()):.2f}); the mean spectrum is ({spectrum}). "
         f"The paper shows this histogram without numbers and sets D̃ = 2λ̄₁(1 + 2/d), which gives "
         f"D̃ = {estimate.dtilde:.3f} ± {estimate.dtilde_se:.3f}; the authors' code used D̃ = 1.0 (D = 0.1)."

@@ -4,7 +4,6 @@ prescribed control at their physicists' gains, and their paired difference.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -15,6 +14,7 @@ from pirl.agents.baselines import flow_optimal_gain
 from pirl.io import save_png
 from pirl.report.figures.common import Figure, figure_sizes
 from pirl.report.runs import job_rollouts
+from pirl.stats import mean_se_along
 
 
 def make_short(out_dir: Path, *, quick: bool, jobs: Mapping[float, Path]) -> Figure:
@@ -38,7 +38,7 @@ def make_short(out_dir: Path, *, quick: bool, jobs: Mapping[float, Path]) -> Fig
         ax.plot(t, ap.mean(0), styles[phi], color="tab:blue", label=f"actor-physicist, φ = {phi:g}")
         ax.plot(t, pc.mean(0), styles[phi], color="tab:red", label=f"prescribed control, φ = {phi:g}")
         diff = ap - pc
-        mean, se = diff.mean(0), diff.std(0, ddof=1) / math.sqrt(len(diff))
+        mean, se = mean_se_along(diff)
         ax_diff.plot(t, mean, styles[phi], color="k", label=f"φ = {phi:g}")
         ax_diff.fill_between(t, mean - 2 * se, mean + 2 * se, color="0.6", alpha=0.3)
         ahead = ", ".join(f"t = {t[k - 1]:g}: {mean[k - 1]:+.4f} ± {se[k - 1]:.4f}" for k in marks)
