@@ -7,6 +7,7 @@ from torchrl.envs import RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from pirl import SwimmerEnv
+from pirl.modules.actor import gain_actor
 from pirl.modules.policies import prescribed_control
 from pirl.physics.flows import FLOWS
 from pirl.physics.flows.advected import AdvectedPair
@@ -188,3 +189,18 @@ def test_compiled_substeps_match_eager():
     a, b = eager.rollout(20, policy), compiled.rollout(20, policy)
     assert torch.allclose(a["next", "observation"], b["next", "observation"], rtol=1e-5, atol=1e-7)
     assert torch.allclose(a["next", "reward"], b["next", "reward"], rtol=1e-5, atol=1e-9)
+
+
+@pytest.mark.parametrize("flow", FLOWS)
+def test_a_trainable_policy_builds_no_graph_through_the_state(flow):
+    """A rollout outside ``torch.no_grad()`` with an actor whose parameters require grad
+    (the usual TorchRL call): it runs on every flow, and what the env returns and keeps
+    carries no autograd graph."""
+    env = SwimmerEnv(flow, num_envs=4, seed=0, observe=["separation", "relative_velocity"])
+    actor = gain_actor(env.config, init_gain=1.0)
+    assert any(p.requires_grad for p in actor.parameters())
+    td = env.rollout(3, actor)
+    assert td["action"].requires_grad  # the actor's output, as TorchRL keeps it
+    for key in (("next", "observation"), ("next", "reward"), ("next", "time")):
+        assert not td[key].requires_grad, key
+    assert not any(value.requires_grad for value in env._state.values())
