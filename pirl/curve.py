@@ -133,7 +133,7 @@ def plot_learning_curve(curve: LearningCurve, path: str | Path, title: str, refe
             ls="--",
             label=f"prescribed control, φ = {reference['phi']:.3g} (evaluated)",
         )
-    ax.set_ylabel("mean return (undiscounted sum of step rewards)")
+    ax.set_ylabel("mean training return (Σ_k r_k)")
     ax.set_title(title)
     ax.legend(fontsize=8)
     if not episodes:
@@ -141,7 +141,10 @@ def plot_learning_curve(curve: LearningCurve, path: str | Path, title: str, refe
         ax.text(0.5, 0.5, message, transform=ax.transAxes, ha="center", va="center")
     if gains:
         ax_gain = axes[1]
-        ax_gain.plot([e for e, _ in gains], [g for _, g in gains], color="tab:green", label="mean gain taken")
+        # before the first whole episode every iteration sits at x = 0: the start is one point
+        later = [(e, g) for e, g in gains if e > 0]
+        ax_gain.plot([e for e, _ in later], [g for _, g in later], color="tab:green", label="mean gain taken")
+        ax_gain.plot([0], [gains[0][1]], "o", color="tab:green", label="first iteration")
         phis = [(e, p) for e, p in zip(curve.episodes, curve.physicist_phi, strict=True) if not math.isnan(p)]
         if phis:
             ax_gain.plot([e for e, _ in phis], [p for _, p in phis], "k--", lw=1, label="physicist's φ")
