@@ -15,6 +15,9 @@ defaults:
   - _self_
 
 hydra:
+  callbacks:
+    run_directory:  # an unusable run or sweep directory is one line, not a traceback
+      _target_: pirl.cli.RunDirectoryCheck
   job:
     name: train  # the job log is <run dir>/train.log
   run:

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.errors import CompactHydraException
+from hydra.experimental.callback import Callback
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
@@ -21,28 +23,63 @@ log = logging.getLogger(__name__)
 JOB_FAILED = "job failed: "
 
 
+class JobError(CompactHydraException):
+    """A user's error in one job of a multirun: Hydra prints it as one line (not a
+    traceback) once the other jobs have run, and exits with status 1."""
+
+
 def report_errors(task: Callable) -> Callable:
-    """Run ``task``; in a single run, turn a ``ValueError`` (a bad config) into
-    ``error: <message>`` on stderr and exit status 1 (``HYDRA_FULL_ERROR=1`` keeps the
-    traceback). In a multirun, any error is first logged to the job's log as
-    ``job failed: <type>: <message>`` (with the traceback unless it is a
-    ``ValueError``), the line ``pirl.summarize`` reports for the job, then goes to
-    Hydra, which lets the other jobs finish and exits with status 1 at the end."""
+    """Run ``task``, turning an error the user can cause (a ``ValueError``: a bad config
+    value, checkpoint, run directory, device or missing extra) into one line, ``error:
+    <message>``, with exit status 1 (``HYDRA_FULL_ERROR=1`` keeps the traceback). In a
+    multirun the job's log gets the line ``job failed: <type>: <message>`` (the one
+    ``pirl.summarize`` reports; with the traceback for any other error, a bug), the
+    other jobs run, and Hydra prints the error line at the end."""
 
     @functools.wraps(task)
     def wrapper(*args, **kwargs):
         try:
             return task(*args, **kwargs)
         except Exception as err:
+            user = isinstance(err, ValueError)
+            full = os.environ.get("HYDRA_FULL_ERROR") == "1"
             if HydraConfig.get().mode == RunMode.MULTIRUN:
-                bug = not isinstance(err, ValueError)
-                log.error("%s%s: %s", JOB_FAILED, type(err).__name__, err, exc_info=bug)
+                log.error("%s%s: %s", JOB_FAILED, type(err).__name__, err, exc_info=not user)
+                if user and not full:
+                    raise JobError(f"error: {err}") from None
                 raise
-            if not isinstance(err, ValueError) or os.environ.get("HYDRA_FULL_ERROR") == "1":
+            if not user or full:
                 raise
             raise SystemExit(f"error: {err}") from None
 
     return wrapper
+
+
+class RunDirectoryCheck(Callback):
+    """A Hydra callback that checks, before Hydra creates it, that the run (or sweep)
+    directory can be made: a path through a file or without permission is one line
+    naming ``hydra.run.dir`` (``hydra.sweep.dir``) and exit status 1, not Hydra's
+    traceback (a callback's exception would be a warning: this one exits)."""
+
+    def on_run_start(self, config: DictConfig, **kwargs) -> None:
+        _check_directory("hydra.run.dir", config.hydra.run.dir)
+
+    def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
+        _check_directory("hydra.sweep.dir", config.hydra.sweep.dir)
+
+
+def _check_directory(key: str, path: str) -> None:
+    """Raise unless ``path`` is a directory, or can be made one, that this process can write."""
+    directory = Path(path).absolute()
+    existing = next(p for p in (directory, *directory.parents) if p.exists())
+    if not existing.is_dir():
+        reason = "it is a file" if existing == directory else f"{existing} is a file"
+    elif not os.access(existing, os.W_OK | os.X_OK):
+        reason = f"{existing} is not writable"
+    else:
+        return
+    if os.environ.get("HYDRA_FULL_ERROR") != "1":  # else Hydra's own error, with its traceback
+        raise SystemExit(f"error: {key}={path} cannot be a run directory: {reason}")
 
 
 def summary_line(result: dict) -> str:

@@ -70,15 +70,36 @@ def save_png(fig: Figure, path: str | os.PathLike) -> Path:
     return atomic_write_bytes(path, buffer.getvalue())
 
 
+#: The format every checkpoint declares: a dict of tensors, state dicts and plain
+#: values (numbers, strings, lists, dicts), what ``torch.load(weights_only=True)`` reads.
+CHECKPOINT_FORMAT = "pirl.checkpoint/1"
+
+
 def save_checkpoint(path: str | os.PathLike, **state: Any) -> Path:
-    """Atomically write ``state`` (tensors, state dicts, tensordicts, plain values)
-    with ``torch.save``."""
+    """Atomically write ``state`` (tensors, state dicts and plain values, no other
+    objects) with ``torch.save``, marked with :data:`CHECKPOINT_FORMAT`."""
     buffer = io.BytesIO()
-    torch.save(state, buffer)
+    torch.save({"format": CHECKPOINT_FORMAT, **state}, buffer)
     return atomic_write_bytes(path, buffer.getvalue())
 
 
-def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
-    """The state :func:`save_checkpoint` wrote, on the CPU. It unpickles (a
-    checkpoint holds tensordicts), so load only checkpoints you wrote."""
-    return torch.load(path, map_location="cpu", weights_only=False)
+def load_checkpoint(path: str | os.PathLike, key: str = "checkpoint") -> dict[str, Any]:
+    """The state :func:`save_checkpoint` wrote, on the CPU, read with
+    ``torch.load(weights_only=True)`` (nothing in the file is executed). A missing
+    file, or one that is not a pirl checkpoint of this format, is a ``ValueError``
+    naming ``key`` (the config key that gave the path)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{key} must be a pirl checkpoint file, got {str(path)!r} (no such file)")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises many kinds for a foreign file: all mean the same here
+        reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise ValueError(f"{key}: {path} is not a pirl checkpoint ({type(err).__name__}: {reason[:200]})") from None
+    found = state.get("format") if isinstance(state, dict) else None
+    if found != CHECKPOINT_FORMAT:
+        raise ValueError(
+            f"{key}: {path} is not a pirl checkpoint of format {CHECKPOINT_FORMAT!r} "
+            f"(its format: {found!r}; a checkpoint of an older pirl must be trained again)"
+        )
+    return state

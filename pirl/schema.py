@@ -26,7 +26,7 @@ from pirl.agents import AGENT_CONFIGS, BASELINE_CONFIGS
 from pirl.agents.options import CollectorConfig, EvalConfig, LoggerConfig, LossConfig, OptimConfig, TrainConfig
 from pirl.physics.config import FlowConfig
 from pirl.physics.flows import FLOW_CONFIGS
-from pirl.validation import check_choice, check_int
+from pirl.validation import check_choice, check_device, check_int
 
 #: Where Hydra finds pirl's configs in every install: the package ``pirl.conf``
 #: (the repository's top-level ``conf/``, installed as package data).
@@ -60,8 +60,7 @@ class RunConfig:
         """The run's own keys (each group checks its own)."""
         check_int("seed", self.seed, low=0, high=2**63 - 1)
         check_choice("dtype", self.dtype, DTYPES)
-        if not str(self.device).startswith(("cpu", "cuda")):
-            raise ValueError(f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
+        check_device(self.device)
         if self.threads is not None:
             check_int("threads", self.threads, low=1, high=1024)
         return self
@@ -110,6 +109,24 @@ def validate_run(cfg: DictConfig) -> FlowConfig:
     if cfg.threads is not None:
         torch.set_num_threads(cfg.threads)
     return flow
+
+
+def override_value(value: Any) -> str:
+    """A value in Hydra's override grammar."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, list | tuple):
+        return "[" + ",".join(override_value(v) for v in value) + "]"
+    return "'" + str(value).replace("\\", "\\\\").replace("'", "\\'") + "'"
+
+
+def override(key: str, value: Any) -> str:
+    """The Hydra override ``key=value``."""
+    return f"{key}={override_value(value)}"
 
 
 def compose_config(config_name: str, overrides: list[str] | tuple[str, ...] = ()) -> DictConfig:

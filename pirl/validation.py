@@ -72,6 +72,24 @@ def check_layers(name: str, value: Any, *, high: int = 4096) -> list[int]:
     return list(value)
 
 
+def check_device(device: Any, name: str = "device") -> str:
+    """Return ``device`` if it is ``cpu`` or a CUDA device this torch build and machine
+    have (``cuda`` or ``cuda:N``), else raise naming what to use instead."""
+    import torch
+
+    text = str(device)
+    if text != "cpu" and not (text == "cuda" or (text.startswith("cuda:") and text[5:].isdigit())):
+        raise ValueError(f"{name} must be 'cpu' or 'cuda[:N]', got {device!r}")
+    if text.startswith("cuda"):
+        if not torch.cuda.is_available():
+            build = "has no CUDA" if torch.version.cuda is None else f"has CUDA {torch.version.cuda} but sees no GPU"
+            raise ValueError(f"{name}={text}: this torch ({torch.__version__}) {build}; use {name}=cpu")
+        index = int(text[5:]) if ":" in text else 0
+        if index >= torch.cuda.device_count():
+            raise ValueError(f"{name}={text}: this machine has {torch.cuda.device_count()} CUDA device(s)")
+    return text
+
+
 def check_option(prefix: str, config: Any) -> None:
     """Raise unless ``config.name`` is the name its dataclass stands for (the option's
     own ``name`` default): a changed ``<group>.name`` would run one option with

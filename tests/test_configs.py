@@ -44,7 +44,10 @@ def test_every_yaml_of_a_choice_group_is_a_registered_option():
     for group, schemas in GROUP_SCHEMAS.items():
         assert sorted(p.stem for p in (CONF / group).glob("*.yaml")) == sorted(schemas), group
     loggers = {p.stem: _values(p) for p in (CONF / "logger").glob("*.yaml")}
-    assert loggers == {backend: {"backend": backend} for backend in options.LOGGER_BACKENDS}
+    expected = {
+        b: OmegaConf.to_container(OmegaConf.structured(options.LoggerConfig(b))) for b in options.LOGGER_BACKENDS
+    }
+    assert loggers == expected
 
 
 def test_help_offers_the_options_and_no_schema():

@@ -23,6 +23,7 @@ import pirl
 from pirl import SwimmerEnv, flow_config
 from pirl.bench import bench_gym
 from pirl.envs.gym import SwimmerGymEnv, SwimmerVectorEnv, gym_ids, register_gym_envs
+from pirl.physics.flows import FLOWS
 from pirl.schema import flow_from, register_configs
 
 GYM_IDS = gym_ids()
@@ -269,7 +270,7 @@ def test_bad_flow_kwargs_fail_at_make_with_the_hydra_config_error(env_id, kwargs
     [
         ({"observe_time": "yes"}, ValueError, r"observe_time must be True or False"),
         ({"dtype": "float16"}, ValueError, r"dtype must be one of \['float32', 'float64'\]"),
-        ({"flow": "turbulent"}, ValueError, r"flow\.name must be one of \['bk', 'bk_colored', 'abc'\]"),
+        ({"flow": "turbulent"}, ValueError, re.escape(f"flow.name must be one of {list(FLOWS)}")),
         ({"kapa": 0.1}, TypeError, r"unexpected keyword argument 'kapa'; the 'abc' flow takes \['A', 'B'"),
     ],
 )

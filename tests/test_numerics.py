@@ -42,9 +42,17 @@ SETTINGS = {
 
 def _flow(name: str, setting: str, action_mode: str) -> FlowConfig:
     params = dict(SETTINGS[setting], action_mode=action_mode)
-    if setting == "every bound" and name != "abc":
-        params["dim"] = 3  # D̃ = 10 D, the fastest stretching
+    if setting == "every bound":  # the largest dimension the flow allows: D̃ = 10 D in 3-D, the fastest stretching
+        params["dim"] = max(d for d in (2, 3) if _allows(name, dim=d))
     return flow_config(name, **params)
+
+
+def _allows(name: str, **params) -> bool:
+    try:
+        flow_config(name, **params)
+    except ValueError:
+        return False
+    return True
 
 
 @pytest.fixture(scope="module")

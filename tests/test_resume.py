@@ -43,7 +43,7 @@ def _command(run_dir, *extra):
 def _checkpoint_iteration(path) -> int:
     try:
         return load_checkpoint(path)["iteration"]
-    except FileNotFoundError:
+    except ValueError:  # not there yet
         return 0
 
 
@@ -111,11 +111,13 @@ def test_sigkilled_run_resumes_bit_identical(tmp_path, spawn, agent):
     assert checkpoint.read_bytes() == finished
 
 
-def test_resume_without_a_checkpoint_trains_from_scratch(tmp_path, caplog):
-    cfg = _compose("train.resume=true", "train.episodes=8")
+def test_resume_without_a_checkpoint_is_an_error_and_auto_trains_from_scratch(tmp_path, caplog):
+    with pytest.raises(ValueError, match=r"train.resume=true but there is no .*checkpoint.pt: give the directory"):
+        train(_compose("train.resume=true", "train.episodes=8"), tmp_path / "typo", progress=False)
+    assert not (tmp_path / "typo" / "checkpoint.pt").exists()
     with caplog.at_level(logging.WARNING, logger="pirl.checkpoint"):
-        result = train(cfg, tmp_path, progress=False)
-    assert "train.resume=true but there is no" in caplog.text and "hydra.run.dir=<run dir>" in caplog.text
+        result = train(_compose("train.resume=auto", "train.episodes=8"), tmp_path, progress=False)
+    assert "train.resume=auto and there is no" in caplog.text
     assert result == train(_compose("train.episodes=8"), tmp_path / "fresh", progress=False) | {
         "train_seconds": result["train_seconds"]
     }
@@ -129,8 +131,9 @@ def test_resume_under_another_config_is_refused(tmp_path):
 
 def test_resumed_csv_log_has_each_row_once(tmp_path, monkeypatch):
     """The rows logged between the last checkpoint and a crash are logged again by the
-    resumed run, and only once in its CSV log."""
-    overrides = ["logger=csv", "train.checkpoint_every=5"]
+    resumed run, and only once in its CSV log (rows flushed every 2 iterations, a
+    checkpoint every 5, a crash at 7: rows 5 and 6 are in the log and past it)."""
+    overrides = ["logger=csv", "logger.log_every=2", "train.checkpoint_every=5"]
     train(_compose(*overrides), tmp_path / "full", progress=False)
     optimise = ActorCriticAgent.optimise
 
@@ -142,11 +145,13 @@ def test_resumed_csv_log_has_each_row_once(tmp_path, monkeypatch):
     monkeypatch.setattr(ActorCriticAgent, "optimise", crash_at_7)
     with pytest.raises(KeyboardInterrupt):
         train(_compose(*overrides), tmp_path / "run", progress=False)
-    log = tmp_path / "run" / "train" / "scalars" / "mean_return.csv"
+    log = tmp_path / "run" / "train" / "scalars" / "episodes.csv"  # a row every iteration
     crashed = log.read_text().splitlines()
     state = load_checkpoint(tmp_path / "run" / "checkpoint.pt")
-    assert state["iteration"] == 5 and int(crashed[-1].split(",")[0]) > state["episodes"]  # rows past it
+    assert state["iteration"] == 5 and int(crashed[-1].split(",")[0]) == 6  # rows past it
     monkeypatch.setattr(ActorCriticAgent, "optimise", optimise)
     train(_compose(*overrides, "train.resume=true"), tmp_path / "run", progress=False)
-    full = (tmp_path / "full" / "train" / "scalars" / "mean_return.csv").read_text()
+    full = (tmp_path / "full" / "train" / "scalars" / "episodes.csv").read_text()
     assert log.read_text() == full and full.splitlines()[: len(crashed)] == crashed
+    returns = [tmp_path / run / "train" / "scalars" / "mean_return.csv" for run in ("full", "run")]
+    assert returns[0].read_text() == returns[1].read_text()

@@ -15,6 +15,7 @@ from pirl.agents import make_agent
 from pirl.agents.actor_critic import _total_loss, whole_episodes
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.evaluate import run as evaluate
+from pirl.io import save_checkpoint
 from pirl.physics.flows import FLOWS, flow_config
 from pirl.schema import flow_from
 from pirl.summarize import summarize
@@ -241,7 +242,7 @@ def test_the_action_log_prob_is_written_only_where_the_loss_reads_it(tmp_path):
         assert ("action_log_prob" in td) == written, agent
     # a PPO checkpoint is evaluated without it
     checkpoint = tmp_path / "checkpoint.pt"
-    torch.save({"actor": make_agent(_compose("agent=ppo"), flow).build_actor().state_dict()}, checkpoint)
+    save_checkpoint(checkpoint, actor=make_agent(_compose("agent=ppo"), flow).build_actor().state_dict())
     ppo = make_agent(_compose("agent=ppo", "baseline.dtilde=null", f"agent.checkpoint={checkpoint}"), flow)
     assert "action_log_prob" not in ppo.policy()(SwimmerEnv(flow, num_envs=4, seed=0).reset())
     # and so is the PPO actor trained in the same run: a copy without it, acting the same

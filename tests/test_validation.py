@@ -1,9 +1,12 @@
 """Bad input is a clear error naming the parameter and the allowed range, before compute."""
 
+import re
+
 import pytest
 import torch
 
 from pirl import SwimmerEnv, flow_config
+from pirl.physics.flows import FLOWS
 
 
 @pytest.mark.parametrize(
@@ -36,7 +39,7 @@ def test_bad_env_parameters(kwargs, message):
 
 
 def test_unknown_flow_and_flow_specific_ranges():
-    with pytest.raises(ValueError, match=r"flow.name must be one of \['bk', 'bk_colored', 'abc'\], got 'kolmogorov'"):
+    with pytest.raises(ValueError, match=re.escape(f"flow.name must be one of {list(FLOWS)}, got 'kolmogorov'")):
         SwimmerEnv("kolmogorov")
     with pytest.raises(ValueError, match=r"flow.dim must be an integer in \[3, 3\], got 2"):
         flow_config("abc", dim=2)

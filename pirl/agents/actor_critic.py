@@ -25,8 +25,7 @@ from pathlib import Path
 from typing import ClassVar
 
 import torch
-from omegaconf import DictConfig
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector
 from torchrl.envs import RewardSum, TransformedEnv
@@ -34,10 +33,11 @@ from torchrl.objectives import LossModule
 from tqdm.auto import tqdm
 
 from pirl.agents.base import Agent, AgentConfig, Trained
+from pirl.agents.run_log import RunLog
 from pirl.checkpoint import resume_checkpoint, trained_checkpoint, training_config
 from pirl.curve import LearningCurve
 from pirl.envs.swimmer import SwimmerEnv
-from pirl.io import atomic_write_bytes, save_checkpoint
+from pirl.io import save_checkpoint
 from pirl.modules.actor import ACTIVATIONS, MAX_INITIAL_GAIN, gain_actor
 from pirl.physics.config import ACTION_BOUND, FlowConfig
 from pirl.validation import check_choice, check_int, check_layers, check_real
@@ -149,24 +149,6 @@ def _step(loss_module, optim, params: list, batch: TensorDictBase, max_norm: flo
         name = next(n for n, p in loss_module.named_parameters() if p.grad is not None and not p.grad.isfinite().all())
         raise FloatingPointError(f"iteration {iteration}: the gradient of {name} is not finite (loss {total.item()})")
     optim.step()
-
-
-def make_logger(cfg: DictConfig, out_dir: Path, resumed_episodes: int | None = None):
-    """TorchRL's logger of ``logger.backend`` under ``out_dir/train``. Resuming at
-    ``resumed_episodes``, the CSV log first loses its rows of later episodes (logged
-    between the checkpoint and the kill, and logged again by the resumed run)."""
-    backend = cfg.logger.backend
-    if backend == "none":
-        return None
-    from torchrl.record.loggers import get_logger
-
-    logger = get_logger(backend, logger_name=str(out_dir), experiment_name="train")
-    if backend == "csv" and resumed_episodes is not None:  # the CSV files open on their first row
-        for path in (Path(logger.experiment.log_dir) / "scalars").glob("*.csv"):
-            rows = path.read_text().splitlines(keepends=True)
-            kept = [row for row in rows if int(row.split(",", 1)[0]) <= resumed_episodes]
-            atomic_write_bytes(path, "".join(kept).encode())
-    return logger
 
 
 def restored_curve(state: dict) -> LearningCurve:
@@ -316,7 +298,8 @@ class ActorCriticAgent(Agent):
             optim.load_state_dict(state["optim"])
             collector.load_state_dict(state["collector"])
             # Collector.state_dict leaves out the tensordict carried to the next step.
-            collector._carrier = state["carrier"].to(env.device)
+            carrier = state["carrier"]
+            collector._carrier = TensorDict(carrier["data"], batch_size=carrier["batch_size"], device=env.device)
             base.load_state_dict(state["env"])
             torch.set_rng_state(state["torch_rng"])
         config = training_config(cfg)
@@ -337,14 +320,14 @@ class ActorCriticAgent(Agent):
                 finished=finished,
                 env=base.state_dict(),
                 collector=collector.state_dict(),
-                carrier=collector._carrier.clone(),
+                carrier={"data": collector._carrier.to_dict(), "batch_size": list(collector._carrier.batch_size)},
                 config=config,
                 train_seconds=seconds(),
             )
             curve.write(out_dir)
 
         resumed_at = iteration
-        logger = make_logger(cfg, out_dir, None if state is None else episodes)
+        run_log = RunLog(cfg, out_dir, None if state is None else iteration)
         gain_mode = flow.action_mode == "gain"
         physicist_phi = math.nan if self.baseline.phi is None else self.baseline.phi
 
@@ -371,8 +354,7 @@ class ActorCriticAgent(Agent):
             )
             if returns.numel():
                 bar.set_postfix(episodes=episodes, mean_return=f"{mean_return:.4f}")
-                if logger is not None:
-                    logger.log_scalar("mean_return", mean_return, step=episodes)
+            run_log.update(curve)
             log.info("iteration %d: %d episodes, mean action %.4f", iteration, episodes, mean_action)
             self.optimise(loss_module, optim, data, iteration)
             collector.update_policy_weights_()
@@ -380,6 +362,7 @@ class ActorCriticAgent(Agent):
             if iteration % cfg.train.checkpoint_every == 0:
                 checkpoint(finished=False)
         bar.close()
+        run_log.update(curve, final=True)
         checkpoint(finished=True)
         collector.shutdown()
         return Trained(actor, curve, seconds())

@@ -61,6 +61,7 @@ from tqdm.auto import tqdm
 
 from pirl.agents.base import Agent, AgentConfig, Trained, register_agent
 from pirl.agents.evaluation import evaluate_policy
+from pirl.agents.run_log import RunLog
 from pirl.checkpoint import resume_checkpoint, trained_checkpoint, training_config
 from pirl.curve import LearningCurve
 from pirl.envs.swimmer import SwimmerEnv
@@ -276,6 +277,7 @@ class APPaper(Agent):
             )
             curves.curve(phi=self.reference_gain()).write(out_dir)
 
+        run_log = RunLog(cfg, out_dir, None if state is None else done)
         steps = None  # the episode so far, [n_steps, L], allocated at the first step
         bar = tqdm(total=cfg.train.episodes, initial=done, desc="training", unit="ep", disable=not progress)
         for episode in range(done + 1, cfg.train.episodes + 1):
@@ -319,9 +321,12 @@ class APPaper(Agent):
             bar.set_postfix(mean_return=f"{mean_return:.4f}")
             bar.update(1)
             log.info("episode %d: mean return %.4f over %d learners", episode, mean_return, n)
+            if run_log.due(episode):
+                run_log.update(curves.curve())
             if episode % cfg.train.checkpoint_every == 0:
                 checkpoint(episode, finished=False)
         bar.close()
+        run_log.update(curves.curve(), final=True)
         checkpoint(cfg.train.episodes, finished=True)
         for i in range(n):
             single = learner_actor(actor, i, self.build_actor())
@@ -330,10 +335,17 @@ class APPaper(Agent):
                 learner_dir / "checkpoint.pt",
                 actor=single.state_dict(),
                 iteration=cfg.train.episodes,
+                config=self._learner_config(config, gains, i),
                 **self._identity(gains, i),
             )
             curves.curve(i, phi=gains[i]).write(learner_dir)
         return Trained(actor, curves.curve(phi=self.reference_gain()), seconds())
+
+    def _learner_config(self, config: dict, gains: list[float], i: int) -> dict:
+        """The run's config as learner ``i``'s alone: one learner at its gain, its own seed
+        (what ``pirl.evaluate agent.checkpoint=learners/<i>/checkpoint.pt`` evaluates under)."""
+        own = {"agent.learners": 1, "agent.phis": None, "baseline.phi": gains[i], "seed": int(self.cfg.seed) + i}
+        return config | own
 
     def _identity(self, gains: list[float], i: int) -> dict:
         """What names learner ``i`` in its files."""

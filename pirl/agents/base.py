@@ -76,6 +76,11 @@ class Agent:
         """The agent's name (its config's and its YAML's)."""
         return cls.config_class.__dataclass_fields__["name"].default
 
+    @classmethod
+    def loads_checkpoints_of(cls) -> tuple[str, ...]:
+        """The agents whose checkpoints this one evaluates (its own by default)."""
+        return (cls.option(),)
+
     def check(self) -> None:
         """The agent's own rules that join other groups (the flow, the collector, the
         baseline), called by :func:`pirl.agents.check_run`; none by default."""

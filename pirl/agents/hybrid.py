@@ -43,6 +43,11 @@ class Hybrid(A2C):
     baselines = ("physicist",)
     baselines_reason = "needs the physicist's advantage"
 
+    @classmethod
+    def loads_checkpoints_of(cls) -> tuple[str, ...]:
+        """The hybrid evaluates the actor-physicist's actor (it trains as ``agent=a2c``)."""
+        return ("a2c", cls.option())
+
     def fallback_gain(self) -> float:
         """The fixed-φ control: ``agent.phi``, null → the baseline's φ."""
         return self.baseline.phi if self.cfg.agent.phi is None else float(self.cfg.agent.phi)

@@ -3,7 +3,9 @@ and the training budget, each a dataclass that checks its own fields."""
 
 from __future__ import annotations
 
+import importlib.util
 from dataclasses import dataclass
+from typing import Any
 
 from pirl.validation import check_choice, check_int, check_real
 
@@ -88,6 +90,8 @@ class LossConfig:
 
 #: The logger backends (TorchRL's ``get_logger`` names, and ``none``).
 LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
+#: The module each optional backend needs, installed with ``pip install 'pirl[<backend>]'``.
+LOGGER_EXTRAS = {"tensorboard": "tensorboard", "wandb": "wandb"}
 
 
 @dataclass
@@ -95,10 +99,23 @@ class LoggerConfig:
     """TorchRL logger: ``csv`` (default), ``tensorboard``, ``wandb`` or ``none``."""
 
     backend: str = "csv"
+    #: send the learning curve's new rows to the logger every this many iterations
+    log_every: int = 10
 
     def validate(self, prefix: str = "logger") -> LoggerConfig:
         check_choice(f"{prefix}.backend", self.backend, LOGGER_BACKENDS)
+        check_int(f"{prefix}.log_every", self.log_every, low=1, high=1_000_000)
+        module = LOGGER_EXTRAS.get(self.backend)
+        if module is not None and importlib.util.find_spec(module) is None:
+            raise ValueError(
+                f"{prefix}.backend={self.backend} needs the {module} package, which is not installed: "
+                f"pip install 'pirl[{self.backend}]' (or {prefix}=csv)"
+            )
         return self
+
+
+#: The values of ``train.resume``.
+RESUME_MODES = (False, True, "auto")
 
 
 @dataclass
@@ -109,10 +126,12 @@ class TrainConfig:
     episodes: int = 250
     #: rewrite checkpoint.pt (and curve.csv) every this many iterations
     checkpoint_every: int = 10
-    #: continue from the run directory's checkpoint.pt (give it: hydra.run.dir=<dir>)
-    resume: bool = False
+    #: continue from the run directory's checkpoint.pt (give it: hydra.run.dir=<dir>):
+    #: true (it must be there), auto (start from scratch where there is none) or false
+    resume: Any = False
 
     def validate(self, prefix: str = "train") -> TrainConfig:
+        check_choice(f"{prefix}.resume", self.resume, RESUME_MODES)
         check_int(f"{prefix}.episodes", self.episodes, low=1, high=10_000_000)
         check_int(f"{prefix}.checkpoint_every", self.checkpoint_every, low=1, high=10_000_000)
         return self

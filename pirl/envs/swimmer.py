@@ -9,7 +9,7 @@ from torchrl.envs import EnvBase
 
 from pirl.physics.config import ACTION_BOUND, FlowConfig
 from pirl.physics.flows import Flow, make_flow
-from pirl.validation import check_int
+from pirl.validation import check_device, check_int
 
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
@@ -67,6 +67,7 @@ class SwimmerEnv(EnvBase):
         **overrides,
     ):
         check_int("num_envs", num_envs, low=1)
+        check_device(torch.device("cpu") if device is None else device)
         self.flow = (
             flow
             if isinstance(flow, Flow) and not overrides
@@ -103,7 +104,7 @@ class SwimmerEnv(EnvBase):
 
     # ------------------------------------------------------------------ seeding
     def _set_seed(self, seed: int | None) -> None:
-        self._seed = seed
+        self._seed = check_int("seed", seed, low=0, high=2**63 - 1)
         self.rng = torch.Generator(device=self.device)
         self.rng.manual_seed(seed)
 

@@ -22,23 +22,10 @@ from pirl.agents import check_run, make_agent
 from pirl.agents.evaluation import evaluation_trajectories
 from pirl.physics.config import FlowConfig
 from pirl.report.cache import cache_key, cached, stamp
-from pirl.schema import compose_config, flow_from
+from pirl.schema import compose_config, flow_from, override_value
 
 #: label → (distance |s(t_k)| [episodes, K+1], reward r_k [episodes, K]) of each policy.
 Rollouts = dict[str, dict[str, np.ndarray]]
-
-
-def _hydra_value(value) -> str:
-    """A value in Hydra's override grammar."""
-    if value is None:
-        return "null"
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int | float):
-        return repr(value)
-    if isinstance(value, list | tuple):
-        return "[" + ",".join(_hydra_value(v) for v in value) + "]"
-    return "'" + str(value).replace("\\", "\\\\").replace("'", "\\'") + "'"
 
 
 def _leaf_overrides(node: DictConfig, prefix: str, skip: Sequence[str] = ()) -> list[str]:
@@ -50,7 +37,7 @@ def _leaf_overrides(node: DictConfig, prefix: str, skip: Sequence[str] = ()) -> 
         if isinstance(value, dict):
             out += _leaf_overrides(node[key], f"{prefix}.{key}")
         else:
-            out.append(f"{prefix}.{key}={_hydra_value(value)}")
+            out.append(f"{prefix}.{key}={override_value(value)}")
     return out
 
 
@@ -60,7 +47,7 @@ def job_configs(job: Path, phi: float | None, labels: Sequence[str]) -> tuple[di
     (default: the job's physicist's), with the job's flow, seed and dtype; and that φ."""
     job = Path(job)
     trained = OmegaConf.load(job / "resolved_config.yaml")
-    checkpoint = f"agent.checkpoint={_hydra_value(str((job / 'checkpoint.pt').resolve()))}"
+    checkpoint = f"agent.checkpoint={override_value(str((job / 'checkpoint.pt').resolve()))}"
     common = [
         f"flow={trained.flow.name}",
         *_leaf_overrides(trained.flow, "flow", skip=["name"]),
