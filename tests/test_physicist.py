@@ -6,6 +6,8 @@ import math
 import pytest
 import torch
 from tensordict import TensorDict
+from torchrl.envs import Compose, DoubleToFloat, ObservationNorm, StepCounter, TransformedEnv
+from torchrl.objectives.value import TD0Estimator
 from torchrl.objectives.value.functional import reward2go
 
 from pirl import PhysicistValue, SwimmerEnv, flow_config
@@ -15,6 +17,7 @@ from pirl.physics import theory
 logger = logging.getLogger(__name__)
 
 BK = flow_config("bk")
+WITH_VELOCITY = ["separation", "relative_velocity"]
 KWARGS = dict(beta=0.1, kappa=0.001, nu=0.99, horizon=10.0, delta=0.05, d=2, dtilde=0.4)
 
 
@@ -52,19 +55,171 @@ def test_no_trainable_parameters_only_buffers():
 @pytest.mark.parametrize("shape", [(7,), (3, 5), (2, 3, 4), ()])
 def test_value_equals_the_closed_form_for_any_batch_shape(shape):
     value = PhysicistValue(0.7, dtype=torch.float64, **KWARGS)
-    td = _batch(shape, extra=2)  # extra components (e.g. a relative velocity) are ignored
+    td = _batch(shape)
     out = value(td.clone())["state_value"]
     assert out.shape == (*shape, 1) and out.dtype == torch.float64
-    s2 = td["observation"][..., :2].square().sum(-1, keepdim=True)
+    s2 = td["observation"].square().sum(-1, keepdim=True)
     expected = theory.value(10.0 - td["time"], s2, 0.7, 0.1, 0.001, 0.99, 0.4, 2)
     torch.testing.assert_close(out, expected, rtol=1e-14, atol=0)
 
 
-def test_zero_at_and_past_the_horizon():
-    value = PhysicistValue(0.7, dtype=torch.float64, **KWARGS)
-    td = _batch((4,))
-    td["time"] = torch.tensor([[10.0], [10.5], [10.0], [12.0]], dtype=torch.float64)
+def test_separation_slice_selects_the_separation_in_a_wider_observation():
+    layout = PhysicistValue(0.7, separation_slice=slice(2, 4), observation_width=5, dtype=torch.float64, **KWARGS)
+    plain = PhysicistValue(0.7, dtype=torch.float64, **KWARGS)
+    td = _batch((6,), extra=3)
+    expected = plain(td.clone().set("observation", td["observation"][..., 2:4]))["state_value"]
+    torch.testing.assert_close(layout(td)["state_value"], expected, rtol=0, atol=0)
+    assert layout.observation_width == 5 and layout.separation_slice == slice(2, 4)
+
+
+def test_from_config_reads_the_layout_of_flow_observe():
+    flow = flow_config("abc", observe=WITH_VELOCITY)
+    value = PhysicistValue.from_config(flow, phi=1.1, dtype=torch.float64)
+    assert (value.observation_width, value.separation_slice) == (6, slice(0, 3))
+    td = SwimmerEnv(flow, num_envs=5, seed=0).reset().double()
+    separation_only = PhysicistValue.from_config("abc", phi=1.1, dtype=torch.float64)
+    expected = separation_only(td.clone().set("observation", td["observation"][..., :3]))["state_value"]
+    torch.testing.assert_close(value(td)["state_value"], expected, rtol=0, atol=0)
+
+
+def test_zero_at_the_horizon_and_at_its_float32_rounding():
+    value = PhysicistValue(0.7, **KWARGS)
+    td = _batch((2,)).float()
+    td["time"] = torch.tensor([[10.0], [10.0]]).nextafter(torch.tensor([[10.0], [11.0]]))
+    assert td["time"][0] == 10.0 and td["time"][1] > 10.0  # T, and one float32 ulp past it
     assert (value(td)["state_value"] == 0).all()
+    # a horizon whose float32 k Δ rounds above T: the env's last times pass unchanged
+    flow = flow_config("bk", horizon=7.3)
+    env = SwimmerEnv(flow, num_envs=3, seed=0)
+    rollout = env.rollout(flow.n_steps, prescribed_control(flow, 0.7))
+    assert (rollout["next", "time"][:, -1].double() > 7.3).all()
+    assert (PhysicistValue.from_config(flow)(rollout["next"])["state_value"][:, -1] == 0).all()
+
+
+def test_estimators_evaluate_episode_ends_at_t_equal_T_under_vmap():
+    """TorchRL's TD(0) calls the critic under vmap on (s_k, s_{k+1}); s_{k+1} at the
+    episode's end has t = T and value 0, so the advantage there is r − V(s_k)."""
+    flow = BK
+    env = SwimmerEnv(flow, num_envs=4, seed=0)
+    rollout = env.rollout(flow.n_steps, prescribed_control(flow, 0.574))
+    assert (rollout["next", "time"][:, -1] == flow.horizon).all()
+    value = PhysicistValue.from_config(flow)
+    out = TD0Estimator(gamma=value.gamma, value_network=value)(rollout.clone())
+    assert (out["next", "state_value"][:, -1] == 0).all()
+    torch.testing.assert_close(out["advantage"][:, -1], rollout["next", "reward"][:, -1] - out["state_value"][:, -1])
+    rollout["next", "time"][1, 5] = 10.5
+    with pytest.raises(ValueError, match=r"'time' must be in \[0, T\].*10\.5"):
+        TD0Estimator(gamma=value.gamma, value_network=value)(rollout)
+
+
+def _observation_norm_in_place():
+    return TransformedEnv(SwimmerEnv("bk", num_envs=3), ObservationNorm(loc=0.0, scale=2.0, in_keys=["observation"]))
+
+
+def _value_of(td: TensorDict, **kwargs) -> None:
+    PhysicistValue(0.7, **{**KWARGS, **kwargs})(td)
+
+
+BAD_INPUTS = {
+    # id: (the call, the message it must give: the key and what is wrong)
+    "time without its trailing dimension": (
+        lambda: _value_of(TensorDict(observation=torch.ones(5, 2), time=torch.zeros(5), batch_size=[5])),
+        r"'time' must have shape \[5, 1\].*got \[5\]",
+    ),
+    "time of another batch shape": (
+        lambda: _value_of(TensorDict(observation=torch.ones(5, 2), time=torch.zeros(1, 1))),
+        r"'time' must have shape \[5, 1\].*got \[1, 1\]",
+    ),
+    "negative time": (
+        lambda: _value_of(_batch((4,)).set("time", torch.full((4, 1), -0.05, dtype=torch.float64))),
+        r"'time' must be in \[0, T\].*-0\.05.*4 of 4 entries before 0",
+    ),
+    "time past the horizon": (
+        lambda: _value_of(_batch((4,)).set("time", torch.full((4, 1), 10.05, dtype=torch.float64))),
+        r"'time' must be in \[0, T\] with T = 10.*10\.05.*past T",
+    ),
+    "NaN time": (
+        lambda: _value_of(_batch((4,)).set("time", torch.full((4, 1), math.nan, dtype=torch.float64))),
+        r"'time' must be finite, got 4 non-finite",
+    ),
+    "infinite time": (
+        lambda: _value_of(_batch((4,)).set("time", torch.full((4, 1), -math.inf, dtype=torch.float64))),
+        r"'time' must be finite, got 4 non-finite",
+    ),
+    "NaN observation": (
+        lambda: _value_of(_batch((4,)).set("observation", torch.full((4, 2), math.nan, dtype=torch.float64))),
+        r"'observation' must be finite, got 8 non-finite of 8 entries \(first: nan\)",
+    ),
+    "NaN in the observation beyond the separation": (
+        lambda: PhysicistValue.from_config(flow_config("abc", observe=WITH_VELOCITY), phi=1.1)(
+            TensorDict(observation=torch.ones(2, 6).index_fill(1, torch.tensor([4]), math.inf), time=torch.zeros(2, 1))
+        ),
+        r"'observation' must be finite, got 2 non-finite of 12 entries \(first: inf\)",
+    ),
+    "observation wider than the separation": (
+        lambda: _value_of(_batch((4,), extra=2)),
+        r"'observation' must have shape \[\.\.\., 2\].*got \[4, 4\]",
+    ),
+    "observation narrower than the separation": (
+        lambda: PhysicistValue.from_config("abc", phi=1.1)(_batch((2,), d=2).float()),
+        r"'observation' must have shape \[\.\.\., 3\].*got \[2, 2\]",
+    ),
+    "observation of the wrong layout width": (
+        lambda: PhysicistValue.from_config(flow_config("bk", observe=["separation", "relative_velocity"]))(
+            _batch((3,))
+        ),
+        r"'observation' must have shape \[\.\.\., 4\].*got \[3, 2\]",
+    ),
+    "a renamed time key": (
+        lambda: _value_of(TensorDict(obs=torch.ones(3, 2), clock=torch.zeros(3)), in_keys=["obs", "clock"]),
+        r"'clock' must have shape \[3, 1\] \(the batch shape of 'obs', then 1\), got \[3\]",
+    ),
+    "per-element gains that do not broadcast with the batch": (
+        lambda: PhysicistValue.from_config(BK, [0.7, 0.8, 0.9])(_batch((4,)).float()),
+        r"phi of shape \[3\].*batch shape \[4\]",
+    ),
+    "from_config of a number": (lambda: PhysicistValue.from_config(3), r"\bflow must be a flow name.*got 3"),
+    "from_config of a dict": (lambda: PhysicistValue.from_config({"name": "bk"}), r"\bflow must be a flow name"),
+    "from_config of an unknown name": (lambda: PhysicistValue.from_config("abcd"), r"\bflow\.name must be one of"),
+    "from_env of an in-place ObservationNorm": (
+        lambda: PhysicistValue.from_env(_observation_norm_in_place()),
+        r"ObservationNorm rewrites 'observation' in place.*raw separation: give the transform distinct out_keys",
+    ),
+    "from_env of a non-env": (lambda: PhysicistValue.from_env(BK), r"env must be a SwimmerEnv.*got BKConfig"),
+}
+
+
+@pytest.mark.parametrize("call, message", BAD_INPUTS.values(), ids=BAD_INPUTS.keys())
+def test_bad_input_raises_naming_the_key(call, message):
+    with pytest.raises(ValueError, match=message):
+        call()
+
+
+def test_nothing_is_written_on_a_bad_input():
+    td = _batch((4,)).set("time", torch.full((4, 1), 11.0, dtype=torch.float64))
+    with pytest.raises(ValueError):
+        PhysicistValue(0.7, **KWARGS)(td)
+    assert td.get("state_value", None) is None
+
+
+def test_from_env_reads_the_raw_separation_past_transforms_with_distinct_out_keys():
+    norm = ObservationNorm(loc=1.0, scale=3.0, in_keys=["observation"], out_keys=["observation_norm"])
+    env = TransformedEnv(SwimmerEnv("bk", num_envs=5, seed=0, dtype="float64"), Compose(norm, StepCounter()))
+    value = PhysicistValue.from_env(env)
+    assert value.module.phi.dtype == torch.float64  # the env's dtype
+    td = env.reset()
+    expected = PhysicistValue.from_config("bk", dtype=torch.float64)(td.exclude("observation_norm"))["state_value"]
+    torch.testing.assert_close(value(td)["state_value"], expected, rtol=0, atol=0)
+    cast = TransformedEnv(SwimmerEnv("bk", num_envs=5, seed=0, dtype="float64"), DoubleToFloat(in_keys=["observation"]))
+    assert PhysicistValue.from_env(cast, phi=0.7).phi == pytest.approx(0.7)  # a dtype cast only rounds
+
+
+def test_from_config_takes_a_flow_name_as_swimmer_env_does():
+    by_name = PhysicistValue.from_config("abc", phi=1.1)
+    by_config = PhysicistValue.from_config(flow_config("abc"), phi=1.1)
+    assert by_name.state_dict().keys() == by_config.state_dict().keys()
+    for key, buffer in by_name.state_dict().items():
+        assert torch.equal(buffer, by_config.state_dict()[key]), key
 
 
 def test_follows_the_module_dtype():
@@ -113,12 +268,6 @@ def test_bad_parameters_fail_at_construction_naming_them(change, name):
 def test_regime_error_names_phi_dtilde_and_the_bound():
     with pytest.raises(ValueError, match=r"2\*phi > dtilde \(phi > 0\.5\).*phi=0\.4 with dtilde=1\.0"):
         PhysicistValue.from_config(flow_config("abc"), phi=0.4)
-
-
-def test_observation_too_short_is_an_error():
-    value = PhysicistValue.from_config(flow_config("abc"), phi=1.1)
-    with pytest.raises(ValueError, match="3-dimensional separation"):
-        value(_batch((2,), d=2).float())
 
 
 # ---------------------------------------------------------------- Monte Carlo

@@ -18,17 +18,41 @@ import math
 from collections.abc import Sequence
 
 import torch
+from tensordict import unravel_key
 from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torch import Tensor, nn
+from torchrl.envs import Compose, DTypeCastTransform, EnvBase, Transform, TransformedEnv
 
+from pirl.envs.swimmer import SwimmerEnv
 from pirl.physics import theory
-from pirl.physics.config import FlowConfig
-from pirl.validation import check_real
+from pirl.physics.config import FLOW_CONFIGS, FlowConfig, flow_config
+from pirl.validation import check_int, check_real
+
+#: Slack above the horizon for a time t = kΔ computed in float32: Δ and the product are
+#: each rounded (unit roundoff u = 2⁻²⁴), so kΔ ≤ T(1 + u)² < T(1 + 2ε), ε = 2u.
+_HORIZON_SLACK = 2 * torch.finfo(torch.float32).eps
+
+
+def _key_name(key: NestedKey) -> str:
+    return repr(key if isinstance(key, str) else tuple(key))
+
+
+def _physical(x: Tensor) -> Tensor:
+    """``x`` itself, or under ``torch.vmap`` the tensor it batches: TorchRL's estimators
+    evaluate the critic under vmap (over the stacked s_k and s_{k+1}), where a batched
+    tensor cannot decide a Python branch. Its batch dimensions sit anywhere, so only
+    all-entries tests may read it. (torch._C._functorch is what tensordict's own vmap
+    support calls; an ``autograd.Function`` with a vmap rule, the public route, costs
+    several times the whole check per call.)"""
+    while torch._C._functorch.is_batchedtensor(x):
+        x = torch._C._functorch.get_unwrapped(x)
+    return x
 
 
 class _BKValue(nn.Module):
-    """:math:`V_φ(t, s)` from the separation (first d components) and the time."""
+    r""":math:`V_φ(t, s)` from the separation (``observation[..., separation]``) and the
+    time, after checking both (see :class:`PhysicistValue` for the contract)."""
 
     def __init__(
         self,
@@ -39,10 +63,15 @@ class _BKValue(nn.Module):
         horizon: float,
         dtilde: float,
         d: int,
+        separation: slice,
+        width: int,
+        keys: tuple[NestedKey, NestedKey],
         dtype: torch.dtype,
     ):
         super().__init__()
-        self.d = d
+        self.d, self.separation, self.width = d, separation, width
+        self.observation_key, self.time_key = map(_key_name, keys)
+        self.latest_time = horizon * (1 + _HORIZON_SLACK)
         self.register_buffer("phi", phi.to(dtype))
         for name, value in (
             ("beta", beta),
@@ -53,15 +82,76 @@ class _BKValue(nn.Module):
         ):
             self.register_buffer(name, torch.tensor(float(value), dtype=dtype))
 
-    def forward(self, observation: Tensor, time: Tensor) -> Tensor:
-        if observation.shape[-1] < self.d:
+    def check_shapes(self, observation: Tensor, time: Tensor) -> None:
+        """Raise ``ValueError`` unless observation is [*batch, width], time [*batch, 1]
+        and the gains broadcast with the batch (Python on shapes alone: no compute)."""
+        if observation.ndim == 0 or observation.shape[-1] != self.width:
+            sep = self.separation
             raise ValueError(
-                f"observation must hold the {self.d}-dimensional separation in its first components, "
-                f"got trailing size {observation.shape[-1]}"
+                f"{self.observation_key} must have shape [..., {self.width}] (the {self.d}-dimensional separation "
+                f"in components [{sep.start}:{sep.stop}] of {self.width}), got {list(observation.shape)}"
             )
+        expected = torch.Size((*observation.shape[:-1], 1))
+        if time.shape != expected:
+            raise ValueError(
+                f"{self.time_key} must have shape {list(expected)} (the batch shape of {self.observation_key}, "
+                f"then 1), got {list(time.shape)}"
+            )
+        if self.phi.ndim:
+            try:
+                broadcast = torch.broadcast_shapes(self.phi.shape, expected)
+            except RuntimeError:
+                broadcast = None
+            if broadcast != expected:
+                raise ValueError(
+                    f"phi of shape {list(self.phi.shape[:-1])} (one gain per batch element) must broadcast with "
+                    f"the batch shape {list(expected[:-1])} of {self.observation_key}"
+                )
+
+    def check_values(self, observation: Tensor, time: Tensor) -> None:
+        """Raise ``ValueError`` unless every entry is finite and 0 ≤ t ≤ T (up to the
+        float32 rounding of kΔ), ``time`` in float64. Two all-entries reductions and one
+        host read, so that it reads the physical tensors under vmap alike: the
+        observation's float64 sum, finite iff every entry is (a float32 input cannot
+        overflow it), and the least and greatest time (NaN propagates through both)."""
+        if time.numel() == 0:
+            return
+        total, earliest, latest = torch.stack([observation.sum(dtype=torch.float64), *torch.aminmax(time)]).tolist()
+        if not (math.isfinite(total) and earliest >= 0.0 and latest <= self.latest_time):
+            raise ValueError(self.describe_invalid(observation, time))
+
+    def describe_invalid(self, observation: Tensor, time: Tensor) -> str:
+        """What is wrong with inputs that failed :meth:`check_values` (on failure only)."""
+        bad = ~torch.isfinite(observation)
+        if bad.any():
+            return (
+                f"{self.observation_key} must be finite, got {int(bad.sum())} non-finite of {bad.numel()} "
+                f"entries (first: {observation[bad][0].item()})"
+            )
+        if not torch.isfinite(observation.sum(dtype=torch.float64)):
+            return (
+                f"{self.observation_key} must be finite in float64 sums, got entries as large as "
+                f"{observation.abs().max().item():g}"
+            )
+        bad = ~torch.isfinite(time)
+        if bad.any():
+            return f"{self.time_key} must be finite, got {int(bad.sum())} non-finite of {bad.numel()} entries"
+        bad, side, worst = time < 0, "before 0", time.min()
+        if not bad.any():
+            bad, side, worst = time > self.latest_time, "past T", time.max()
+        return (
+            f"{self.time_key} must be in [0, T] with T = {self.horizon.item():g} the horizon, got "
+            f"{worst.item()!r} ({int(bad.sum())} of {bad.numel()} entries {side})"
+        )
+
+    def forward(self, observation: Tensor, time: Tensor) -> Tensor:
+        self.check_shapes(observation, time)
         f64 = torch.float64
-        s2 = observation[..., : self.d].to(f64).square().sum(-1, keepdim=True)
-        tau = (self.horizon.to(f64) - time.to(f64)).clamp_min(0.0)
+        t = time.to(f64)
+        self.check_values(_physical(observation), _physical(t))
+        s2 = observation[..., self.separation].to(f64).square().sum(-1, keepdim=True)
+        # τ ≥ −(slack)·T: clamped, the float32 rounding of t = T gives V = 0 exactly
+        tau = (self.horizon.to(f64) - t).clamp_min(0.0)
         B, C = theory.value_coefficients_unchecked(
             tau,
             self.phi.to(f64),
@@ -93,15 +183,70 @@ def _gains(phi: float | Sequence[float] | Tensor, dtilde: float) -> Tensor:
     return gains.unsqueeze(-1)
 
 
+def _layout(d: int, separation_slice: slice | None, observation_width: int | None) -> tuple[slice, int]:
+    """The separation's components and the observation's width, checked (defaults: the
+    observation is exactly the d-dimensional separation)."""
+    width = d if observation_width is None else check_int("observation_width", observation_width, low=1)
+    sep = slice(0, d) if separation_slice is None else separation_slice
+    if (
+        not isinstance(sep, slice)
+        or not all(isinstance(i, int) and not isinstance(i, bool) for i in (sep.start, sep.stop))
+        or sep.step not in (None, 1)
+        or sep.start < 0
+        or sep.stop - sep.start != d
+    ):
+        raise ValueError(f"separation_slice must be slice(start, start + d) with 0 <= start (d = {d}), got {sep!r}")
+    if sep.stop > width:
+        raise ValueError(
+            f"separation_slice {sep!r} must lie within the observation_width={width} components of the observation"
+        )
+    return slice(sep.start, sep.stop), width
+
+
+def _transforms(env: EnvBase) -> tuple[EnvBase, list[Transform]]:
+    """The env under every ``TransformedEnv`` layer, and the layers' transforms (a
+    ``Compose`` opened up)."""
+    found: list[Transform] = []
+    while isinstance(env, TransformedEnv):
+        pending = [env.transform]
+        while pending:
+            transform = pending.pop()
+            if isinstance(transform, Compose):
+                pending.extend(transform.transforms)
+            else:
+                found.append(transform)
+        env = env.base_env
+    return env, found
+
+
 class PhysicistValue(TensorDictModule):
     r"""The analytic critic :math:`V_φ(t, \mathbf s) = −(B(τ)|\mathbf s|^2 + C(τ))`, τ = T − t.
 
-    Reads the separation (the first ``d`` components of ``in_keys[0]``, the
-    env's ``observation``) and the time (``in_keys[1]``, shape [..., 1]) and writes
+    Reads the separation (``in_keys[0][..., separation_slice]``, by default all of
+    the env's ``observation``) and the time (``in_keys[1]``) and writes
     ``out_keys[0]`` (``state_value``, shape [..., 1]) for any batch shape. Its
     parameters are buffers (zero trainable parameters): it follows
     ``.to(device)`` and ``.to(dtype)``, computes in float64 and returns the
-    buffers' dtype. Past the horizon (τ < 0) it returns 0.
+    buffers' dtype.
+
+    The input contract, checked on every call (``ValueError`` naming the key and
+    what is wrong, nothing written), since a malformed input would otherwise
+    broadcast or compute without complaint:
+
+    - the observation has shape [*batch, observation_width] and the time
+      [*batch, 1], the same batch; per-element gains broadcast with that batch;
+    - both are finite, and 0 ≤ t ≤ T (T the horizon, up to the float32 rounding
+      of t = kΔ). At t = T (the ``("next", …)`` state ending an episode, which
+      TorchRL's estimators evaluate) the value is 0.
+
+    The value checks are one elementwise mask, one reduction and one host read
+    (under ``torch.vmap`` too, as TorchRL's estimators call it).
+
+    The physicist reads the *raw* separation: it cannot see a transform. A
+    transform that rewrites its input keys in place (``ObservationNorm(in_keys=
+    ["observation"])``) changes every value it returns; give such a transform
+    distinct ``out_keys``, and build with :meth:`from_env`, which refuses an env
+    whose transforms rewrite them.
 
     Use it as ``value_network`` of :class:`~torchrl.objectives.value.GAE`,
     :class:`~torchrl.objectives.value.TD0Estimator` or
@@ -121,6 +266,10 @@ class PhysicistValue(TensorDictModule):
         delta: environment step Δ > 0 (for :attr:`gamma`).
         d: space dimension, 2 or 3.
         dtilde: growth rate D̃ ≥ 0 of E|s|² (D(d+2)(d−1) on BK).
+        separation_slice: the components ``slice(start, start + d)`` of the
+            observation that hold the separation (default ``slice(0, d)``).
+        observation_width: the observation's trailing size (default d: the
+            observation is exactly the separation).
         in_keys: the observation and time keys.
         out_keys: the value key.
         dtype: dtype of the buffers and of the output (default: torch's default
@@ -128,7 +277,7 @@ class PhysicistValue(TensorDictModule):
             cannot restore digits already rounded to float32.
 
     Example:
-        >>> value = PhysicistValue.from_config(flow_config("bk"))  # φ* = 0.574, D̃ = 0.4
+        >>> value = PhysicistValue.from_config("bk")  # φ* = 0.574, D̃ = 0.4
         >>> value(SwimmerEnv("bk", num_envs=8).reset())["state_value"].shape
         torch.Size([8, 1])
     """
@@ -144,6 +293,8 @@ class PhysicistValue(TensorDictModule):
         delta: float,
         d: int,
         dtilde: float,
+        separation_slice: slice | None = None,
+        observation_width: int | None = None,
         in_keys: Sequence[NestedKey] = ("observation", "time"),
         out_keys: Sequence[NestedKey] = ("state_value",),
         dtype: torch.dtype | None = None,
@@ -153,6 +304,7 @@ class PhysicistValue(TensorDictModule):
         theory.check_physicist(gains.flatten()[0].item(), beta, kappa, nu, dtilde, d)
         check_real("horizon", horizon, low=0.0, low_open=True)
         check_real("delta", delta, low=0.0, low_open=True, high=horizon)
+        separation, width = _layout(d, separation_slice, observation_width)
         in_keys, out_keys = list(in_keys), list(out_keys)
         if len(in_keys) != 2 or len(out_keys) != 1:
             raise ValueError(
@@ -161,7 +313,7 @@ class PhysicistValue(TensorDictModule):
         dtype = torch.get_default_dtype() if dtype is None else dtype
         if not dtype.is_floating_point:
             raise ValueError(f"dtype must be a floating-point dtype, got {dtype}")
-        core = _BKValue(gains, beta, kappa, nu, horizon, dtilde, d, dtype)
+        core = _BKValue(gains, beta, kappa, nu, horizon, dtilde, d, separation, width, tuple(in_keys), dtype)
         super().__init__(core, in_keys=in_keys, out_keys=out_keys)
         self.delta = float(delta)
         #: The per-step discount γ = e^{−νΔ} that matches the physicist (from the
@@ -171,7 +323,7 @@ class PhysicistValue(TensorDictModule):
     @classmethod
     def from_config(
         cls,
-        flow: FlowConfig,
+        flow: str | FlowConfig,
         phi: float | Sequence[float] | Tensor | None = None,
         dtilde: float | None = None,
         *,
@@ -180,17 +332,25 @@ class PhysicistValue(TensorDictModule):
         out_keys: Sequence[NestedKey] = ("state_value",),
         dtype: torch.dtype | None = None,
     ) -> PhysicistValue:
-        r"""The physicist of a flow configuration: β, κ, ν, T, Δ and d from ``flow``,
-        D̃ = D(d+2)(d−1) unless ``dtilde`` is given,
+        r"""The physicist of a flow (a name, as for :class:`~pirl.envs.SwimmerEnv`, or a
+        :class:`FlowConfig`): β, κ, ν, T, Δ, d and the observation layout
+        (``flow.observe``: the separation's components and the width d·len(observe))
+        from ``flow``, D̃ = D(d+2)(d−1) unless ``dtilde`` is given,
         :math:`φ = φ^* = (\tilde D + \sqrt{\tilde D^2 + 4β})/2` unless ``phi`` is, and
         the flow's ν unless ``nu`` is (the discount rate of the return it values)."""
-        flow = flow.validate()
-        if flow.observe[0] != "separation":
+        if isinstance(flow, str):
+            flow = flow_config(flow)
+        elif isinstance(flow, FlowConfig):
+            flow = flow.validate()
+        else:
+            raise ValueError(f"flow must be a flow name {list(FLOW_CONFIGS)} or a FlowConfig, got {flow!r}")
+        if "separation" not in flow.observe:
             raise ValueError(f"the physicist reads the separation: flow.observe must include it, got {flow.observe}")
         if dtilde is None:
             dtilde = theory.dtilde(flow.D, flow.dim)
         if phi is None:
             phi = theory.optimal_gain(dtilde, flow.beta)
+        start = flow.observe.index("separation") * flow.dim
         return cls(
             phi,
             beta=flow.beta,
@@ -200,10 +360,53 @@ class PhysicistValue(TensorDictModule):
             delta=flow.delta,
             d=flow.dim,
             dtilde=dtilde,
+            separation_slice=slice(start, start + flow.dim),
+            observation_width=flow.dim * len(flow.observe),
             in_keys=in_keys,
             out_keys=out_keys,
             dtype=dtype,
         )
+
+    @classmethod
+    def from_env(
+        cls,
+        env: EnvBase,
+        phi: float | Sequence[float] | Tensor | None = None,
+        dtilde: float | None = None,
+        **kwargs,
+    ) -> PhysicistValue:
+        """The physicist of ``env``, a :class:`~pirl.envs.SwimmerEnv` or a
+        ``TransformedEnv`` over one: :meth:`from_config` of its flow with ``phi``,
+        ``dtilde`` and ``**kwargs``, in the env's observation dtype unless ``dtype`` is
+        given, on the env's device.
+
+        Raises ``ValueError`` if a transform of ``env`` writes one of the physicist's
+        ``in_keys`` (e.g. ``ObservationNorm(in_keys=["observation"])`` without distinct
+        ``out_keys``: the physicist would read the transformed values), or if the
+        env's observations lack one. A dtype cast (``DoubleToFloat``) only rounds and
+        is allowed.
+        """
+        base, transforms = _transforms(env)
+        if not isinstance(base, SwimmerEnv):
+            raise ValueError(f"env must be a SwimmerEnv or a TransformedEnv over one, got {type(base).__name__}")
+        kwargs.setdefault("dtype", base.observation_spec["observation"].dtype)
+        value = cls.from_config(base.config, phi, dtilde, **kwargs)
+        for transform in transforms:
+            if isinstance(transform, DTypeCastTransform):
+                continue
+            written = {unravel_key(key) for key in transform.out_keys}
+            for key, role in zip(value.in_keys, ("separation", "time"), strict=True):
+                if unravel_key(key) in written:
+                    raise ValueError(
+                        f"env: its transform {type(transform).__name__} rewrites {_key_name(key)} in place, where the "
+                        f"physicist reads the raw {role}: give the transform distinct out_keys (e.g. "
+                        f"ObservationNorm(in_keys=['observation'], out_keys=['observation_norm']))"
+                    )
+        observed = {unravel_key(key) for key in env.observation_spec.keys(True, True)}
+        missing = [key for key in value.in_keys if unravel_key(key) not in observed]
+        if missing:
+            raise ValueError(f"env: its observations lack the physicist's in_keys {missing}")
+        return value.to(env.device)
 
     @property
     def phi(self) -> float | Tensor:
@@ -215,3 +418,13 @@ class PhysicistValue(TensorDictModule):
     def dtilde(self) -> float:
         """The growth rate D̃ of E|s|²."""
         return self.module.dtilde.item()
+
+    @property
+    def observation_width(self) -> int:
+        """The trailing size the observation must have."""
+        return self.module.width
+
+    @property
+    def separation_slice(self) -> slice:
+        """The observation's components that hold the separation."""
+        return self.module.separation
