@@ -3,6 +3,7 @@
 import logging
 import math
 
+import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
@@ -52,15 +53,68 @@ def test_no_trainable_parameters_only_buffers():
     }
 
 
-@pytest.mark.parametrize("shape", [(7,), (3, 5), (2, 3, 4), ()])
-def test_value_equals_the_closed_form_for_any_batch_shape(shape):
-    value = PhysicistValue(0.7, dtype=torch.float64, **KWARGS)
-    td = _batch(shape)
+def _reference_value(tau, s2, phi, beta, kappa, nu, dtilde, d, steps):
+    """−J(τ), J = ∫₀^τ e^{−νu}(β+φ²) m(u) du with dm/du = (D̃ − 2φ) m + dκ, m(0) = |s|², by
+    classical RK4 on the pair (m, J) in u = τx, x ∈ [0, 1], ``steps`` steps (float64
+    numpy arrays of any shape): an integration independent of the closed form."""
+    weight = beta + phi * phi
+
+    def rhs(x, m):
+        return tau * ((dtilde - 2 * phi) * m + d * kappa), tau * np.exp(-nu * tau * x) * weight * m
+
+    m, J, h = s2, np.zeros_like(s2), 1.0 / steps
+    for k in range(steps):
+        x = k * h
+        dm1, dJ1 = rhs(x, m)
+        dm2, dJ2 = rhs(x + h / 2, m + h / 2 * dm1)
+        dm3, dJ3 = rhs(x + h / 2, m + h / 2 * dm2)
+        dm4, dJ4 = rhs(x + h, m + h * dm3)
+        m = m + h / 6 * (dm1 + 2 * dm2 + 2 * dm3 + dm4)
+        J = J + h / 6 * (dJ1 + 2 * dJ2 + 2 * dJ3 + dJ4)
+    return -J
+
+
+RK4_STEPS = 500
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize(
+    "shape, phi, d, dtilde",
+    [
+        ((), 0.7, 2, 0.4),
+        ((7,), 0.7, 2, 0.4),
+        ((3, 5), 0.7, 2, 0.4),
+        ((2, 3, 4), 0.7, 2, 0.4),
+        ((7,), 1.1, 3, 1.0),
+        ((3, 5), [0.3, 0.5, 0.7, 1.0, 1.5], 2, 0.4),  # one gain per trailing batch element
+    ],
+)
+def test_value_matches_the_integrated_second_moment_ode(shape, phi, d, dtilde, dtype):
+    """V_φ against −∫₀^τ e^{−νu}(β+φ²) E|s(u)|² du, the ODE of E|s|² integrated by RK4 with
+    Richardson's estimate of its error; t runs over k Δ including 0 and exactly T."""
+    kwargs = {**KWARGS, "d": d, "dtilde": dtilde}
+    value = PhysicistValue(phi, dtype=dtype, **kwargs)
+    td = _batch(shape, d=d).to(dtype)
+    flat = td["time"].view(-1)
+    flat[0] = 0.0
+    flat[-1] = kwargs["horizon"] if flat.numel() > 1 else 0.0
     out = value(td.clone())["state_value"]
-    assert out.shape == (*shape, 1) and out.dtype == torch.float64
-    s2 = td["observation"].square().sum(-1, keepdim=True)
-    expected = theory.value(10.0 - td["time"], s2, 0.7, 0.1, 0.001, 0.99, 0.4, 2)
-    torch.testing.assert_close(out, expected, rtol=1e-14, atol=0)
+    assert out.shape == (*shape, 1) and out.dtype == dtype
+    # the reference takes the parameters as the module's buffers hold them (rounded to
+    # dtype) and the inputs exactly, so that only the output's rounding is dtype's
+    p = {name: getattr(value.module, name).double().numpy() for name in ("phi", "beta", "kappa", "nu", "dtilde")}
+    tau = (value.module.horizon.double() - td["time"].double()).numpy()
+    s2 = td["observation"].double().square().sum(-1, keepdim=True).numpy()
+    coarse, fine = (_reference_value(tau, s2, d=d, steps=n, **p) for n in (RK4_STEPS, 2 * RK4_STEPS))
+    reference = fine + (fine - coarse) / 15  # Richardson: the error of ``fine`` is ≈ (fine − coarse)/15
+    eps64, eps = torch.finfo(torch.float64).eps, torch.finfo(dtype).eps
+    # truncation (bounded by the estimate of the unextrapolated value) + RK4's rounding
+    # over its 2n steps + the output's rounding to dtype
+    tolerance = np.abs(fine - coarse) / 15 + (2 * RK4_STEPS * eps64 + eps) * np.abs(reference)
+    error = np.abs(out.double().numpy() - reference)
+    assert (error <= tolerance).all(), (error.max(), tolerance[error > tolerance])
+    if flat.numel() > 1:
+        assert out.view(-1)[-1] == 0  # t = T
 
 
 def test_separation_slice_selects_the_separation_in_a_wider_observation():
