@@ -331,26 +331,36 @@ PATHS = 8192
 Z = 4.0
 
 
-def _return_to_go_bins(flow: str, phi: float, dtilde: float | None = None, seed: int = 0):
-    """Roll out prescribed control, bin the states by (t_k, |s|), and return per bin the
-    mean discounted return-to-go G, the mean physicist value V and the standard error
-    of the mean of G − V (paths are independent, one state per path and slice)."""
+def _rollout(flow: str, phi: float, paths: int, seed: int):
+    """Roll out prescribed control; per path and slice k: the discounted return-to-go
+    G, the physicist value V and |s| (float64, [paths, len(STEPS)])."""
     cfg = flow_config(flow)
-    env = SwimmerEnv(cfg, num_envs=PATHS, seed=seed)
+    env = SwimmerEnv(cfg, num_envs=paths, seed=seed)
     with torch.no_grad():
         td = env.rollout(cfg.n_steps, prescribed_control(cfg, phi))
-    assert td.shape == (PATHS, cfg.n_steps) and not td["next", "terminated"].any()
+    assert td.shape == (paths, cfg.n_steps) and not td["next", "terminated"].any()
     G = reward2go(td["next", "reward"].double(), td["next", "done"], cfg.gamma, time_dim=-2)[:, STEPS, 0]
     states = td[:, STEPS].select("observation", "time").double()
-    physicist = PhysicistValue.from_config(cfg, phi=phi, dtilde=dtilde, dtype=torch.float64)
-    V = physicist(states)["state_value"][..., 0]
-    s = states["observation"][..., : cfg.dim].norm(dim=-1)
+    V = PhysicistValue.from_config(cfg, phi=phi, dtype=torch.float64)(states)["state_value"][..., 0]
+    return G, V, states["observation"][..., : cfg.dim].norm(dim=-1)
+
+
+def _bins(s: torch.Tensor) -> torch.Tensor:
+    """The |s| quantile bin (0 … BINS_PER_STEP − 1) of each state, per slice."""
+    edges = torch.quantile(s, torch.linspace(0, 1, BINS_PER_STEP + 1, dtype=s.dtype), dim=0)[1:-1]
+    return (s.unsqueeze(-1) > edges.T).sum(-1)
+
+
+def _return_to_go_bins(flow: str, phi: float, seed: int = 0):
+    """Per (t_k, |s|) bin: the mean discounted return-to-go G, the mean physicist value V
+    and the standard error of the mean of G − V (paths are independent, one state per
+    path and slice)."""
+    G, V, s = _rollout(flow, phi, PATHS, seed)
+    which = _bins(s)
     rows = []
     for i, k in enumerate(STEPS):
-        edges = torch.quantile(s[:, i], torch.linspace(0, 1, BINS_PER_STEP + 1, dtype=torch.float64))
-        which = torch.bucketize(s[:, i].contiguous(), edges[1:-1])
         for b in range(BINS_PER_STEP):
-            mask = which == b
+            mask = which[:, i] == b
             diff = G[mask, i] - V[mask, i]
             rows.append(
                 {
@@ -365,6 +375,14 @@ def _return_to_go_bins(flow: str, phi: float, dtilde: float | None = None, seed:
     return rows
 
 
+def _mean_relative_discrepancy(G: torch.Tensor, V: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+    """The README's statistic: the mean over the (t_k, |s|) bins of (Ḡ − V̄)/|V̄|, the bars
+    bin means (bins from these paths' |s| quantiles)."""
+    one_hot = torch.nn.functional.one_hot(_bins(s), BINS_PER_STEP).double()  # [paths, slices, bins]
+    mean_G, mean_V = ((x.unsqueeze(-1) * one_hot).sum(0) / one_hot.sum(0) for x in (G, V))
+    return ((mean_G - mean_V) / mean_V.abs()).mean()
+
+
 def test_monte_carlo_return_matches_the_physicist_on_white_bk():
     """Fig. return_val (a, c, e): exact on white BK, so every bin agrees within 4 SE."""
     rows = _return_to_go_bins("bk", 0.574)
@@ -375,14 +393,31 @@ def test_monte_carlo_return_matches_the_physicist_on_white_bk():
         assert abs(r["G"] - r["V"]) < Z * r["se"], r
 
 
-@pytest.mark.parametrize("flow, phi", [("bk_colored", 0.574), ("abc", 1.1)])
-def test_monte_carlo_discrepancy_on_the_other_flows_is_reported(flow, phi, record_property):
-    """Fig. return_val (f): the physicist is an approximation here; the relative
-    discrepancy (G − V)/|V| per bin is reported (``-o log_cli=true``), not asserted."""
-    rows = _return_to_go_bins(flow, phi)
-    assert len(rows) >= 20 and all(r["se"] > 0 and math.isfinite(r["G"]) for r in rows)
-    relative = [(r["G"] - r["V"]) / abs(r["V"]) for r in rows]
-    mean = sum(relative) / len(relative)
-    worst = max(relative, key=abs)
-    record_property(f"{flow}_relative_discrepancy", relative)
-    logger.info("%s φ=%g: (G − V)/|V| mean %+.3f, largest %+.3f over %d bins", flow, phi, mean, worst, len(rows))
+#: The README's "How well V_φ predicts the Monte-Carlo return-to-go" table: the mean
+#: over the bins of (G − V)/|V| from 8,192 paths (seed 0), printed to 3 decimals.
+README_DISCREPANCY = {("bk_colored", 0.574): 0.102, ("abc", 1.1): -0.115}
+README_PATHS, README_ROUNDING = 8192, 5e-4
+DISCREPANCY_PATHS, JACKKNIFE_GROUPS = 2048, 16
+
+
+@pytest.mark.parametrize("flow, phi", README_DISCREPANCY)
+def test_monte_carlo_discrepancy_on_the_other_flows_is_the_readme_figure(flow, phi, record_property):
+    """Fig. return_val (f): the physicist is an approximation here, off by the README's
+    mean relative discrepancy. Other paths (seed 1) measure it again; its standard
+    error is the jackknife's over independent groups of paths (the statistic is a mean
+    of ratios of bin means, bins from the sample's quantiles), the README figure's own
+    is that scaled to its 8,192 paths, and the two must agree within 4 SE of their
+    difference (plus the README's rounding)."""
+    G, V, s = _rollout(flow, phi, DISCREPANCY_PATHS, seed=1)
+    measured = _mean_relative_discrepancy(G, V, s).item()
+    group = torch.arange(DISCREPANCY_PATHS) % JACKKNIFE_GROUPS
+    leave_one_out = torch.stack(
+        [_mean_relative_discrepancy(G[group != g], V[group != g], s[group != g]) for g in range(JACKKNIFE_GROUPS)]
+    )
+    se = math.sqrt((JACKKNIFE_GROUPS - 1) * leave_one_out.var(correction=0).item())
+    se_readme = se * math.sqrt(DISCREPANCY_PATHS / README_PATHS)
+    expected = README_DISCREPANCY[flow, phi]
+    tolerance = Z * math.hypot(se, se_readme) + README_ROUNDING
+    record_property(f"{flow}_mean_relative_discrepancy", (measured, se))
+    logger.info("%s φ=%g: mean (G − V)/|V| %+.4f ± %.4f, README %+.3f", flow, phi, measured, se, expected)
+    assert abs(measured - expected) < tolerance, (measured, se, expected)
