@@ -40,6 +40,7 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
 from torchrl.collectors import Collector
 from torchrl.envs import RewardSum, TransformedEnv
 from tqdm.auto import tqdm
@@ -75,9 +76,10 @@ class Curve:
     earlier_seconds: float = 0.0
 
 
-#: The batch entries a loss is computed from, in causal order: a non-finite batch is
-#: blamed on the first of them that holds a non-finite value.
-LOSS_INPUTS = (
+#: The batch entries a loss is computed from, in causal order (the collected ones, then
+#: the estimator's): a non-finite batch is blamed on the first of them that holds a
+#: non-finite value.
+COLLECTED = (
     "observation",
     "time",
     "loc",
@@ -86,16 +88,13 @@ LOSS_INPUTS = (
     "action_log_prob",
     ("next", "reward"),
     ("next", "observation"),
-    "state_value",
-    ("next", "state_value"),
-    "advantage",
-    "value_target",
 )
+ESTIMATED = ("state_value", ("next", "state_value"), "advantage", "value_target")
 
 
-def nonfinite_source(batch: TensorDictBase) -> str | None:
-    """The first of :data:`LOSS_INPUTS` in ``batch`` with a NaN or an infinity."""
-    for key in LOSS_INPUTS:
+def nonfinite_source(batch: TensorDictBase, keys: tuple[NestedKey, ...]) -> str | None:
+    """The first of ``keys`` (:data:`COLLECTED` or :data:`ESTIMATED`) in ``batch`` with a NaN or an infinity."""
+    for key in keys:
         value = batch.get(key, None)
         if value is not None and not torch.isfinite(value).all():
             return "/".join(key) if isinstance(key, tuple) else key
@@ -140,12 +139,16 @@ def _step(loss_module, optim, params: list, batch: TensorDictBase, max_norm: flo
 
 def _optimise(loss_module, optim, data: TensorDictBase, cfg: DictConfig, iteration: int) -> None:
     """Gradient steps on one batch: A2C steps on the whole batch, PPO epochs of minibatches."""
-    with torch.no_grad():
-        loss_module.value_estimator(data)
-        if cfg.loss.relative_advantage:  # with the physicist only: check_combination refuses it otherwise
-            scale = data["state_value"].abs().clamp_min(torch.finfo(data["state_value"].dtype).tiny)
-            data["advantage"] = data["advantage"] / scale
-    source = nonfinite_source(data)
+    # the collected entries before the estimator: the physicist would refuse a non-finite
+    # one with a ValueError that names no iteration
+    source = nonfinite_source(data, COLLECTED)
+    if source is None:
+        with torch.no_grad():
+            loss_module.value_estimator(data)
+            if cfg.loss.relative_advantage:  # with the physicist only: check_combination refuses it otherwise
+                scale = data["state_value"].abs().clamp_min(torch.finfo(data["state_value"].dtype).tiny)
+                data["advantage"] = data["advantage"] / scale
+        source = nonfinite_source(data, ESTIMATED)
     if source is not None:
         raise FloatingPointError(f"iteration {iteration}: the batch's {source!r} is not finite (before the loss)")
     flat = data.reshape(-1)
