@@ -228,9 +228,11 @@ BAD_INPUTS = {
         lambda: _value_of(TensorDict(obs=torch.ones(3, 2), clock=torch.zeros(3)), in_keys=["obs", "clock"]),
         r"'clock' must have shape \[3, 1\] \(the batch shape of 'obs', then 1\), got \[3\]",
     ),
-    "per-element gains that do not broadcast with the batch": (
-        lambda: PhysicistValue.from_config(BK, [0.7, 0.8, 0.9])(_batch((4,)).float()),
-        r"phi of shape \[3\].*batch shape \[4\]",
+    "per-element gains that would broadcast one state to three values": (
+        lambda: PhysicistValue.from_config(BK, [0.7, 0.8, 0.9])(
+            TensorDict(observation=torch.ones(2), time=torch.zeros(1))
+        ),
+        r"phi of shape \[3\] \(one gain per batch element\) must broadcast with the batch shape \[\]",
     ),
     "from_config of a number": (lambda: PhysicistValue.from_config(3), r"\bflow must be a flow name.*got 3"),
     "from_config of a dict": (lambda: PhysicistValue.from_config({"name": "bk"}), r"\bflow must be a flow name"),
