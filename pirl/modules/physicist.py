@@ -88,8 +88,8 @@ class _BKValue(nn.Module):
         if observation.ndim == 0 or observation.shape[-1] != self.width:
             sep = self.separation
             raise ValueError(
-                f"{self.observation_key} must have shape [..., {self.width}] (the {self.d}-dimensional separation "
-                f"in components [{sep.start}:{sep.stop}] of {self.width}), got {list(observation.shape)}"
+                f"{self.observation_key} must have shape [..., {self.width}] ({self.width} components, the "
+                f"{self.d}-dimensional separation at [{sep.start}:{sep.stop}]), got {list(observation.shape)}"
             )
         expected = torch.Size((*observation.shape[:-1], 1))
         if time.shape != expected:
