@@ -3,9 +3,12 @@
 import logging
 import math
 
+import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
+from torchrl.envs import Compose, DoubleToFloat, ObservationNorm, StepCounter, TransformedEnv
+from torchrl.objectives.value import TD0Estimator
 from torchrl.objectives.value.functional import reward2go
 
 from pirl import PhysicistValue, SwimmerEnv, flow_config
@@ -15,6 +18,7 @@ from pirl.physics import theory
 logger = logging.getLogger(__name__)
 
 BK = flow_config("bk")
+WITH_VELOCITY = ["separation", "relative_velocity"]
 KWARGS = dict(beta=0.1, kappa=0.001, nu=0.99, horizon=10.0, delta=0.05, d=2, dtilde=0.4)
 
 
@@ -49,22 +53,229 @@ def test_no_trainable_parameters_only_buffers():
     }
 
 
-@pytest.mark.parametrize("shape", [(7,), (3, 5), (2, 3, 4), ()])
-def test_value_equals_the_closed_form_for_any_batch_shape(shape):
-    value = PhysicistValue(0.7, dtype=torch.float64, **KWARGS)
-    td = _batch(shape, extra=2)  # extra components (e.g. a relative velocity) are ignored
+def _reference_value(tau, s2, phi, beta, kappa, nu, dtilde, d, steps):
+    """−J(τ), J = ∫₀^τ e^{−νu}(β+φ²) m(u) du with dm/du = (D̃ − 2φ) m + dκ, m(0) = |s|², by
+    classical RK4 on the pair (m, J) in u = τx, x ∈ [0, 1], ``steps`` steps (float64
+    numpy arrays of any shape): an integration independent of the closed form."""
+    weight = beta + phi * phi
+
+    def rhs(x, m):
+        return tau * ((dtilde - 2 * phi) * m + d * kappa), tau * np.exp(-nu * tau * x) * weight * m
+
+    m, J, h = s2, np.zeros_like(s2), 1.0 / steps
+    for k in range(steps):
+        x = k * h
+        dm1, dJ1 = rhs(x, m)
+        dm2, dJ2 = rhs(x + h / 2, m + h / 2 * dm1)
+        dm3, dJ3 = rhs(x + h / 2, m + h / 2 * dm2)
+        dm4, dJ4 = rhs(x + h, m + h * dm3)
+        m = m + h / 6 * (dm1 + 2 * dm2 + 2 * dm3 + dm4)
+        J = J + h / 6 * (dJ1 + 2 * dJ2 + 2 * dJ3 + dJ4)
+    return -J
+
+
+RK4_STEPS = 500
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize(
+    "shape, phi, d, dtilde",
+    [
+        ((), 0.7, 2, 0.4),
+        ((7,), 0.7, 2, 0.4),
+        ((3, 5), 0.7, 2, 0.4),
+        ((2, 3, 4), 0.7, 2, 0.4),
+        ((7,), 1.1, 3, 1.0),
+        ((3, 5), [0.3, 0.5, 0.7, 1.0, 1.5], 2, 0.4),  # one gain per trailing batch element
+    ],
+)
+def test_value_matches_the_integrated_second_moment_ode(shape, phi, d, dtilde, dtype):
+    """V_φ against −∫₀^τ e^{−νu}(β+φ²) E|s(u)|² du, the ODE of E|s|² integrated by RK4 with
+    Richardson's estimate of its error; t runs over k Δ including 0 and exactly T."""
+    kwargs = {**KWARGS, "d": d, "dtilde": dtilde}
+    value = PhysicistValue(phi, dtype=dtype, **kwargs)
+    td = _batch(shape, d=d).to(dtype)
+    flat = td["time"].view(-1)
+    flat[0] = 0.0
+    flat[-1] = kwargs["horizon"] if flat.numel() > 1 else 0.0
     out = value(td.clone())["state_value"]
-    assert out.shape == (*shape, 1) and out.dtype == torch.float64
-    s2 = td["observation"][..., :2].square().sum(-1, keepdim=True)
-    expected = theory.value(10.0 - td["time"], s2, 0.7, 0.1, 0.001, 0.99, 0.4, 2)
-    torch.testing.assert_close(out, expected, rtol=1e-14, atol=0)
+    assert out.shape == (*shape, 1) and out.dtype == dtype
+    # the reference takes the parameters as the module's buffers hold them (rounded to
+    # dtype) and the inputs exactly, so that only the output's rounding is dtype's
+    p = {name: getattr(value.module, name).double().numpy() for name in ("phi", "beta", "kappa", "nu", "dtilde")}
+    tau = (value.module.horizon.double() - td["time"].double()).numpy()
+    s2 = td["observation"].double().square().sum(-1, keepdim=True).numpy()
+    coarse, fine = (_reference_value(tau, s2, d=d, steps=n, **p) for n in (RK4_STEPS, 2 * RK4_STEPS))
+    reference = fine + (fine - coarse) / 15  # Richardson: the error of ``fine`` is ≈ (fine − coarse)/15
+    eps64, eps = torch.finfo(torch.float64).eps, torch.finfo(dtype).eps
+    # truncation (bounded by the estimate of the unextrapolated value) + RK4's rounding
+    # over its 2n steps + the output's rounding to dtype
+    tolerance = np.abs(fine - coarse) / 15 + (2 * RK4_STEPS * eps64 + eps) * np.abs(reference)
+    error = np.abs(out.double().numpy() - reference)
+    assert (error <= tolerance).all(), (error.max(), tolerance[error > tolerance])
+    if flat.numel() > 1:
+        assert out.view(-1)[-1] == 0  # t = T
 
 
-def test_zero_at_and_past_the_horizon():
-    value = PhysicistValue(0.7, dtype=torch.float64, **KWARGS)
-    td = _batch((4,))
-    td["time"] = torch.tensor([[10.0], [10.5], [10.0], [12.0]], dtype=torch.float64)
+def test_separation_slice_selects_the_separation_in_a_wider_observation():
+    layout = PhysicistValue(0.7, separation_slice=slice(2, 4), observation_width=5, dtype=torch.float64, **KWARGS)
+    plain = PhysicistValue(0.7, dtype=torch.float64, **KWARGS)
+    td = _batch((6,), extra=3)
+    expected = plain(td.clone().set("observation", td["observation"][..., 2:4]))["state_value"]
+    torch.testing.assert_close(layout(td)["state_value"], expected, rtol=0, atol=0)
+    assert layout.observation_width == 5 and layout.separation_slice == slice(2, 4)
+
+
+def test_from_config_reads_the_layout_of_flow_observe():
+    flow = flow_config("abc", observe=WITH_VELOCITY)
+    value = PhysicistValue.from_config(flow, phi=1.1, dtype=torch.float64)
+    assert (value.observation_width, value.separation_slice) == (6, slice(0, 3))
+    td = SwimmerEnv(flow, num_envs=5, seed=0).reset().double()
+    separation_only = PhysicistValue.from_config("abc", phi=1.1, dtype=torch.float64)
+    expected = separation_only(td.clone().set("observation", td["observation"][..., :3]))["state_value"]
+    torch.testing.assert_close(value(td)["state_value"], expected, rtol=0, atol=0)
+
+
+def test_zero_at_the_horizon_and_at_its_float32_rounding():
+    value = PhysicistValue(0.7, **KWARGS)
+    td = _batch((2,)).float()
+    td["time"] = torch.tensor([[10.0], [10.0]]).nextafter(torch.tensor([[10.0], [11.0]]))
+    assert td["time"][0] == 10.0 and td["time"][1] > 10.0  # T, and one float32 ulp past it
     assert (value(td)["state_value"] == 0).all()
+    # a horizon whose float32 k Δ rounds above T: the env's last times pass unchanged
+    flow = flow_config("bk", horizon=7.3)
+    env = SwimmerEnv(flow, num_envs=3, seed=0)
+    rollout = env.rollout(flow.n_steps, prescribed_control(flow, 0.7))
+    assert (rollout["next", "time"][:, -1].double() > 7.3).all()
+    assert (PhysicistValue.from_config(flow)(rollout["next"])["state_value"][:, -1] == 0).all()
+
+
+def test_estimators_evaluate_episode_ends_at_t_equal_T_under_vmap():
+    """TorchRL's TD(0) calls the critic under vmap on (s_k, s_{k+1}); s_{k+1} at the
+    episode's end has t = T and value 0, so the advantage there is r − V(s_k)."""
+    flow = BK
+    env = SwimmerEnv(flow, num_envs=4, seed=0)
+    rollout = env.rollout(flow.n_steps, prescribed_control(flow, 0.574))
+    assert (rollout["next", "time"][:, -1] == flow.horizon).all()
+    value = PhysicistValue.from_config(flow)
+    out = TD0Estimator(gamma=value.gamma, value_network=value)(rollout.clone())
+    assert (out["next", "state_value"][:, -1] == 0).all()
+    torch.testing.assert_close(out["advantage"][:, -1], rollout["next", "reward"][:, -1] - out["state_value"][:, -1])
+    rollout["next", "time"][1, 5] = 10.5
+    with pytest.raises(ValueError, match=r"'time' must be in \[0, T\].*10\.5"):
+        TD0Estimator(gamma=value.gamma, value_network=value)(rollout)
+
+
+def _observation_norm_in_place():
+    return TransformedEnv(SwimmerEnv("bk", num_envs=3), ObservationNorm(loc=0.0, scale=2.0, in_keys=["observation"]))
+
+
+def _value_of(td: TensorDict, **kwargs) -> None:
+    PhysicistValue(0.7, **{**KWARGS, **kwargs})(td)
+
+
+BAD_INPUTS = {
+    # id: (the call, the message it must give: the key and what is wrong)
+    "time without its trailing dimension": (
+        lambda: _value_of(TensorDict(observation=torch.ones(5, 2), time=torch.zeros(5), batch_size=[5])),
+        r"'time' must have shape \[5, 1\].*got \[5\]",
+    ),
+    "time of another batch shape": (
+        lambda: _value_of(TensorDict(observation=torch.ones(5, 2), time=torch.zeros(1, 1))),
+        r"'time' must have shape \[5, 1\].*got \[1, 1\]",
+    ),
+    "negative time": (
+        lambda: _value_of(_batch((4,)).set("time", torch.full((4, 1), -0.05, dtype=torch.float64))),
+        r"'time' must be in \[0, T\].*-0\.05.*4 of 4 entries before 0",
+    ),
+    "time past the horizon": (
+        lambda: _value_of(_batch((4,)).set("time", torch.full((4, 1), 10.05, dtype=torch.float64))),
+        r"'time' must be in \[0, T\] with T = 10.*10\.05.*past T",
+    ),
+    "NaN time": (
+        lambda: _value_of(_batch((4,)).set("time", torch.full((4, 1), math.nan, dtype=torch.float64))),
+        r"'time' must be finite, got 4 non-finite",
+    ),
+    "infinite time": (
+        lambda: _value_of(_batch((4,)).set("time", torch.full((4, 1), -math.inf, dtype=torch.float64))),
+        r"'time' must be finite, got 4 non-finite",
+    ),
+    "NaN observation": (
+        lambda: _value_of(_batch((4,)).set("observation", torch.full((4, 2), math.nan, dtype=torch.float64))),
+        r"'observation' must be finite, got 8 non-finite of 8 entries \(first: nan\)",
+    ),
+    "NaN in the observation beyond the separation": (
+        lambda: PhysicistValue.from_config(flow_config("abc", observe=WITH_VELOCITY), phi=1.1)(
+            TensorDict(observation=torch.ones(2, 6).index_fill(1, torch.tensor([4]), math.inf), time=torch.zeros(2, 1))
+        ),
+        r"'observation' must be finite, got 2 non-finite of 12 entries \(first: inf\)",
+    ),
+    "observation wider than the separation": (
+        lambda: _value_of(_batch((4,), extra=2)),
+        r"'observation' must have shape \[\.\.\., 2\].*got \[4, 4\]",
+    ),
+    "observation narrower than the separation": (
+        lambda: PhysicistValue.from_config("abc", phi=1.1)(_batch((2,), d=2).float()),
+        r"'observation' must have shape \[\.\.\., 3\].*got \[2, 2\]",
+    ),
+    "observation of the wrong layout width": (
+        lambda: PhysicistValue.from_config(flow_config("bk", observe=["separation", "relative_velocity"]))(
+            _batch((3,))
+        ),
+        r"'observation' must have shape \[\.\.\., 4\].*got \[3, 2\]",
+    ),
+    "a renamed time key": (
+        lambda: _value_of(TensorDict(obs=torch.ones(3, 2), clock=torch.zeros(3)), in_keys=["obs", "clock"]),
+        r"'clock' must have shape \[3, 1\] \(the batch shape of 'obs', then 1\), got \[3\]",
+    ),
+    "per-element gains that would broadcast one state to three values": (
+        lambda: PhysicistValue.from_config(BK, [0.7, 0.8, 0.9])(
+            TensorDict(observation=torch.ones(2), time=torch.zeros(1))
+        ),
+        r"phi of shape \[3\] \(one gain per batch element\) must broadcast with the batch shape \[\]",
+    ),
+    "from_config of a number": (lambda: PhysicistValue.from_config(3), r"\bflow must be a flow name.*got 3"),
+    "from_config of a dict": (lambda: PhysicistValue.from_config({"name": "bk"}), r"\bflow must be a flow name"),
+    "from_config of an unknown name": (lambda: PhysicistValue.from_config("abcd"), r"\bflow\.name must be one of"),
+    "from_env of an in-place ObservationNorm": (
+        lambda: PhysicistValue.from_env(_observation_norm_in_place()),
+        r"ObservationNorm rewrites 'observation' in place.*raw separation: give the transform distinct out_keys",
+    ),
+    "from_env of a non-env": (lambda: PhysicistValue.from_env(BK), r"env must be a SwimmerEnv.*got BKConfig"),
+}
+
+
+@pytest.mark.parametrize("call, message", BAD_INPUTS.values(), ids=BAD_INPUTS.keys())
+def test_bad_input_raises_naming_the_key(call, message):
+    with pytest.raises(ValueError, match=message):
+        call()
+
+
+def test_nothing_is_written_on_a_bad_input():
+    td = _batch((4,)).set("time", torch.full((4, 1), 11.0, dtype=torch.float64))
+    with pytest.raises(ValueError):
+        PhysicistValue(0.7, **KWARGS)(td)
+    assert td.get("state_value", None) is None
+
+
+def test_from_env_reads_the_raw_separation_past_transforms_with_distinct_out_keys():
+    norm = ObservationNorm(loc=1.0, scale=3.0, in_keys=["observation"], out_keys=["observation_norm"])
+    env = TransformedEnv(SwimmerEnv("bk", num_envs=5, seed=0, dtype="float64"), Compose(norm, StepCounter()))
+    value = PhysicistValue.from_env(env)
+    assert value.module.phi.dtype == torch.float64  # the env's dtype
+    td = env.reset()
+    expected = PhysicistValue.from_config("bk", dtype=torch.float64)(td.exclude("observation_norm"))["state_value"]
+    torch.testing.assert_close(value(td)["state_value"], expected, rtol=0, atol=0)
+    cast = TransformedEnv(SwimmerEnv("bk", num_envs=5, seed=0, dtype="float64"), DoubleToFloat(in_keys=["observation"]))
+    assert PhysicistValue.from_env(cast, phi=0.7).phi == pytest.approx(0.7)  # a dtype cast only rounds
+
+
+def test_from_config_takes_a_flow_name_as_swimmer_env_does():
+    by_name = PhysicistValue.from_config("abc", phi=1.1)
+    by_config = PhysicistValue.from_config(flow_config("abc"), phi=1.1)
+    assert by_name.state_dict().keys() == by_config.state_dict().keys()
+    for key, buffer in by_name.state_dict().items():
+        assert torch.equal(buffer, by_config.state_dict()[key]), key
 
 
 def test_follows_the_module_dtype():
@@ -115,12 +326,6 @@ def test_regime_error_names_phi_dtilde_and_the_bound():
         PhysicistValue.from_config(flow_config("abc"), phi=0.4)
 
 
-def test_observation_too_short_is_an_error():
-    value = PhysicistValue.from_config(flow_config("abc"), phi=1.1)
-    with pytest.raises(ValueError, match="3-dimensional separation"):
-        value(_batch((2,), d=2).float())
-
-
 # ---------------------------------------------------------------- Monte Carlo
 STEPS = [10, 50, 90, 130, 170]  # time slices k: each path gives one state per slice
 BINS_PER_STEP = 5  # |s| quantile bins per slice
@@ -128,26 +333,36 @@ PATHS = 8192
 Z = 4.0
 
 
-def _return_to_go_bins(flow: str, phi: float, dtilde: float | None = None, seed: int = 0):
-    """Roll out prescribed control, bin the states by (t_k, |s|), and return per bin the
-    mean discounted return-to-go G, the mean physicist value V and the standard error
-    of the mean of G − V (paths are independent, one state per path and slice)."""
+def _rollout(flow: str, phi: float, paths: int, seed: int):
+    """Roll out prescribed control; per path and slice k: the discounted return-to-go
+    G, the physicist value V and |s| (float64, [paths, len(STEPS)])."""
     cfg = flow_config(flow)
-    env = SwimmerEnv(cfg, num_envs=PATHS, seed=seed)
+    env = SwimmerEnv(cfg, num_envs=paths, seed=seed)
     with torch.no_grad():
         td = env.rollout(cfg.n_steps, prescribed_control(cfg, phi))
-    assert td.shape == (PATHS, cfg.n_steps) and not td["next", "terminated"].any()
+    assert td.shape == (paths, cfg.n_steps) and not td["next", "terminated"].any()
     G = reward2go(td["next", "reward"].double(), td["next", "done"], cfg.gamma, time_dim=-2)[:, STEPS, 0]
     states = td[:, STEPS].select("observation", "time").double()
-    physicist = PhysicistValue.from_config(cfg, phi=phi, dtilde=dtilde, dtype=torch.float64)
-    V = physicist(states)["state_value"][..., 0]
-    s = states["observation"][..., : cfg.dim].norm(dim=-1)
+    V = PhysicistValue.from_config(cfg, phi=phi, dtype=torch.float64)(states)["state_value"][..., 0]
+    return G, V, states["observation"][..., : cfg.dim].norm(dim=-1)
+
+
+def _bins(s: torch.Tensor) -> torch.Tensor:
+    """The |s| quantile bin (0 … BINS_PER_STEP − 1) of each state, per slice."""
+    edges = torch.quantile(s, torch.linspace(0, 1, BINS_PER_STEP + 1, dtype=s.dtype), dim=0)[1:-1]
+    return (s.unsqueeze(-1) > edges.T).sum(-1)
+
+
+def _return_to_go_bins(flow: str, phi: float, seed: int = 0):
+    """Per (t_k, |s|) bin: the mean discounted return-to-go G, the mean physicist value V
+    and the standard error of the mean of G − V (paths are independent, one state per
+    path and slice)."""
+    G, V, s = _rollout(flow, phi, PATHS, seed)
+    which = _bins(s)
     rows = []
     for i, k in enumerate(STEPS):
-        edges = torch.quantile(s[:, i], torch.linspace(0, 1, BINS_PER_STEP + 1, dtype=torch.float64))
-        which = torch.bucketize(s[:, i].contiguous(), edges[1:-1])
         for b in range(BINS_PER_STEP):
-            mask = which == b
+            mask = which[:, i] == b
             diff = G[mask, i] - V[mask, i]
             rows.append(
                 {
@@ -162,6 +377,14 @@ def _return_to_go_bins(flow: str, phi: float, dtilde: float | None = None, seed:
     return rows
 
 
+def _mean_relative_discrepancy(G: torch.Tensor, V: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+    """The README's statistic: the mean over the (t_k, |s|) bins of (Ḡ − V̄)/|V̄|, the bars
+    bin means (bins from these paths' |s| quantiles)."""
+    one_hot = torch.nn.functional.one_hot(_bins(s), BINS_PER_STEP).double()  # [paths, slices, bins]
+    mean_G, mean_V = ((x.unsqueeze(-1) * one_hot).sum(0) / one_hot.sum(0) for x in (G, V))
+    return ((mean_G - mean_V) / mean_V.abs()).mean()
+
+
 def test_monte_carlo_return_matches_the_physicist_on_white_bk():
     """Fig. return_val (a, c, e): exact on white BK, so every bin agrees within 4 SE."""
     rows = _return_to_go_bins("bk", 0.574)
@@ -172,14 +395,31 @@ def test_monte_carlo_return_matches_the_physicist_on_white_bk():
         assert abs(r["G"] - r["V"]) < Z * r["se"], r
 
 
-@pytest.mark.parametrize("flow, phi", [("bk_colored", 0.574), ("abc", 1.1)])
-def test_monte_carlo_discrepancy_on_the_other_flows_is_reported(flow, phi, record_property):
-    """Fig. return_val (f): the physicist is an approximation here; the relative
-    discrepancy (G − V)/|V| per bin is reported (``-o log_cli=true``), not asserted."""
-    rows = _return_to_go_bins(flow, phi)
-    assert len(rows) >= 20 and all(r["se"] > 0 and math.isfinite(r["G"]) for r in rows)
-    relative = [(r["G"] - r["V"]) / abs(r["V"]) for r in rows]
-    mean = sum(relative) / len(relative)
-    worst = max(relative, key=abs)
-    record_property(f"{flow}_relative_discrepancy", relative)
-    logger.info("%s φ=%g: (G − V)/|V| mean %+.3f, largest %+.3f over %d bins", flow, phi, mean, worst, len(rows))
+#: The README's "How well V_φ predicts the Monte-Carlo return-to-go" table: the mean
+#: over the bins of (G − V)/|V| from 8,192 paths (seed 0), printed to 3 decimals.
+README_DISCREPANCY = {("bk_colored", 0.574): 0.102, ("abc", 1.1): -0.115}
+README_PATHS, README_ROUNDING = 8192, 5e-4
+DISCREPANCY_PATHS, JACKKNIFE_GROUPS = 2048, 16
+
+
+@pytest.mark.parametrize("flow, phi", README_DISCREPANCY)
+def test_monte_carlo_discrepancy_on_the_other_flows_is_the_readme_figure(flow, phi, record_property):
+    """Fig. return_val (f): the physicist is an approximation here, off by the README's
+    mean relative discrepancy. Other paths (seed 1) measure it again; its standard
+    error is the jackknife's over independent groups of paths (the statistic is a mean
+    of ratios of bin means, bins from the sample's quantiles), the README figure's own
+    is that scaled to its 8,192 paths, and the two must agree within 4 SE of their
+    difference (plus the README's rounding)."""
+    G, V, s = _rollout(flow, phi, DISCREPANCY_PATHS, seed=1)
+    measured = _mean_relative_discrepancy(G, V, s).item()
+    group = torch.arange(DISCREPANCY_PATHS) % JACKKNIFE_GROUPS
+    leave_one_out = torch.stack(
+        [_mean_relative_discrepancy(G[group != g], V[group != g], s[group != g]) for g in range(JACKKNIFE_GROUPS)]
+    )
+    se = math.sqrt((JACKKNIFE_GROUPS - 1) * leave_one_out.var(correction=0).item())
+    se_readme = se * math.sqrt(DISCREPANCY_PATHS / README_PATHS)
+    expected = README_DISCREPANCY[flow, phi]
+    tolerance = Z * math.hypot(se, se_readme) + README_ROUNDING
+    record_property(f"{flow}_mean_relative_discrepancy", (measured, se))
+    logger.info("%s φ=%g: mean (G − V)/|V| %+.4f ± %.4f, README %+.3f", flow, phi, measured, se, expected)
+    assert abs(measured - expected) < tolerance, (measured, se, expected)
