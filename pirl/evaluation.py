@@ -131,6 +131,29 @@ def episode_returns(
 
 
 @torch.no_grad()
+def member_returns(
+    env: EnvBase,
+    policy: TensorDictModuleBase,
+    episodes: int,
+    members: int,
+    *,
+    deterministic: bool = True,
+    progress: bool = True,
+) -> list[EpisodeReturns]:
+    """:func:`episode_returns` of each of ``members`` blocks of envs (a population's env:
+    block i member i's), ``episodes`` each: block i's episodes are those an env of the
+    block's size alone would run, batch after batch."""
+    size = env.batch_size[0] // members
+    batches = math.ceil(episodes / size)
+    parts: list[list[tuple[torch.Tensor, ...]]] = [[] for _ in range(members)]
+    for batch in _batches(env, policy, batches * env.batch_size[0], deterministic, progress, separation=False):
+        columns = (batch.accumulated(discounted=False)[:, -1], batch.accumulated()[:, -1], batch.terminated)
+        for i in range(members):
+            parts[i].append(tuple(column[i * size : (i + 1) * size] for column in columns))
+    return [EpisodeReturns(*(torch.cat([p[k] for p in member])[:episodes] for k in range(3))) for member in parts]
+
+
+@torch.no_grad()
 def record_trajectories(
     env: EnvBase,
     policy: TensorDictModuleBase,

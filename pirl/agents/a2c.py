@@ -36,5 +36,5 @@ class A2C(ActorCriticAgent):
     physicist_loss_class = ActorPhysicistLoss
     critic_off = None  # A2CLoss: None switches the critic loss off
 
-    def batches(self, flat):
-        return [flat] * self.cfg.agent.updates_per_batch
+    def minibatches(self, frames, generator=None):
+        return [slice(None)] * self.cfg.agent.updates_per_batch

@@ -28,6 +28,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
+from torch import Tensor
 from torchrl.collectors import Collector
 from torchrl.envs import RewardSum, TransformedEnv
 from torchrl.objectives import LossModule
@@ -37,7 +38,7 @@ from pirl.agents.base import Agent, AgentConfig, Trained
 from pirl.agents.run_log import RunLog
 from pirl.checkpoint import resume_checkpoint, trained_checkpoint, training_config
 from pirl.curve import LearningCurve
-from pirl.envs.swimmer import SwimmerEnv
+from pirl.envs.swimmer import SwimmerEnv, resolve_dtype
 from pirl.io import save_checkpoint
 from pirl.modules.actor import ACTIVATIONS, MAX_INITIAL_GAIN, gain_actor
 from pirl.physics.config import ACTION_BOUND, FlowConfig
@@ -159,6 +160,7 @@ class ActorCriticAgent(Agent):
     """A gain actor trained by a TorchRL loss over the collector's batches."""
 
     learns = True
+    joins_populations = True
     loss_options = frozenset({"gamma", "lmbda", "entropy_coeff", "relative_advantage"})
     loss_options_reason = "TorchRL's A2CLoss has no such option"
     #: TorchRL's loss of the agent, its physicist preset, and the ``critic_coeff`` that
@@ -195,7 +197,7 @@ class ActorCriticAgent(Agent):
         """The learned actor (its initial gain defaults to the baseline's φ); it writes
         ``action_log_prob`` if ``return_log_prob`` (null: where the loss reads it)."""
         actor = self.cfg.agent.actor
-        return gain_actor(
+        return gain_actor(  # initialised in float32 (the same draws in any dtype), then cast to the run's
             self.flow,
             hidden=actor.hidden,
             activation=actor.activation,
@@ -206,7 +208,7 @@ class ActorCriticAgent(Agent):
             init_gain=self.initial_gain(),
             init_std=actor.init_std,
             return_log_prob=self.writes_log_prob if return_log_prob is None else return_log_prob,
-        )
+        ).to(resolve_dtype(self.cfg.dtype))
 
     def loss_kwargs(self) -> dict:
         """The loss's keyword arguments besides the actor, the value and the critic's."""
@@ -219,8 +221,9 @@ class ActorCriticAgent(Agent):
         """The agent's loss with its baseline's value (the baseline decides the critic loss)."""
         return self.baseline.loss(self, actor, value, gamma, float(self.cfg.loss.lmbda), **self.loss_kwargs())
 
-    def batches(self, flat: TensorDictBase) -> list[TensorDictBase]:
-        """The gradient steps' batches from one collected batch (flattened)."""
+    def minibatches(self, frames: int, generator: torch.Generator | None = None) -> list[Tensor | slice]:
+        """The frames of each gradient step on one collected batch of ``frames`` frames
+        (flattened), random ones drawn from ``generator`` (None: torch's global RNG)."""
         raise NotImplementedError
 
     def optimise(self, loss_module, optim, data: TensorDictBase, iteration: int) -> None:
@@ -238,13 +241,22 @@ class ActorCriticAgent(Agent):
         if source is not None:
             raise FloatingPointError(f"iteration {iteration}: the batch's {source!r} is not finite (before the loss)")
         params = list(loss_module.parameters())
-        for batch in self.batches(data.reshape(-1)):
-            _step(loss_module, optim, params, batch, self.cfg.optim.max_grad_norm, iteration)
+        flat = data.reshape(-1)
+        for frames in self.minibatches(flat.numel()):
+            _step(loss_module, optim, params, flat[frames], self.cfg.optim.max_grad_norm, iteration)
 
     def policy(self, trained=None, cache_dir=None):
-        """The deterministic evaluation of the trained actor (an actor that writes its
-        action's log-probability for a loss is evaluated as a copy that does not: an
-        evaluation reads none), or of ``agent.checkpoint``'s."""
+        """The evaluated actor (:meth:`evaluation_actor`)."""
+        return self.evaluation_actor(trained)
+
+    @classmethod
+    def population_policy(cls, agents, rows, actor=None):
+        return actor
+
+    def evaluation_actor(self, trained=None):
+        """The trained actor as it is evaluated (an actor that writes its action's
+        log-probability for a loss is evaluated as a copy that does not: an evaluation
+        reads none), or ``agent.checkpoint``'s."""
         actor = self.build_actor(return_log_prob=False)
         if trained is None:
             actor.load_state_dict(trained_checkpoint(self.cfg)["actor"])

@@ -64,7 +64,7 @@ from pirl.agents.evaluation import evaluate_policy
 from pirl.agents.run_log import RunLog
 from pirl.checkpoint import resume_checkpoint, trained_checkpoint, training_config
 from pirl.curve import LearningCurve
-from pirl.envs.swimmer import SwimmerEnv
+from pirl.envs.swimmer import SwimmerEnv, resolve_dtype
 from pirl.io import save_checkpoint
 from pirl.modules.actor import LearnerPool, gain_actor, learner_actor
 from pirl.objectives import ActorPhysicistLoss
@@ -193,7 +193,7 @@ class APPaper(Agent):
             raw_inputs=True,
             learners=learners,
             return_log_prob=return_log_prob,
-        )
+        ).to(resolve_dtype(self.cfg.dtype))
 
     def build_loss(self, actor, value) -> ActorPhysicistLoss:
         """The authors' TD(0) advantage r + V(s') − V(s) (γ = 1 in the TD error) and the

@@ -18,7 +18,7 @@ from omegaconf import DictConfig
 from tensordict.nn import TensorDictModuleBase
 
 from pirl.agents.baselines import BASELINES, Baseline
-from pirl.agents.evaluation import evaluate_policy
+from pirl.agents.evaluation import evaluate_policy, write_evaluation
 from pirl.curve import LearningCurve
 from pirl.physics.config import FlowConfig
 from pirl.validation import check_option
@@ -66,6 +66,8 @@ class Agent:
     #: it reads no others
     loss_options: ClassVar[frozenset[str]] = frozenset()
     loss_options_reason: ClassVar[str] = ""
+    #: whether runs of it train (or evaluate) as a population (:mod:`pirl.agents.population`)
+    joins_populations: ClassVar[bool] = False
 
     def __init__(self, cfg: DictConfig, flow: FlowConfig):
         self.cfg, self.flow = cfg, flow
@@ -106,6 +108,17 @@ class Agent:
     def evaluate(self, policy, out_dir: Path, progress: bool = True, **extra) -> dict:
         """Evaluate ``policy`` and write ``eval.json`` (:func:`pirl.agents.evaluation.evaluate_policy`)."""
         return evaluate_policy(self.cfg, self.flow, policy, out_dir, progress, phi=self.phi, **extra)
+
+    def write_evaluation(self, result: dict, out_dir: Path, **extra) -> dict:
+        """Write ``eval.json`` of the evaluation figures ``result`` (an evaluation made
+        elsewhere, e.g. a population's) with this run's identity."""
+        return write_evaluation(self.cfg, self.flow, result, out_dir, phi=self.phi, **extra)
+
+    @classmethod
+    def population_policy(cls, agents: list[Agent], rows: int, actor=None):
+        """The evaluation policy of a population of ``agents`` over a member-major batch of
+        ``rows`` envs per member (``actor``: their stacked actor, for a learning agent)."""
+        raise NotImplementedError(f"agent={cls.option()} does not join populations")
 
 
 #: Every agent by name.

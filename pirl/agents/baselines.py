@@ -14,12 +14,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
+import torch
 from omegaconf import DictConfig
 from tensordict.nn import TensorDictModuleBase
+from torch import Tensor
 from torchrl.objectives import LossModule, ValueEstimators
 
+from pirl.envs.swimmer import resolve_dtype
 from pirl.modules.baselines import mlp_critic, zero_value
 from pirl.modules.physicist import PhysicistValue
+from pirl.modules.population import member_critic
 from pirl.physics import theory
 from pirl.physics.config import FlowConfig, check_action_gain
 from pirl.validation import check_layers, check_option, check_real
@@ -69,6 +73,12 @@ class Baseline:
 
     def loss(self, agent: ActorCriticAgent, actor, value, gamma: float, lmbda: float, **kwargs) -> LossModule:
         """The agent's loss over ``value``, with GAE(γ, λ) (λ = 0 is TD(0))."""
+        raise NotImplementedError
+
+    def stack(self, values: list, rows: int, gamma: float, over_time: bool = True) -> TensorDictModuleBase:
+        """The values ``values`` of a population's members (each :meth:`value`'s) as one
+        module over a member-major batch of ``rows`` rows per member (``over_time``: of
+        collected batches [P·rows, T], else of envs [P·rows])."""
         raise NotImplementedError
 
 
@@ -155,10 +165,27 @@ class PhysicistBaseline(Baseline):
             self.phi if phi is None else phi,
             self.dtilde(cache_dir),
             nu=-math.log(gamma) / self.flow.delta,
+            dtype=resolve_dtype(self.cfg.dtype),
         )
 
     def loss(self, agent, actor, value, gamma, lmbda, **kwargs):
         return agent.physicist_loss_class(actor, value, value_estimator="gae", lmbda=lmbda, **kwargs)
+
+    def stack(self, values, rows, gamma, over_time=True):
+        """One physicist with each member's gain and D̃ on its rows."""
+
+        def per_row(name: str) -> Tensor:
+            column = torch.tensor([float(getattr(v, name)) for v in values], dtype=torch.float64)
+            column = column.repeat_interleave(rows)
+            return column.unsqueeze(-1) if over_time else column
+
+        return PhysicistValue.from_config(
+            self.flow,
+            per_row("phi"),
+            per_row("dtilde"),
+            nu=-math.log(gamma) / self.flow.delta,
+            dtype=resolve_dtype(self.cfg.dtype),
+        )
 
 
 #: Why a baseline other than the physicist leaves ``loss.relative_advantage`` unread.
@@ -197,11 +224,15 @@ class CriticBaseline(Baseline):
     }
 
     def value(self, gamma, cache_dir=None, phi=None):
-        return mlp_critic(self.flow, self.cfg.baseline.hidden)
+        return mlp_critic(self.flow, self.cfg.baseline.hidden).to(resolve_dtype(self.cfg.dtype))
 
     def loss(self, agent, actor, value, gamma, lmbda, **kwargs):
         loss = agent.loss_class(actor, value, critic_coeff=float(self.cfg.baseline.coeff), **kwargs)
         return _gae_loss(loss, gamma, lmbda)
+
+    def stack(self, values, rows, gamma, over_time=True):
+        """The members' critics stacked (a batched matmul per layer)."""
+        return member_critic(values)
 
 
 # ---------------------------------------------------------------- none
@@ -223,6 +254,9 @@ class NoBaseline(Baseline):
     }
 
     def value(self, gamma, cache_dir=None, phi=None):
+        return zero_value()
+
+    def stack(self, values, rows, gamma, over_time=True):
         return zero_value()
 
     def loss(self, agent, actor, value, gamma, lmbda, **kwargs):

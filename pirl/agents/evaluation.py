@@ -24,7 +24,7 @@ from torchrl.envs import EnvBase, TransformedEnv
 
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.envs.transforms import PreviousReward
-from pirl.evaluation import Trajectories, episode_returns, record_trajectories
+from pirl.evaluation import EpisodeReturns, Trajectories, episode_returns, record_trajectories
 from pirl.io import write_json
 from pirl.modules.policies import prescribed_control
 from pirl.physics.config import FlowConfig
@@ -52,20 +52,24 @@ def evaluation_env(cfg: DictConfig, flow: FlowConfig, policy, episodes: int) -> 
     return TransformedEnv(env, PreviousReward()) if "previous_reward" in policy.in_keys else env
 
 
-def evaluation_returns(cfg: DictConfig, flow: FlowConfig, policy, progress: bool = True) -> dict:
-    """``return_paper``, ``return_discounted`` (each :func:`~pirl.stats.summary`),
-    ``episodes`` and ``terminated_episodes`` of ``policy`` over ``eval.episodes``
-    episodes of :func:`evaluation_env`."""
-    env = evaluation_env(cfg, flow, policy, cfg.eval.episodes)
-    returns = episode_returns(
-        env, policy.to(env.device), cfg.eval.episodes, deterministic=cfg.eval.deterministic, progress=progress
-    )
+def evaluation_result(returns: EpisodeReturns) -> dict:
+    """The figures of ``eval.json`` of a policy's evaluation episodes: ``return_paper``,
+    ``return_discounted`` (each :func:`~pirl.stats.summary`), ``episodes``, ``terminated_episodes``."""
     return {
         "return_paper": summary(returns.paper),
         "return_discounted": summary(returns.discounted),
         "episodes": int(returns.paper.numel()),
         "terminated_episodes": int(returns.terminated.sum()),
     }
+
+
+def evaluation_returns(cfg: DictConfig, flow: FlowConfig, policy, progress: bool = True) -> dict:
+    """:func:`evaluation_result` of ``policy`` over ``eval.episodes`` episodes of :func:`evaluation_env`."""
+    env = evaluation_env(cfg, flow, policy, cfg.eval.episodes)
+    returns = episode_returns(
+        env, policy.to(env.device), cfg.eval.episodes, deterministic=cfg.eval.deterministic, progress=progress
+    )
+    return evaluation_result(returns)
 
 
 def evaluation_trajectories(cfg: DictConfig, flow: FlowConfig, policy, episodes: int) -> Trajectories:
@@ -75,20 +79,22 @@ def evaluation_trajectories(cfg: DictConfig, flow: FlowConfig, policy, episodes:
     return record_trajectories(env, policy.to(env.device), episodes, deterministic=cfg.eval.deterministic)
 
 
-def reference_returns(cfg: DictConfig, flow: FlowConfig, phi: float, progress: bool = True) -> dict:
-    """Prescribed control at the gain ``phi`` over the run's evaluation episodes (the
-    same noise as the agent's): ``eval.json``'s ``reference``."""
-    result = evaluation_returns(cfg, flow, prescribed_control(flow, phi), progress)
+def reference_result(phi: float, result: dict) -> dict:
+    """``eval.json``'s ``reference`` from prescribed control's :func:`evaluation_result` at ``phi``."""
     return {"phi": phi, **{key: result[key] for key in ("return_paper", "return_discounted", "terminated_episodes")}}
 
 
-def evaluate_policy(
-    cfg: DictConfig, flow: FlowConfig, policy, out_dir: Path, progress: bool = True, *, phi, **extra
-) -> dict:
-    """Evaluate ``policy`` (:func:`evaluation_returns`); write and return ``eval.json``
-    (``phi``: the run's gain, ``extra``: more keys)."""
+def reference_returns(cfg: DictConfig, flow: FlowConfig, phi: float, progress: bool = True) -> dict:
+    """Prescribed control at the gain ``phi`` over the run's evaluation episodes (the
+    same noise as the agent's): ``eval.json``'s ``reference``."""
+    return reference_result(phi, evaluation_returns(cfg, flow, prescribed_control(flow, phi), progress))
+
+
+def write_evaluation(cfg: DictConfig, flow: FlowConfig, result: dict, out_dir: Path, *, phi, **extra) -> dict:
+    """Write and return ``eval.json``: the figures ``result`` (:func:`evaluation_result`)
+    with the run's identity (``phi``: its gain, ``extra``: more keys)."""
     result = {
-        **evaluation_returns(cfg, flow, policy, progress),
+        **result,
         "flow": flow.name,
         "agent": cfg.agent.name,
         "baseline": cfg.baseline.name,
@@ -99,3 +105,11 @@ def evaluate_policy(
     write_json(out_dir / "eval.json", result)
     log.info("wrote %s", out_dir / "eval.json")
     return result
+
+
+def evaluate_policy(
+    cfg: DictConfig, flow: FlowConfig, policy, out_dir: Path, progress: bool = True, *, phi, **extra
+) -> dict:
+    """Evaluate ``policy`` (:func:`evaluation_returns`); write and return ``eval.json``
+    (``phi``: the run's gain, ``extra``: more keys)."""
+    return write_evaluation(cfg, flow, evaluation_returns(cfg, flow, policy, progress), out_dir, phi=phi, **extra)

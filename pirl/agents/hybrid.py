@@ -60,9 +60,23 @@ class Hybrid(A2C):
 
     def policy(self, trained=None, cache_dir=None):
         return HybridPolicy(
-            super().policy(trained),
+            self.evaluation_actor(trained),
             prescribed_control(self.flow, self.fallback_gain()),
             self.baseline.value(self.gamma, cache_dir),
             window=self.cfg.agent.window,
             threshold=self.cfg.agent.threshold,
+        )
+
+    @classmethod
+    def population_policy(cls, agents, rows, actor=None):
+        """The members' actors, each with its own fixed-φ fallback and physicist."""
+        first = agents[0]
+        values = [a.baseline.value(a.gamma, a.cfg.baseline.cache_dir) for a in agents]
+        fallback = [a.fallback_gain() for a in agents for _ in range(rows)]
+        return HybridPolicy(
+            actor,
+            prescribed_control(first.flow, fallback),
+            first.baseline.stack(values, rows, first.gamma, over_time=False),
+            window=first.cfg.agent.window,
+            threshold=first.cfg.agent.threshold,
         )

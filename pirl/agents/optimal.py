@@ -28,5 +28,11 @@ class OptimalControl(Agent):
     def phi(self) -> None:
         return None
 
+    joins_populations = True
+
     def policy(self, trained=None, cache_dir=None):
         return optimal_control(self.flow)
+
+    @classmethod
+    def population_policy(cls, agents, rows, actor=None):
+        return optimal_control(agents[0].flow)

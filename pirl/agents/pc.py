@@ -41,5 +41,12 @@ class PrescribedControl(Agent):
         if self.cfg.agent.phi is None:  # an explicit agent.phi is checked by its schema
             check_action_gain("agent.phi (null: the phi*)", self.phi)
 
+    joins_populations = True
+
     def policy(self, trained=None, cache_dir=None):
         return prescribed_control(self.flow, self.phi)
+
+    @classmethod
+    def population_policy(cls, agents, rows, actor=None):
+        """Each member's gain on its rows."""
+        return prescribed_control(agents[0].flow, [a.phi for a in agents for _ in range(rows)])

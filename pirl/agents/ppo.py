@@ -56,7 +56,7 @@ class PPO(ActorCriticAgent):
             "normalize_advantage": bool(self.cfg.loss.normalize_advantage),
         }
 
-    def batches(self, flat):
+    def minibatches(self, frames, generator=None):
         agent = self.cfg.agent
-        schedule = [torch.randperm(flat.numel()).chunk(agent.minibatches) for _ in range(agent.epochs)]
-        return [flat[idx] for epoch in schedule for idx in epoch]
+        schedule = [torch.randperm(frames, generator=generator).chunk(agent.minibatches) for _ in range(agent.epochs)]
+        return [idx for epoch in schedule for idx in epoch]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
@@ -41,7 +43,11 @@ class SwimmerEnv(EnvBase):
         num_envs: the batch size N.
         device: where the state lives and the noise is drawn.
         dtype: ``float32`` (default) or ``float64``.
-        seed: seed of the environment's own ``torch.Generator``.
+        seed: seed of the environment's own ``torch.Generator``; or a list of B seeds
+            (``num_envs`` a multiple of B): B blocks of ``num_envs/B`` consecutive envs, block b
+            drawing everything (starts, noise, truncation limits) from a generator seeded
+            ``seed[b]``, as ``SwimmerEnv(num_envs=num_envs/B, seed=seed[b])`` alone would (a
+            population of runs in one env).
         compile_flow: ``torch.compile`` the flow's substep loop (faster at large
             batches; the first step pays the compile). Not ``compile=``: that is
             TorchRL's own keyword of every ``EnvBase``, which its metaclass takes
@@ -62,11 +68,13 @@ class SwimmerEnv(EnvBase):
         num_envs: int = 1,
         device: torch.device | str | None = None,
         dtype: str | torch.dtype = torch.float32,
-        seed: int | None = None,
+        seed: int | Sequence[int] | None = None,
         compile_flow: bool = False,
         **overrides,
     ):
         check_int("num_envs", num_envs, low=1)
+        if isinstance(seed, Sequence) and (not seed or num_envs % len(seed)):
+            raise ValueError(f"seed must be one seed or a list of B > 0 seeds, num_envs={num_envs} a multiple of B")
         check_device(torch.device("cpu") if device is None else device)
         self.flow = (
             flow
@@ -85,7 +93,10 @@ class SwimmerEnv(EnvBase):
         self._limits = torch.full_like(self._steps, self.config.n_steps)
         if seed is None:
             seed = int(torch.empty((), dtype=torch.int64).random_().item())
-        self.set_seed(seed)
+        if isinstance(seed, Sequence):
+            self._set_seed(list(seed))
+        else:
+            self.set_seed(seed)
 
     def _make_specs(self) -> None:
         n, cfg, dtype = self.num_envs, self.config, self._float
@@ -103,10 +114,21 @@ class SwimmerEnv(EnvBase):
         self.done_spec = Composite(done=flag, terminated=flag.clone(), truncated=flag.clone(), shape=(n,))
 
     # ------------------------------------------------------------------ seeding
-    def _set_seed(self, seed: int | None) -> None:
-        self._seed = check_int("seed", seed, low=0, high=2**63 - 1)
-        self.rng = torch.Generator(device=self.device)
-        self.rng.manual_seed(seed)
+    def _set_seed(self, seed: int | list[int] | None) -> None:
+        seeds = seed if isinstance(seed, list) else [seed]
+        name = "seed[]" if isinstance(seed, list) else "seed"
+        self._seeds = [check_int(name, s, low=0, high=2**63 - 1) for s in seeds]
+        self._rngs = [torch.Generator(device=self.device).manual_seed(s) for s in self._seeds]
+
+    @property
+    def rng(self) -> torch.Generator | list[torch.Generator]:
+        """The env's generator, or its blocks' (one per seed of a list)."""
+        return self._rngs[0] if len(self._rngs) == 1 else self._rngs
+
+    @property
+    def blocks(self) -> int:
+        """The number of blocks of envs with generators of their own (1 for one seed)."""
+        return len(self._rngs)
 
     def to(self, device) -> SwimmerEnv:
         """Move the specs, the state and the generator (reseeded: a CPU generator's
@@ -117,7 +139,7 @@ class SwimmerEnv(EnvBase):
             self._state = {k: v.to(device) for k, v in self._state.items()}
         self._steps = self._steps.to(device)
         self._limits = self._limits.to(device)
-        self._set_seed(self._seed)
+        self._set_seed(self._seeds if self.blocks > 1 else self._seeds[0])
         return self
 
     def desynchronize(self) -> None:
@@ -126,8 +148,10 @@ class SwimmerEnv(EnvBase):
         episodes are spread over the horizon instead of starting together: a
         training batch of consecutive steps then covers all times. The truncated
         episodes stay valid data (truncation bootstraps); later ones run to T."""
-        n_steps = self.config.n_steps
-        self._limits = torch.randint(1, n_steps + 1, self._limits.shape, generator=self.rng, device=self.device)
+        n_steps, size = self.config.n_steps, self.num_envs // self.blocks
+        self._limits = torch.cat(
+            [torch.randint(1, n_steps + 1, (size,), generator=g, device=self.device) for g in self._rngs]
+        )
 
     # ------------------------------------------------------------------ state
     def get_extra_state(self) -> dict:
@@ -138,8 +162,8 @@ class SwimmerEnv(EnvBase):
             "flow_state": None if self._state is None else {k: v.clone() for k, v in self._state.items()},
             "steps": self._steps.clone(),
             "limits": self._limits.clone(),
-            "seed": self._seed,
-            "rng": self.rng.get_state(),
+            "seed": self._seeds[0] if self.blocks == 1 else list(self._seeds),
+            "rng": self._rngs[0].get_state() if self.blocks == 1 else [g.get_state() for g in self._rngs],
         }
 
     def set_extra_state(self, state: dict) -> None:
@@ -153,8 +177,9 @@ class SwimmerEnv(EnvBase):
         self._state = None if flow_state is None else {k: v.to(self.device) for k, v in flow_state.items()}
         self._steps = state["steps"].to(self.device)
         self._limits = state["limits"].to(self.device)
-        self._seed = state["seed"]
-        self.rng.set_state(state["rng"])
+        self._set_seed(state["seed"])
+        for g, rng in zip(self._rngs, state["rng"] if self.blocks > 1 else [state["rng"]], strict=True):
+            g.set_state(rng)
 
     # ------------------------------------------------------------------ dynamics
     def _observe(self, done_shape: torch.Size) -> TensorDict:
@@ -174,14 +199,22 @@ class SwimmerEnv(EnvBase):
         )
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        fresh = self.flow.initial_state(self.num_envs, self.rng, self.device, self._float)
         mask = None if tensordict is None else tensordict.get("_reset", None)
         if self._state is None or mask is None:
             mask = torch.ones_like(self._steps, dtype=torch.bool)
-            self._state = fresh
-        else:
+            self._state = self.flow.initial_state(self.num_envs, self.rng, self.device, self._float)
+        elif self.blocks == 1:
             mask = mask.reshape(self.num_envs)
+            fresh = self.flow.initial_state(self.num_envs, self.rng, self.device, self._float)
             self._state = {k: torch.where(mask, fresh[k], v) for k, v in self._state.items()}
+        else:  # a block draws a fresh batch only where one of its envs resets, as it would alone
+            mask = mask.reshape(self.num_envs)
+            size = self.num_envs // self.blocks
+            for b in mask.view(self.blocks, size).any(1).nonzero().flatten().tolist():
+                fresh = self.flow.initial_state(size, self._rngs[b], self.device, self._float)
+                rows, block_mask = slice(b * size, (b + 1) * size), mask[b * size : (b + 1) * size]
+                for key, value in self._state.items():
+                    value[..., rows] = torch.where(block_mask, fresh[key], value[..., rows])
         self._steps = torch.where(mask, 0, self._steps)
         self._limits = torch.where(mask, self.config.n_steps, self._limits)
         out = self._observe(self.batch_size)

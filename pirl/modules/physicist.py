@@ -62,7 +62,7 @@ class _BKValue(nn.Module):
         kappa: float,
         nu: float,
         horizon: float,
-        dtilde: float,
+        dtilde: Tensor,
         d: int,
         separation: slice,
         width: int,
@@ -74,13 +74,8 @@ class _BKValue(nn.Module):
         self.observation_key, self.time_key = map(_key_name, keys)
         self.latest_time = horizon * (1 + _HORIZON_SLACK)
         self.register_buffer("phi", phi.to(dtype))
-        for name, value in (
-            ("beta", beta),
-            ("kappa", kappa),
-            ("nu", nu),
-            ("horizon", horizon),
-            ("dtilde", dtilde),
-        ):
+        self.register_buffer("dtilde", dtilde.to(dtype))
+        for name, value in (("beta", beta), ("kappa", kappa), ("nu", nu), ("horizon", horizon)):
             self.register_buffer(name, torch.tensor(float(value), dtype=dtype))
 
     def check_shapes(self, observation: Tensor, time: Tensor) -> None:
@@ -165,23 +160,35 @@ class _BKValue(nn.Module):
         return (-(B * s2 + C)).to(self.phi.dtype)
 
 
-def _gains(phi: float | Sequence[float] | Tensor, dtilde: float) -> Tensor:
-    """φ as a float64 tensor (a per-element φ gains a trailing 1, to broadcast with the
-    [..., 1] value), each gain checked against 2φ > D̃, its index named."""
-    if isinstance(phi, str) or not isinstance(phi, (Tensor, Sequence)):
-        return torch.tensor(theory.check_gain(phi, dtilde), dtype=torch.float64)
-    gains = torch.as_tensor(phi, dtype=torch.float64).detach().cpu()
+def _per_element(name: str, value: float | Sequence[float] | Tensor) -> Tensor:
+    """``value`` as a float64 tensor: a scalar, or one value per batch element."""
+    if isinstance(value, str) or not isinstance(value, (Tensor, Sequence)):
+        return torch.tensor(check_real(name, value), dtype=torch.float64)
+    values = torch.as_tensor(value, dtype=torch.float64).detach().cpu()
+    if values.ndim and values.numel() == 0:
+        raise ValueError(f"{name} must hold at least one value, got an empty tensor")
+    return values
+
+
+def _gains(phi: float | Sequence[float] | Tensor, dtilde: float | Sequence[float] | Tensor) -> tuple[Tensor, Tensor]:
+    """φ and D̃ as float64 tensors, each a scalar or one per batch element (then with a
+    trailing 1, to broadcast with the [..., 1] value); every gain checked against
+    2φ > D̃ (its own D̃ where there is one per element), its index named."""
+    gains, dtildes = _per_element("phi", phi), _per_element("dtilde", dtilde)
+    if dtildes.ndim and dtildes.shape != gains.shape:
+        raise ValueError(
+            f"dtilde of shape {list(dtildes.shape)} (one per batch element) must have the shape of phi, "
+            f"{list(gains.shape)}"
+        )
     if gains.ndim == 0:
-        theory.check_gain(gains.item(), dtilde)
-        return gains
-    if gains.numel() == 0:
-        raise ValueError("phi must hold at least one gain, got an empty tensor")
+        theory.check_gain(gains.item(), dtildes.item())
+        return gains, dtildes
     for index in itertools.product(*map(range, gains.shape)):
         try:
-            theory.check_gain(gains[index].item(), dtilde)
+            theory.check_gain(gains[index].item(), (dtildes[index] if dtildes.ndim else dtildes).item())
         except ValueError as err:
             raise ValueError(f"phi{list(index)}: {err}") from None
-    return gains.unsqueeze(-1)
+    return gains.unsqueeze(-1), dtildes.unsqueeze(-1) if dtildes.ndim else dtildes
 
 
 def _layout(d: int, separation_slice: slice | None, observation_width: int | None) -> tuple[slice, int]:
@@ -266,7 +273,8 @@ class PhysicistValue(TensorDictModule):
         horizon: episode length T > 0.
         delta: environment step Δ > 0 (for :attr:`gamma`).
         d: space dimension, 2 or 3.
-        dtilde: growth rate D̃ ≥ 0 of E|s|² (D(d+2)(d−1) on BK).
+        dtilde: growth rate D̃ ≥ 0 of E|s|² (D(d+2)(d−1) on BK); a sequence or tensor of
+            phi's shape gives one per batch element (a population of flows' estimates).
         separation_slice: the components ``slice(start, start + d)`` of the
             observation that hold the separation (default ``slice(0, d)``).
         observation_width: the observation's trailing size (default d: the
@@ -293,16 +301,16 @@ class PhysicistValue(TensorDictModule):
         horizon: float,
         delta: float,
         d: int,
-        dtilde: float,
+        dtilde: float | Sequence[float] | Tensor,
         separation_slice: slice | None = None,
         observation_width: int | None = None,
         in_keys: Sequence[NestedKey] = ("observation", "time"),
         out_keys: Sequence[NestedKey] = ("state_value",),
         dtype: torch.dtype | None = None,
     ):
-        gains = _gains(phi, dtilde)
+        gains, dtildes = _gains(phi, dtilde)
         # every gain is checked by now: the first stands for them in the other checks
-        theory.check_physicist(gains.flatten()[0].item(), beta, kappa, nu, dtilde, d)
+        theory.check_physicist(gains.flatten()[0].item(), beta, kappa, nu, dtildes.flatten()[0].item(), d)
         check_real("horizon", horizon, low=0.0, low_open=True)
         check_real("delta", delta, low=0.0, low_open=True, high=horizon)
         separation, width = _layout(d, separation_slice, observation_width)
@@ -314,7 +322,7 @@ class PhysicistValue(TensorDictModule):
         dtype = torch.get_default_dtype() if dtype is None else dtype
         if not dtype.is_floating_point:
             raise ValueError(f"dtype must be a floating-point dtype, got {dtype}")
-        core = _BKValue(gains, beta, kappa, nu, horizon, dtilde, d, separation, width, tuple(in_keys), dtype)
+        core = _BKValue(gains, beta, kappa, nu, horizon, dtildes, d, separation, width, tuple(in_keys), dtype)
         super().__init__(core, in_keys=in_keys, out_keys=out_keys)
         self.delta = float(delta)
         #: The per-step discount γ = e^{−νΔ} that matches the physicist (from the
@@ -326,7 +334,7 @@ class PhysicistValue(TensorDictModule):
         cls,
         flow: str | FlowConfig,
         phi: float | Sequence[float] | Tensor | None = None,
-        dtilde: float | None = None,
+        dtilde: float | Sequence[float] | Tensor | None = None,
         *,
         nu: float | None = None,
         in_keys: Sequence[NestedKey] = ("observation", "time"),
@@ -373,7 +381,7 @@ class PhysicistValue(TensorDictModule):
         cls,
         env: EnvBase,
         phi: float | Sequence[float] | Tensor | None = None,
-        dtilde: float | None = None,
+        dtilde: float | Sequence[float] | Tensor | None = None,
         **kwargs,
     ) -> PhysicistValue:
         """The physicist of ``env``, a :class:`~pirl.envs.SwimmerEnv` or a
@@ -416,9 +424,10 @@ class PhysicistValue(TensorDictModule):
         return phi.item() if phi.ndim == 0 else phi.squeeze(-1)
 
     @property
-    def dtilde(self) -> float:
-        """The growth rate D̃ of E|s|²."""
-        return self.module.dtilde.item()
+    def dtilde(self) -> float | Tensor:
+        """The growth rate D̃ of E|s|²: a float, or the per-element values in the shape given."""
+        dtilde = self.module.dtilde
+        return dtilde.item() if dtilde.ndim == 0 else dtilde.squeeze(-1)
 
     @property
     def observation_width(self) -> int:

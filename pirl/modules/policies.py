@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
@@ -26,9 +28,9 @@ class _GainToAction(nn.Module):
 
 
 class _PrescribedGain(_GainToAction):
-    def __init__(self, config: FlowConfig, phi: float):
+    def __init__(self, config: FlowConfig, phi: torch.Tensor):
         super().__init__(config)
-        self.register_buffer("phi", torch.tensor(float(phi)))
+        self.register_buffer("phi", phi.unsqueeze(-1) if phi.ndim else phi)
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         gain = self.phi.to(observation.dtype).expand(*observation.shape[:-1], 1)
@@ -48,10 +50,16 @@ class _RiccatiGain(_GainToAction):
         return self.action(gain.clamp(-ACTION_BOUND, ACTION_BOUND), observation)
 
 
-def prescribed_control(config: FlowConfig, phi: float) -> TensorDictModule:
-    """The constant gain φ (force φ s), as a TorchRL policy."""
-    check_action_gain("agent.phi", phi)
-    return TensorDictModule(_PrescribedGain(config, phi), in_keys=["observation"], out_keys=["action"])
+def prescribed_control(config: FlowConfig, phi: float | Sequence[float] | torch.Tensor) -> TensorDictModule:
+    """The constant gain φ (force φ s), as a TorchRL policy; a sequence or tensor [N]
+    gives one gain per env of a batch [..., N]."""
+    if isinstance(phi, (Sequence, torch.Tensor)):
+        gains = torch.as_tensor(phi, dtype=torch.float32)
+        for i, gain in enumerate(gains.flatten().tolist()):
+            check_action_gain(f"agent.phi[{i}]", gain)
+    else:
+        gains = torch.tensor(check_action_gain("agent.phi", phi), dtype=torch.float32)
+    return TensorDictModule(_PrescribedGain(config, gains), in_keys=["observation"], out_keys=["action"])
 
 
 def optimal_control(config: FlowConfig) -> TensorDictModule:

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from typing import ClassVar
 
 import numpy as np
@@ -30,6 +30,9 @@ from torch import Tensor
 from pirl.physics.config import FlowConfig
 
 State = dict[str, Tensor]
+#: One generator, or one per block of consecutive envs (a population's members: block b
+#: of n/B envs draws all its randomness from generator b, as a run of n/B envs alone would).
+Generators = torch.Generator | Sequence[torch.Generator]
 #: One environment of a flow as a plain numpy loop: ``step(action, noise)`` advances Δ
 #: under the gain (or force) ``action`` with the step's normals ``noise``
 #: [Δ/dt, normals_per_substep] (standard deviation ``noise_std``) and returns its cost;
@@ -86,8 +89,12 @@ class Flow(ABC):
         self.mean_velocity = "relative_velocity" in config.observe and self.velocity_from_steps
         self._noise: Tensor | None = None
 
-    def initial_state(self, n: int, generator: torch.Generator, device=None, dtype=torch.float32) -> State:
-        """A fresh state for ``n`` environments: |s| = s0 in a uniform direction."""
+    def initial_state(self, n: int, generator: Generators, device=None, dtype=torch.float32) -> State:
+        """A fresh state for ``n`` environments: |s| = s0 in a uniform direction (with one
+        generator per block, each block's as its own run would draw it)."""
+        if not isinstance(generator, torch.Generator):
+            blocks = [self.initial_state(n // len(generator), g, device, dtype) for g in generator]
+            return {key: torch.cat([block[key] for block in blocks], -1) for key in blocks[0]}
         s = (self.config.s0 * random_directions(n, self.dim, generator, device, dtype)).T.contiguous()
         state = {"separation": s, **self._initial_extra(s, generator)}
         if self.mean_velocity:
@@ -168,13 +175,21 @@ class Flow(ABC):
         return state["mean_velocity"].T
 
     @torch.no_grad()
-    def step(self, state: State, action: Tensor, generator: torch.Generator) -> tuple[State, Tensor]:
+    def step(self, state: State, action: Tensor, generator: Generators) -> tuple[State, Tensor]:
         """Advance every environment by Δ under ``action`` [N, 1] (gain) or [N, d]
         (force); return the new state and the step's cost, shape [N]. No autograd graph
-        is built through the state: an action that requires grad enters as its value."""
+        is built through the state: an action that requires grad enters as its value.
+        With one generator per block of envs, each block draws the normals it would draw alone."""
         s = state["separation"]
         shape = (len(self.cost_weights), self.normals_per_substep, s.shape[-1])
-        noise = self._noise_buffer(shape, s).normal_(0.0, self.noise_std, generator=generator)
+        if isinstance(generator, torch.Generator):
+            noise = self._noise_buffer(shape, s).normal_(0.0, self.noise_std, generator=generator)
+        else:  # block-major, each block contiguous as a run of its own would draw it
+            blocks = len(generator)
+            buffer = self._noise_buffer((blocks, *shape[:2], shape[2] // blocks), s)
+            for block, g in zip(buffer.unbind(0), generator, strict=True):
+                block.normal_(0.0, self.noise_std, generator=g)
+            noise = buffer.permute(1, 2, 0, 3).reshape(shape)
         return self._advance(state, action, noise)
 
     def _noise_buffer(self, shape: tuple[int, ...], like: Tensor) -> Tensor:

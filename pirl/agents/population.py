@@ -1,0 +1,507 @@
+r"""A population: P runs that differ only in batchable keys, trained (or evaluated) as one
+TorchRL run.
+
+The members of a population share the flow, the agent, the baseline, the architecture
+and every budget; they may differ in :data:`BATCHABLE` keys (the seed, the gains, the
+learning rate, the entropy weight). Member i is what its own ``pirl.train`` run would
+be, computed beside the others:
+
+- **env**: one :class:`~pirl.envs.SwimmerEnv` of P × ``collector.num_envs`` envs whose
+  block i draws its starts, noise and truncation limits from a generator seeded as
+  member i's run seeds its env (``SwimmerEnv(seed=[...])``): each member sees the
+  noise it would see alone;
+- **randomness**: what a run draws from torch's global RNG (its actor's and critic's
+  initial weights, its action samples, PPO's minibatch permutations) member i draws from
+  a generator of its own, seeded and advanced as its run's global RNG would be
+  (:class:`~pirl.modules.population.MemberGenerators`);
+- **modules**: the members' actors (critics) stacked in one module, a batched matmul per
+  layer (:func:`~pirl.modules.population.member_actor`); the physicist with a gain and a
+  D̃ per env;
+- **loss and optimiser**: the agent's own TorchRL loss with ``reduction="none"``, each
+  member's loss its own mean over its frames, the population's loss their sum; the
+  gradients clipped to each member's own norm, and one Adam per member
+  (:class:`MemberAdam`, at the member's learning rate);
+- **outputs**: each member's directory gets what its run writes: ``curve.csv``,
+  ``learning_curve.png``, the CSV log, ``checkpoint.pt`` (its actor and config, what
+  ``pirl.evaluate`` reads), ``resolved_config.yaml`` and ``eval.json``
+  (:func:`~pirl.agents.evaluation.evaluate_policy`'s contract, plus ``population``:
+  P). The population's own state, to resume it, is ``population.pt`` in the first
+  member's directory.
+
+A run of the population gives each member its separate run's result to float rounding
+(the stacked matmuls sum in another order): the same actions drawn, the same noise.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDict, TensorDictBase
+from torch import Tensor
+from torchrl.collectors import Collector
+from torchrl.envs import RewardSum, TransformedEnv
+from tqdm.auto import tqdm
+
+from pirl.agents import Agent, check_run
+from pirl.agents.actor_critic import COLLECTED, ESTIMATED, ActorCriticAgent, nonfinite_source, whole_episodes
+from pirl.agents.evaluation import EVAL_SEED_OFFSET, evaluation_result, reference_result
+from pirl.agents.run_log import RunLog
+from pirl.checkpoint import _flat, training_config
+from pirl.curve import LearningCurve, plot_learning_curve
+from pirl.envs.swimmer import SwimmerEnv
+from pirl.envs.transforms import PreviousReward
+from pirl.evaluation import member_returns
+from pirl.io import atomic_write_bytes, load_checkpoint, save_checkpoint
+from pirl.modules.policies import prescribed_control
+from pirl.modules.population import MemberGenerators, load_member_actor, member_actor
+from pirl.physics.config import FlowConfig
+from pirl.schema import validate_run
+
+log = logging.getLogger(__name__)
+
+#: The keys whose values may differ between the members of one population.
+BATCHABLE = ("seed", "baseline.phi", "agent.phi", "agent.actor.init_gain", "optim.lr", "loss.entropy_coeff")
+#: Keys that may differ in an evaluation of trained members (each evaluates its own checkpoint).
+EVALUATION_BATCHABLE = (*BATCHABLE, "agent.checkpoint")
+#: Keys that bear on no result (where a run logs, whether it resumes).
+FREE = ("train.resume", "logger.", "baseline.cache_dir")
+#: The population's state, in its first member's directory.
+POPULATION_FILE = "population.pt"
+
+
+@dataclass
+class Member:
+    """One run of a population: its config, its directory, its flow and its agent."""
+
+    cfg: DictConfig
+    out_dir: Path
+    flow: FlowConfig
+    agent: Agent
+
+
+def member(cfg: DictConfig, out_dir: Path, training: bool) -> Member:
+    """Validate ``cfg`` as its own run would (the range checks, then the cross-group
+    rules): a bad config fails here, alone, before any compute."""
+    flow = validate_run(cfg)
+    return Member(cfg, Path(out_dir), flow, check_run(cfg, flow, training=training))
+
+
+def population_key(m: Member, training: bool) -> str | None:
+    """What the members of one population share: the config without its batchable and
+    free keys, and what the batchable keys decide beyond numbers (an entropy bonus or
+    none; a learned scale's bias, which the initial gain sets). None: the run cannot
+    join a population (its agent trains in its own way, e.g. ``ap_paper``)."""
+    if not type(m.agent).joins_populations:
+        return None
+    batchable = BATCHABLE if training else EVALUATION_BATCHABLE
+    flat = _flat(OmegaConf.to_container(m.cfg, resolve=True))
+    shared = {k: v for k, v in flat.items() if k not in batchable and not k.startswith(FREE)}
+    if training and isinstance(m.agent, ActorCriticAgent):
+        shared["entropy bonus"] = m.cfg.loss.entropy_coeff > 0
+        if m.cfg.agent.actor.learn_scale:
+            shared["initial gain"] = m.agent.initial_gain()
+    return json.dumps(shared, sort_keys=True, default=str)
+
+
+def populations(members: Sequence[Member], training: bool) -> list[list[int]]:
+    """The indices of ``members`` grouped into populations (a run that cannot join one is
+    a group of its own), in the order of their first members."""
+    groups: dict[str, list[int]] = {}
+    for i, m in enumerate(members):
+        key = population_key(m, training)
+        groups.setdefault(f"alone {i}" if key is None else key, []).append(i)
+    return list(groups.values())
+
+
+class MemberAdam:
+    r"""Adam over stacked parameters (member first, [P, ...]): one Adam per member, member i
+    at the learning rate ``lrs[i]``. The update of ``torch.optim.Adam`` (β = (0.9, 0.999),
+    ε = 1e-8), each member's slice on its own:
+    :math:`m ← β_1 m + (1 − β_1) g`, :math:`v ← β_2 v + (1 − β_2) g^2`,
+    :math:`p ← p − \frac{lr}{1 − β_1^t}\, m / (\sqrt{v/(1 − β_2^t)} + ε)`."""
+
+    betas = (0.9, 0.999)
+    eps = 1e-8
+
+    def __init__(self, params: Sequence[Tensor], lrs: Sequence[float]):
+        self.params = list(params)
+        self.lrs = torch.tensor(list(lrs), dtype=torch.float64)
+        self.steps = 0
+        self.exp_avg = [torch.zeros_like(p) for p in self.params]
+        self.exp_avg_sq = [torch.zeros_like(p) for p in self.params]
+
+    def zero_grad(self) -> None:
+        for p in self.params:
+            p.grad = None
+
+    @torch.no_grad()
+    def step(self) -> None:
+        self.steps += 1
+        beta1, beta2 = self.betas
+        correction1, correction2_sqrt = 1 - beta1**self.steps, math.sqrt(1 - beta2**self.steps)
+        for p, exp_avg, exp_avg_sq in zip(self.params, self.exp_avg, self.exp_avg_sq, strict=True):
+            if p.grad is None:
+                continue
+            exp_avg.lerp_(p.grad, 1 - beta1)
+            exp_avg_sq.mul_(beta2).addcmul_(p.grad, p.grad, value=1 - beta2)
+            denom = (exp_avg_sq.sqrt() / correction2_sqrt).add_(self.eps)
+            step_size = (self.lrs / correction1).to(p.dtype).view(-1, *(1,) * (p.ndim - 1))
+            p.sub_(step_size * exp_avg / denom)
+
+    def state_dict(self) -> dict:
+        return {"steps": self.steps, "exp_avg": self.exp_avg, "exp_avg_sq": self.exp_avg_sq, "lrs": self.lrs}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.steps = state["steps"]
+        for own, saved in zip(self.exp_avg + self.exp_avg_sq, state["exp_avg"] + state["exp_avg_sq"], strict=True):
+            own.copy_(saved)
+
+
+def clip_member_gradients(params: Sequence[Tensor], max_norm: float, members: int, iteration: int) -> None:
+    """``torch.nn.utils.clip_grad_norm_`` of each member's gradients on its own: member i's
+    slices scaled by min(1, max_norm/(‖g_i‖ + 1e-6)), ‖g_i‖ over all its parameters. A
+    non-finite norm raises, naming the member."""
+    grads = [p.grad for p in params if p.grad is not None]
+    norms = torch.stack([g.reshape(members, -1).norm(dim=1) for g in grads]).norm(dim=0)
+    if not torch.isfinite(norms).all():
+        bad = (~torch.isfinite(norms)).nonzero().flatten().tolist()
+        raise FloatingPointError(f"iteration {iteration}: the gradients of members {bad} are not finite")
+    scale = (max_norm / (norms + 1e-6)).clamp(max=1.0)
+    for g in grads:
+        g.mul_(scale.to(g.dtype).view(-1, *(1,) * (g.ndim - 1)))
+
+
+def member_losses(losses: TensorDictBase, members: int, entropy: Tensor, iteration: int) -> Tensor:
+    """Each member's loss, [P]: the mean over its frames of every ``loss_*`` entry (of
+    shape [frames], member-major), the entropy term at each member's weight ``entropy``.
+    A non-finite one raises, naming the members."""
+    total = 0.0
+    for key, value in losses.items():
+        if key.startswith("loss_"):
+            per_member = value.reshape(members, -1).mean(1)
+            if key == "loss_entropy":
+                per_member = per_member * entropy.to(per_member.dtype)
+            if not torch.isfinite(per_member).all():
+                bad = (~torch.isfinite(per_member)).nonzero().flatten().tolist()
+                raise FloatingPointError(f"iteration {iteration}: {key} of members {bad} is not finite")
+            total = total + per_member
+    return total
+
+
+def standardize_members(advantage: Tensor, members: int) -> Tensor:
+    """ClipPPOLoss's ``normalize_advantage`` of each member's frames on its own: (A − mean)
+    / max(std, ε) over the member's block, ε the float32 resolution (as TorchRL's)."""
+    blocks = advantage.reshape(members, -1)
+    mean, std = blocks.mean(1, keepdim=True), blocks.std(1, keepdim=True)
+    return ((blocks - mean) / std.clamp_min(torch.finfo(torch.float).resolution)).reshape(advantage.shape)
+
+
+def _population_env(members: Sequence[Member], num_envs: int, seeds: Sequence[int]) -> SwimmerEnv:
+    cfg = members[0].cfg
+    return SwimmerEnv(
+        members[0].flow,
+        num_envs=len(members) * num_envs,
+        device=cfg.device,
+        dtype=cfg.dtype,
+        seed=list(seeds),
+        compile_flow=cfg.compile,
+    )
+
+
+class Population:
+    """P learning members of one agent (see the module doc): their stacked modules,
+    their env, their loss and optimiser, trained and evaluated."""
+
+    def __init__(self, members: Sequence[Member]):
+        self.members = list(members)
+        self.size = len(members)
+        first = members[0]
+        self.cfg, self.flow, self.agent = first.cfg, first.flow, first.agent
+        self.gamma = first.agent.gamma
+        singles, values, states = [], [], []
+        for m in members:  # each member's initial weights, from its run's global RNG
+            torch.manual_seed(int(m.cfg.seed))
+            singles.append(m.agent.build_actor())
+            values.append(m.agent.baseline.value(self.gamma, cache_dir=m.out_dir))
+            states.append(torch.get_rng_state())
+        self.generators = MemberGenerators(states)
+        self.actor = member_actor(singles, self.generators, return_log_prob=first.agent.writes_log_prob)
+        self.value = first.agent.baseline.stack(values, first.cfg.collector.num_envs, self.gamma)
+        entropy = [float(m.cfg.loss.entropy_coeff) for m in members]
+        self.entropy = torch.tensor(entropy)
+        kwargs = first.agent.loss_kwargs() | {"reduction": "none"}
+        if entropy[0] > 0:  # the weights are each member's, applied by member_losses
+            kwargs["entropy_coeff"] = 1.0
+        if kwargs.get("normalize_advantage"):  # each member's minibatch on its own, in _optimise
+            kwargs["normalize_advantage"] = False
+        self.normalize_advantage = bool(first.cfg.loss.get("normalize_advantage")) and "clip_epsilon" in kwargs
+        lmbda = float(first.cfg.loss.lmbda)
+        self.loss = first.agent.baseline.loss(first.agent, self.actor, self.value, self.gamma, lmbda, **kwargs)
+        self.optim = MemberAdam(self.loss.parameters(), [float(m.cfg.optim.lr) for m in members])
+        self.physicist_phis = [math.nan if m.agent.baseline.phi is None else m.agent.baseline.phi for m in members]
+
+    # ---------------------------------------------------------------- training
+    def _optimise(self, data: TensorDictBase, iteration: int) -> None:
+        """The value estimate, then each member's gradient steps on its own frames."""
+        source = nonfinite_source(data, COLLECTED)
+        if source is None:
+            with torch.no_grad():
+                self.loss.value_estimator(data)
+                if self.cfg.loss.relative_advantage:
+                    scale = data["state_value"].abs().clamp_min(torch.finfo(data["state_value"].dtype).tiny)
+                    data["advantage"] = data["advantage"] / scale
+            source = nonfinite_source(data, ESTIMATED)
+        if source is not None:
+            raise FloatingPointError(f"iteration {iteration}: the batch's {source!r} is not finite (before the loss)")
+        flat = data.reshape(-1)
+        frames = flat.numel() // self.size
+        schedules = [m.agent.minibatches(frames, self.generators.generators[i]) for i, m in enumerate(self.members)]
+        params = list(self.loss.parameters())
+        for step in zip(*schedules, strict=True):
+            if isinstance(step[0], slice):
+                batch = flat
+            else:
+                batch = flat[torch.cat([i * frames + idx for i, idx in enumerate(step)])]
+            if self.normalize_advantage:
+                batch["advantage"] = standardize_members(batch["advantage"], self.size)
+            total = member_losses(self.loss(batch), self.size, self.entropy, iteration).sum()
+            self.optim.zero_grad()
+            total.backward()
+            clip_member_gradients(params, self.cfg.optim.max_grad_norm, self.size, iteration)
+            self.optim.step()
+
+    def train(self, progress: bool = True) -> float:
+        """Train every member (resuming from ``population.pt`` with ``train.resume``);
+        write each member's curve, log and checkpoint; return the training seconds."""
+        cfg, flow = self.cfg, self.flow
+        started = time.perf_counter()
+        state = self._resume_state()
+        num_envs = cfg.collector.num_envs
+        base = _population_env(self.members, num_envs, [int(m.cfg.seed) for m in self.members])
+        env = TransformedEnv(base, RewardSum())
+        self.actor.to(env.device)
+        self.value.to(env.device)
+        if state is not None and state["finished"]:
+            self._load_modules(state)
+            return state["train_seconds"]
+        frames_per_member = num_envs * cfg.collector.rollout_steps
+        total_frames = math.ceil(cfg.train.episodes * flow.n_steps / frames_per_member) * frames_per_member
+        collector = Collector(
+            env,
+            self.actor,
+            frames_per_batch=self.size * frames_per_member,
+            total_frames=self.size * total_frames,
+            auto_register_policy_transforms=False,
+        )
+        earlier = 0.0
+        curves = [LearningCurve() for _ in self.members]
+        episodes, iteration = [0] * self.size, 0
+        if state is None:
+            if cfg.collector.desynchronize:  # after the collector's own reset
+                base.desynchronize()
+        else:
+            self._load_modules(state)
+            self.optim.load_state_dict(state["optim"])
+            self.generators.load(state["generators"])
+            collector.load_state_dict(state["collector"])
+            carrier = state["carrier"]
+            collector._carrier = TensorDict(carrier["data"], batch_size=carrier["batch_size"], device=env.device)
+            base.load_state_dict(state["env"])
+            torch.set_rng_state(state["torch_rng"])
+            curves = [LearningCurve(**c) for c in state["curves"]]
+            episodes, iteration, earlier = state["episodes"], state["iteration"], state["train_seconds"]
+        logs = [RunLog(m.cfg, m.out_dir, None if state is None else iteration) for m in self.members]
+        gain_mode = flow.action_mode == "gain"
+
+        def seconds() -> float:
+            return earlier + time.perf_counter() - started
+
+        def checkpoint(finished: bool) -> None:
+            save_checkpoint(
+                self.members[0].out_dir / POPULATION_FILE,
+                members=[str(m.out_dir) for m in self.members],
+                configs=[training_config(m.cfg) for m in self.members],
+                actor=self.actor.state_dict(),
+                value=self.value.state_dict(),
+                optim=self.optim.state_dict(),
+                generators=self.generators.states(),
+                torch_rng=torch.get_rng_state(),
+                env=base.state_dict(),
+                collector=collector.state_dict(),
+                carrier={"data": collector._carrier.to_dict(), "batch_size": list(collector._carrier.batch_size)},
+                curves=[c.to_dict() for c in curves],
+                episodes=episodes,
+                iteration=iteration,
+                finished=finished,
+                train_seconds=seconds(),
+            )
+            for i, m in enumerate(self.members):
+                self._member_checkpoint(i, curves[i], episodes[i], iteration, finished, seconds())
+                curves[i].write(m.out_dir)
+
+        bar = tqdm(total=cfg.train.episodes, desc="training", unit="ep", disable=not progress)
+        resumed_at = iteration
+        for iteration, data in enumerate(collector, start=resumed_at + 1):
+            done = whole_episodes(data, flow)
+            rewards = data["next", "episode_reward"].squeeze(-1)
+            for i in range(self.size):
+                rows = slice(i * num_envs, (i + 1) * num_envs)
+                member_done = done[rows]
+                returns = rewards[rows][member_done]
+                episodes[i] += int(member_done.sum())
+                curves[i].append(
+                    iteration=iteration,
+                    env_steps=iteration * frames_per_member,
+                    episodes=episodes[i],
+                    mean_return=returns.mean().item() if returns.numel() else math.nan,
+                    mean_gain=data["action"][rows].mean().item() if gain_mode else math.nan,
+                    physicist_phi=self.physicist_phis[i],
+                )
+                logs[i].update(curves[i])
+            self._optimise(data, iteration)
+            collector.update_policy_weights_()
+            bar.update(min(iteration * frames_per_member // flow.n_steps, cfg.train.episodes) - bar.n)
+            if iteration % cfg.train.checkpoint_every == 0:
+                checkpoint(finished=False)
+        bar.close()
+        for run_log, curve in zip(logs, curves, strict=True):
+            run_log.update(curve, final=True)
+        checkpoint(finished=True)
+        collector.shutdown()
+        return seconds()
+
+    def _resume_state(self) -> dict | None:
+        """The population's state to continue from, checked against every member's config."""
+        resume = self.cfg.train.resume
+        if not resume:
+            return None
+        path = self.members[0].out_dir / POPULATION_FILE
+        if not path.exists():
+            if resume != "auto":
+                raise ValueError(
+                    f"train.resume=true but there is no {path}: relaunch the sweep into its own directory "
+                    "(hydra.sweep.dir=<sweep dir>), or train.resume=auto to start from scratch where there is none"
+                )
+            log.warning("train.resume=auto and there is no %s: training from scratch", path)
+            return None
+        state = load_checkpoint(path, key="train.resume")
+        now = ([str(m.out_dir) for m in self.members], [training_config(m.cfg) for m in self.members])
+        if (state["members"], state["configs"]) != now:
+            raise ValueError(f"train.resume: {path} is of another population (other members or configs)")
+        log.info("resuming the population of %d from %s (iteration %d)", self.size, path, state["iteration"])
+        return state
+
+    def _load_modules(self, state: dict) -> None:
+        self.actor.load_state_dict(state["actor"])
+        self.value.load_state_dict(state["value"])
+
+    def member_actor(self, i: int):
+        """Member ``i``'s actor alone, as its run's (without the log-probability)."""
+        return load_member_actor(self.actor, i, self.members[i].agent.build_actor(return_log_prob=False))
+
+    def _member_checkpoint(self, i: int, curve: LearningCurve, episodes: int, iteration: int, finished, seconds):
+        m = self.members[i]
+        save_checkpoint(
+            m.out_dir / "checkpoint.pt",
+            actor=self.member_actor(i).state_dict(),
+            curve=curve.to_dict(),
+            iteration=iteration,
+            episodes=episodes,
+            finished=finished,
+            config=training_config(m.cfg),
+            train_seconds=seconds,
+            population=self.size,
+        )
+
+    # ---------------------------------------------------------------- evaluation
+    def policy(self, rows: int):
+        """The members' evaluation policy over a member-major batch of ``rows`` envs each."""
+        actor = member_actor([self.member_actor(i) for i in range(self.size)], self.generators, return_log_prob=False)
+        return type(self.agent).population_policy([m.agent for m in self.members], rows, actor)
+
+
+def train_population(members: Sequence[Member], progress: bool = True) -> list[dict]:
+    """Train ``members`` (of one population: :func:`populations`) as one run, then
+    evaluate each; write every member's outputs (see the module doc); return their
+    ``eval.json``."""
+    for m in members:
+        m.out_dir.mkdir(parents=True, exist_ok=True)
+    population = Population(members)
+    seconds = population.train(progress)
+    rows = evaluation_rows(members)
+    gains = [m.agent.reference_gain() for m in members]
+    references = [None] * len(members)
+    if members[0].cfg.eval.reference and None not in gains:
+        policy = prescribed_control(members[0].flow, [g for g in gains for _ in range(rows)])
+        results = _member_results(members, policy, progress)
+        references = [reference_result(g, r) for g, r in zip(gains, results, strict=True)]
+    for m, reference in zip(members, references, strict=True):
+        atomic_write_bytes(m.out_dir / "resolved_config.yaml", OmegaConf.to_yaml(m.cfg).encode())
+        curve = LearningCurve(**load_checkpoint(m.out_dir / "checkpoint.pt")["curve"])
+        title = f"{m.cfg.agent.name} + {m.cfg.baseline.name} on {m.flow.name}"
+        plot_learning_curve(curve, m.out_dir / "learning_curve.png", title, reference)
+    results = _member_results(members, population.policy(rows), progress)
+    return [
+        m.agent.write_evaluation(
+            result, m.out_dir, train_seconds=seconds, population=len(members), **({"reference": r} if r else {})
+        )
+        for m, result, r in zip(members, results, references, strict=True)
+    ]
+
+
+def evaluate_population(members: Sequence[Member], progress: bool = True, **extra) -> list[dict]:
+    """Evaluate ``members`` (of one population) without training: fixed controls, or each
+    member's trained actor of ``agent.checkpoint``, all in one batch; write and return
+    each member's ``eval.json``."""
+    for m in members:
+        m.out_dir.mkdir(parents=True, exist_ok=True)
+    rows = evaluation_rows(members)
+    agents = [m.agent for m in members]
+    actor = None
+    if isinstance(agents[0], ActorCriticAgent):  # the trained actors of their checkpoints
+        generators = MemberGenerators([torch.get_rng_state()] * len(members))  # unused: deterministic
+        actor = member_actor([a.evaluation_actor() for a in agents], generators, return_log_prob=False)
+    policy = type(agents[0]).population_policy(agents, rows, actor)
+    results = _member_results(members, policy, progress)
+    return [
+        m.agent.write_evaluation(result, m.out_dir, population=len(members), **extra_of(m, extra))
+        for m, result in zip(members, results, strict=True)
+    ]
+
+
+def extra_of(m: Member, extra: dict) -> dict:
+    """What ``pirl.evaluate`` adds to a member's ``eval.json``: its checkpoint's path."""
+    path = m.cfg.agent.get("checkpoint")
+    return extra | ({} if path is None else {"checkpoint": str(Path(path).resolve())})
+
+
+def evaluation_rows(members: Sequence[Member]) -> int:
+    """The envs each member's evaluation steps at once (as its own run's evaluation env)."""
+    cfg = members[0].cfg
+    return min(cfg.eval.episodes, cfg.eval.num_envs)
+
+
+def _member_results(members: Sequence[Member], policy, progress: bool) -> list[dict]:
+    """Each member's :func:`~pirl.agents.evaluation.evaluation_returns` (its own evaluation
+    env, seeded apart from training), all members' evaluation envs stepped as one."""
+    cfg = members[0].cfg
+    env = _population_env(members, evaluation_rows(members), [int(m.cfg.seed) + EVAL_SEED_OFFSET for m in members])
+    if "previous_reward" in policy.in_keys:
+        env = TransformedEnv(env, PreviousReward())
+    returns = member_returns(
+        env,
+        policy.to(env.device),
+        cfg.eval.episodes,
+        len(members),
+        deterministic=cfg.eval.deterministic,
+        progress=progress,
+    )
+    return [evaluation_result(r) for r in returns]
