@@ -25,8 +25,10 @@ be, computed beside the others:
   ``learning_curve.png``, the CSV log, ``checkpoint.pt`` (its actor and config, what
   ``pirl.evaluate`` reads), ``resolved_config.yaml`` and ``eval.json``
   (:func:`~pirl.agents.evaluation.evaluate_policy`'s contract, plus ``population``:
-  P). The population's own state, to resume it, is ``population.pt`` in the first
-  member's directory.
+  P). The population's own state, rewritten every ``train.checkpoint_every``
+  iterations to resume it (``train.resume=true``), is ``population.pt`` in the first
+  member's directory; the members' ``checkpoint.pt`` and ``curve.csv`` are written at
+  the end.
 
 A run of the population gives each member its separate run's result to float rounding
 (the stacked matmuls sum in another order): the same actions drawn, the same noise.
@@ -343,9 +345,10 @@ class Population:
                 finished=finished,
                 train_seconds=seconds(),
             )
-            for i, m in enumerate(self.members):
-                self._member_checkpoint(i, curves[i], episodes[i], iteration, finished, seconds())
-                curves[i].write(m.out_dir)
+            if finished:  # the members' own files, once: population.pt is what a resumption reads
+                for i, m in enumerate(self.members):
+                    self._member_checkpoint(i, curves[i], episodes[i], iteration, finished, seconds())
+                    curves[i].write(m.out_dir)
 
         bar = tqdm(total=cfg.train.episodes, desc="training", unit="ep", disable=not progress)
         resumed_at = iteration

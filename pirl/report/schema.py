@@ -82,11 +82,12 @@ class ExperimentConfig:
 @dataclass
 class ReportSettings:
     """``quick`` shrinks every size; ``launcher`` is the ``hydra/launcher`` of the sweeps
-    (``local``: joblib over the local cores, ``slurm``, ``ray_cluster``; null: Hydra's
-    basic launcher, one job after another)."""
+    (``population``: a multirun's jobs that differ only in batchable keys as one
+    population in one process; ``local``: joblib over the local cores, ``slurm``,
+    ``ray_cluster``; null: Hydra's basic launcher, one job after another)."""
 
     quick: bool = False
-    launcher: str | None = "local"
+    launcher: str | None = "population"
     #: multiruns launched at once (each runs its jobs through the launcher)
     parallel: int = 2
 

@@ -15,6 +15,7 @@ from pirl.validation import check_choice, check_int
 
 #: The Hydra plugin (module under ``hydra_plugins``) each launcher config needs.
 LAUNCHER_PLUGINS = {
+    "population": "pirl_population",
     "local": "hydra_joblib_launcher",
     "joblib": "hydra_joblib_launcher",
     "slurm": "hydra_submitit_launcher",

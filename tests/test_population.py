@@ -1,0 +1,161 @@
+"""A population (pirl.agents.population, hydra/launcher=population): each member is its
+own run, computed beside the others — the same noise, the same draws, the same result."""
+
+import json
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+
+from pirl import SwimmerEnv
+from pirl.agents.population import evaluate_population, member, populations, train_population
+from pirl.evaluate import run as evaluate
+from pirl.io import load_checkpoint
+from pirl.schema import compose_config
+from pirl.summarize import summarize
+from pirl.train import run as train
+
+#: Three iterations of 4 envs × 10 steps on episodes of 20 steps.
+TINY = ["collector.num_envs=4", "train.episodes=6", "flow.horizon=1.0", "eval.episodes=12", "eval.num_envs=6"]
+TINY += ["logger=none", "dtype=float64", "eval.reference=false"]
+
+
+@pytest.mark.parametrize("flow", ["bk_colored", "abc", "taylor_green"])
+def test_env_blocks_are_the_separate_envs(flow):
+    """Blocks of a seed list draw starts, noise, truncation limits and partial resets as
+    their own envs would: 120 steps through auto-resets, bit for bit."""
+    seeds, n = [3, 11, 5], 4
+    population = SwimmerEnv(flow, num_envs=n * len(seeds), seed=seeds, horizon=1.0)
+    alone = [SwimmerEnv(flow, num_envs=n, seed=s, horizon=1.0) for s in seeds]
+    population.desynchronize()
+    for env in alone:
+        env.desynchronize()
+    g = torch.Generator().manual_seed(0)
+    td, tds = population.reset(), [env.reset() for env in alone]
+    for _ in range(120):
+        action = torch.rand(n * len(seeds), 1, generator=g) * 4 - 1
+        td, next_td = population.step_and_maybe_reset(td.set("action", action))
+        for i, env in enumerate(alone):
+            own, tds[i] = env.step_and_maybe_reset(tds[i].set("action", action[i * n : (i + 1) * n]))
+            for key in ("observation", "reward", "done"):
+                assert torch.equal(td["next", key][i * n : (i + 1) * n], own["next", key])
+        td = next_td
+
+
+MEMBERS = [["seed=0", "{key}=0.6"], ["seed=1", "{key}=0.9"], ["seed=2", "{key}=1.2", "optim.lr=0.01"]]
+
+
+@pytest.mark.parametrize(
+    ("agent", "key"),
+    [
+        (["agent=a2c", "baseline=physicist", "baseline.dtilde=null"], "baseline.phi"),
+        (["agent=ppo", "baseline=critic", "loss.entropy_coeff=0.01"], "agent.actor.init_gain"),
+        (["agent=ppo", "baseline=physicist", "loss.normalize_advantage=true", "baseline.dtilde=null"], "baseline.phi"),
+    ],
+    ids=["a2c-physicist", "ppo-critic-entropy", "ppo-physicist-normalised"],
+)
+def test_members_after_three_updates_are_their_separate_runs(tmp_path, agent, key):
+    """In float64, each member's actor after its 3 updates equals its separate run's to
+    1e-10 (the stacked matmuls round in another order), at its own seed, gain and lr."""
+    configs = [compose_config("train", [*TINY, *agent, *(o.format(key=key) for o in over)]) for over in MEMBERS]
+    separate = []
+    for i, cfg in enumerate(configs):
+        train(cfg, tmp_path / f"alone{i}", progress=False)
+        state = load_checkpoint(tmp_path / f"alone{i}" / "checkpoint.pt")
+        assert state["iteration"] == 3
+        separate.append(state["actor"])
+    members = [member(cfg, tmp_path / f"member{i}", training=True) for i, cfg in enumerate(configs)]
+    assert populations(members, training=True) == [[0, 1, 2]]
+    results = train_population(members, progress=False)
+    for i, own in enumerate(separate):
+        actor = load_checkpoint(tmp_path / f"member{i}" / "checkpoint.pt")["actor"]
+        for name, value in own.items():
+            torch.testing.assert_close(actor[name], value, rtol=1e-10, atol=1e-12)
+        alone = json.loads((tmp_path / f"alone{i}" / "eval.json").read_text())
+        assert results[i]["return_paper"]["mean"] == pytest.approx(alone["return_paper"]["mean"], rel=1e-9)
+        assert results[i]["population"] == 3 and results[i]["seed"] == i
+
+
+def test_prescribed_control_members_are_their_separate_evaluations_bit_for_bit(tmp_path):
+    over = [["agent.phi=0.3", "seed=0"], ["agent.phi=0.9", "seed=1"], ["agent.phi=1.6", "seed=2"]]
+    configs = [compose_config("evaluate", ["agent=pc", "eval.episodes=30", "eval.num_envs=8", *o]) for o in over]
+    members = [member(cfg, tmp_path / f"m{i}", training=False) for i, cfg in enumerate(configs)]
+    for cfg, result, i in zip(configs, evaluate_population(members, progress=False), range(3), strict=True):
+        alone = evaluate(cfg, tmp_path / f"alone{i}", progress=False, overrides=[])
+        assert {k: v for k, v in result.items() if k != "population"} == alone
+
+
+def test_what_cannot_share_a_population_is_grouped_apart(tmp_path):
+    overrides = [
+        ["seed=0"],
+        ["seed=1", "baseline.phi=0.9"],
+        ["flow=abc"],  # another flow
+        ["agent=ap_paper"],  # trains its own way
+        ["seed=2", "loss.entropy_coeff=0.01"],  # an entropy bonus, where the others have none
+        ["seed=3", "collector.num_envs=32"],  # another budget
+    ]
+    members = [member(compose_config("train", ["baseline.dtilde=null", *o]), tmp_path, True) for o in overrides]
+    assert populations(members, training=True) == [[0, 1], [2], [3], [4], [5]]
+
+
+def _sweep(*args, timeout=600):
+    return subprocess.run(
+        [sys.executable, "-m", *args, "hydra/launcher=population"], capture_output=True, text=True, timeout=timeout
+    )
+
+
+def test_the_launcher_writes_every_job_as_the_basic_launcher_and_fails_a_bad_member_alone(tmp_path):
+    out = _sweep(
+        "pirl.evaluate", "-m", "agent=pc", "agent.phi=0.5,9,1.1", "eval.episodes=8", f"hydra.sweep.dir={tmp_path}"
+    )
+    assert out.returncode == 1 and "error: agent.phi must be in [-5, 5], got 9.0" in out.stderr
+    for job in ("0", "2"):
+        assert {p.name for p in (tmp_path / job / ".hydra").iterdir()} == {
+            "config.yaml",
+            "hydra.yaml",
+            "overrides.yaml",
+        }
+        assert json.loads((tmp_path / job / "eval.json").read_text())["population"] == 2
+    assert not (tmp_path / "1" / "eval.json").exists()
+    table = summarize(tmp_path)
+    assert "Failed jobs" in table and "agent.phi must be in [-5, 5], got 9.0" in table
+    assert "| 0.5 | 1 |" in table and "| 1.1 | 1 |" in table
+
+
+def test_a_killed_population_resumes_to_the_uninterrupted_results(tmp_path):
+    """SIGKILL mid-training, the same command with train.resume=true: every member's eval.json
+    is the uninterrupted population's."""
+    sweep = [
+        "pirl.train", "-m", "baseline.phi=0.6,1.1", "seed=0,1", "collector.num_envs=8", "train.episodes=40",
+        "flow.horizon=2.0", "train.checkpoint_every=1", "eval.episodes=16", "logger=none", "baseline.dtilde=null",
+    ]  # fmt: skip
+    full = _sweep(*sweep, f"hydra.sweep.dir={tmp_path / 'full'}")
+    assert full.returncode == 0, full.stderr[-2000:]
+    killed = subprocess.Popen(
+        [sys.executable, "-m", *sweep, f"hydra.sweep.dir={tmp_path / 'run'}", "hydra/launcher=population"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    state_path, kill_at = tmp_path / "run" / "0" / "population.pt", random.Random(3).randint(3, 10)
+    deadline = time.monotonic() + 300
+    while killed.poll() is None and time.monotonic() < deadline:
+        try:
+            if load_checkpoint(state_path)["iteration"] >= kill_at:
+                break
+        except ValueError:  # not written yet
+            pass
+        time.sleep(0.05)
+    killed.send_signal(signal.SIGKILL)
+    assert killed.wait() == -signal.SIGKILL
+    assert not load_checkpoint(state_path)["finished"] and not (tmp_path / "run" / "0" / "eval.json").exists()
+    resumed = _sweep(*sweep, f"hydra.sweep.dir={tmp_path / 'run'}", "train.resume=true")
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    for job in range(4):
+        results = [json.loads((tmp_path / run / str(job) / "eval.json").read_text()) for run in ("full", "run")]
+        for result in results:
+            result.pop("train_seconds")
+        assert results[0] == results[1]
