@@ -26,7 +26,7 @@ from pirl.schema import compose_config
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 #: tests/conf/experiment/small.yaml: one row per flow, PC and the actor-physicist.
 SMALL = [f"hydra.searchpath=[file://{Path(__file__).parent / 'conf'}]", "experiment=small"]
-QUICK = [*SMALL, "report.quick=true", "report.launcher=null"]
+QUICK = [*SMALL, "report.quick=true"]
 FIGURES = ["s_dist.png", "return_val.png", "sep.png", "return.png", "short.png", "pen_n_sep.png", "ABC.png"]
 
 

@@ -66,7 +66,10 @@ class PopulationLauncher(Launcher):
         log.info("Population launcher: %d jobs, sweep output dir : %s", len(job_overrides), sweep_dir)
         for idx, overrides in enumerate(job_overrides):
             log.info("\t#%d : %s", initial_job_idx + idx, " ".join(filter_overrides(overrides)))
-        jobs = [(initial_job_idx + idx, list(overrides)) for idx, overrides in enumerate(job_overrides)]
+        jobs = [
+            _Job(initial_job_idx + idx, list(overrides), self.hydra_context, self.config)
+            for idx, overrides in enumerate(job_overrides)
+        ]
         groups = self._groups(jobs)
         log.info("Population launcher: %d groups (%s jobs)", len(groups), ", ".join(str(len(g)) for g in groups))
         state = Singleton.get_state()
@@ -78,19 +81,15 @@ class PopulationLauncher(Launcher):
 
             done = Parallel(n_jobs=self.n_groups_parallel, backend="loky")(delayed(_run_group)(*t) for t in tasks)
         returns = {idx: ret for group in done for idx, ret in group}
-        return [returns[idx] for idx, _ in jobs]
+        return [returns[job.idx] for job in jobs]
 
-    def _groups(self, jobs: list[tuple[int, list[str]]]) -> list[list[tuple[int, list[str]]]]:
+    def _groups(self, jobs: list["_Job"]) -> list[list["_Job"]]:
         """The jobs grouped into populations (a job that fails validation alone)."""
         from pirl.agents.population import populations
 
-        valid, alone = [], []
-        for job in jobs:
-            member = _member(self.hydra_context, self.config, *job, output_dir=None)
-            (valid if not isinstance(member, Exception) else alone).append((job, member))
-        training = _training(self.config)
-        grouped = populations([m for _, m in valid], training) if valid else []
-        return [[valid[i][0] for i in group] for group in grouped] + [[job] for job, _ in alone]
+        valid = [job for job in jobs if not isinstance(job.member, Exception)]
+        grouped = populations([job.member for job in valid], _training(self.config)) if valid else []
+        return [[valid[i] for i in group] for group in grouped] + [[j] for j in jobs if j not in valid]
 
 
 def _training(config: DictConfig) -> bool:
@@ -106,24 +105,28 @@ def _sweep_config(hydra_context: HydraContext, config: DictConfig, idx: int, ove
     return sweep_config
 
 
-def _member(hydra_context, config, idx: int, overrides: list[str], output_dir: Path | None) -> Any:
-    """The job as a population member (its config checked as its own run would), or the
-    ``ValueError`` that refuses it."""
-    from pirl.agents.population import member
-    from pirl.checkpoint import evaluation_config
+class _Job:
+    """One job of the multirun: its index, overrides, composed config (once, as Hydra's
+    basic launcher composes it) and its population member — or the ``ValueError`` that
+    refuses it, its own run's validation."""
 
-    sweep_config = _sweep_config(hydra_context, config, idx, overrides)
-    HydraConfig.instance().set_config(sweep_config)
-    cfg = sweep_config.copy()
-    with open_dict(cfg):
-        del cfg["hydra"]
-    training = _training(config)
-    try:
-        if not training:
-            cfg = evaluation_config(cfg, overrides)
-        return member(cfg, output_dir or Path("."), training=training)
-    except ValueError as err:
-        return err
+    def __init__(self, idx: int, overrides: list[str], hydra_context: HydraContext, config: DictConfig):
+        from pirl.agents.population import member
+        from pirl.checkpoint import evaluation_config
+
+        self.idx, self.overrides = idx, overrides
+        self.sweep_config = _sweep_config(hydra_context, config, idx, overrides)
+        HydraConfig.instance().set_config(self.sweep_config)
+        cfg = self.sweep_config.copy()
+        with open_dict(cfg):
+            del cfg["hydra"]
+        training = _training(config)
+        try:
+            if not training:
+                cfg = evaluation_config(cfg, overrides)
+            self.member: Any = member(cfg, Path("."), training=training)
+        except ValueError as err:
+            self.member = err
 
 
 def _run_group(group, hydra_context, config, task_function, singleton_state) -> list[tuple[int, JobReturn]]:
@@ -131,30 +134,28 @@ def _run_group(group, hydra_context, config, task_function, singleton_state) -> 
     setup_globals()
     Singleton.set_state(singleton_state)
     if len(group) == 1:
-        idx, overrides = group[0]
-        sweep_config = _sweep_config(hydra_context, config, idx, overrides)
-        HydraConfig.instance().set_config(sweep_config)
+        (job,) = group
+        HydraConfig.instance().set_config(job.sweep_config)
         ret = run_job(
             hydra_context=hydra_context,
-            config=sweep_config,
+            config=job.sweep_config,
             task_function=task_function,
             job_dir_key="hydra.sweep.dir",
             job_subdir_key="hydra.sweep.subdir",
         )
-        return [(idx, ret)]
-    return _run_population(group, hydra_context, config)
+        return [(job.idx, ret)]
+    return _run_population(group, hydra_context)
 
 
-def _run_population(group, hydra_context, config) -> list[tuple[int, JobReturn]]:
+def _run_population(group: list[_Job], hydra_context: HydraContext) -> list[tuple[int, JobReturn]]:
     """Prepare every member's directory through Hydra's ``run_job`` (its ``.hydra/`` and job
     log), then train or evaluate the members as one population."""
     from pirl.agents.population import evaluate_population, train_population
     from pirl.cli import JOB_FAILED, JobError, summary_line
 
     returns, members, logs = [], [], []
-    for idx, overrides in group:
-        sweep_config = _sweep_config(hydra_context, config, idx, overrides)
-        HydraConfig.instance().set_config(sweep_config)
+    for job in group:
+        HydraConfig.instance().set_config(job.sweep_config)
         prepared: dict[str, Any] = {}
 
         def prepare(cfg: DictConfig, prepared=prepared) -> None:
@@ -162,18 +163,18 @@ def _run_population(group, hydra_context, config) -> list[tuple[int, JobReturn]]
 
         ret = run_job(
             hydra_context=hydra_context,
-            config=sweep_config,
+            config=job.sweep_config,
             task_function=prepare,
             job_dir_key="hydra.sweep.dir",
             job_subdir_key="hydra.sweep.subdir",
         )
-        member = _member(hydra_context, config, idx, overrides, prepared["dir"])
-        returns.append((idx, ret))
-        members.append(member)
-        logs.append(prepared["dir"] / f"{sweep_config.hydra.job.name}.log")
+        job.member.out_dir = prepared["dir"]
+        returns.append((job.idx, ret))
+        members.append(job.member)
+        logs.append(prepared["dir"] / f"{job.sweep_config.hydra.job.name}.log")
     handlers = _member_logs(logs)
     try:
-        training = _training(config)
+        training = _training(group[0].sweep_config)
         results = (train_population if training else evaluate_population)(members)
         for (_, ret), result in zip(returns, results, strict=True):
             ret.status, ret.return_value = JobStatus.COMPLETED, None

@@ -1,7 +1,9 @@
-"""Launching a report's jobs: one subprocess per multirun (``python -m pirl.<entry> -m``),
-``report.parallel`` at a time, each logging to ``jobs/logs/<method>-<flow>.log``. A job
-whose ``eval.json`` is there is finished and reused, so an interrupted report continues
-where it stopped and a finished one launches nothing.
+"""Launching a report's jobs: per phase, one multirun of ``pirl.train`` and one of
+``pirl.evaluate`` over an explicit job list (``python -m pirl.<entry> -m
+hydra/sweeper=pirl_jobs``), ``report.parallel`` at a time, each logging to
+``jobs/logs/<phase>-<entry>.log``. A job whose ``eval.json`` is there is finished and
+reused, so an interrupted report continues where it stopped and a finished one
+launches nothing.
 """
 
 from __future__ import annotations
@@ -10,28 +12,15 @@ import logging
 import subprocess
 import sys
 from collections import defaultdict
-from collections.abc import Iterable
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
 from tqdm.auto import tqdm
 
-from pirl.report.plan import Job, Plan
+from pirl.io import write_json
+from pirl.report.plan import Plan
 
 log = logging.getLogger(__name__)
-
-
-def missing_groups(jobs: Iterable[Job], jobs_dir: Path) -> list[tuple[str, list[float | None], list[int]]]:
-    """The unfinished jobs (no ``eval.json``) as (flow, gains, seeds) products, as few as
-    possible: gains missing the same seeds of one flow share one multirun."""
-    by_phi: dict[tuple[str, float | None], list[int]] = defaultdict(list)
-    for job in jobs:
-        if not (job.path(jobs_dir) / "eval.json").is_file():
-            by_phi[(job.flow, job.phi)].append(job.seed)
-    groups: dict[tuple[str, tuple[int, ...]], list[float | None]] = defaultdict(list)
-    for (flow, phi), seeds in by_phi.items():
-        groups[(flow, tuple(seeds))].append(phi)
-    return [(flow, phis, list(seeds)) for (flow, seeds), phis in groups.items()]
 
 
 def _launch(cmd: list[str], log_path: Path) -> int:
@@ -42,10 +31,12 @@ def _launch(cmd: list[str], log_path: Path) -> int:
 
 
 def run_jobs(plan: Plan, progress: bool = True) -> dict[str, int]:
-    """Launch every unfinished job, ``report.parallel`` multiruns at a time (first the
-    methods that train the most per job, and a method whose ``checkpoint_from`` needs
-    another's actors only once that one is done); return the jobs run and reused.
-    A failed multirun is logged and leaves its jobs unfinished."""
+    """Launch every unfinished job (no ``eval.json``): per phase (first the methods that
+    need no other's actors, then those whose ``checkpoint_from`` does), one multirun of
+    ``pirl.train`` and one of ``pirl.evaluate`` over their jobs (Hydra's ``pirl_jobs``
+    sweeper of an explicit job list, ``jobs/logs/<phase>-<entry>.json``), through
+    ``hydra/launcher=<report.launcher>``, ``report.parallel`` at a time; return the jobs
+    run and reused. A failed multirun is logged and leaves its jobs unfinished."""
     methods = plan.cfg.experiment.methods
     logs = plan.jobs_dir / "logs"
     logs.mkdir(parents=True, exist_ok=True)
@@ -57,26 +48,29 @@ def run_jobs(plan: Plan, progress: bool = True) -> dict[str, int]:
     run = 0
     bar = tqdm(desc="jobs", unit="job", disable=not progress)
     with ThreadPoolExecutor(max_workers=plan.cfg.report.parallel) as pool:
-        for phase in phases:
-            phase.sort(key=lambda m: (not methods[m].learners, methods[m].entry != "train"))
-            sweeps = [
-                (method, flow, plan.overrides(method, flow, phis, seeds), len(phis) * len(seeds))
-                for method in phase
-                for flow, phis, seeds in missing_groups(plan.jobs(method), plan.jobs_dir)
-            ]
-            bar.total = run + sum(n for *_, n in sweeps)
-            futures = {
-                pool.submit(
-                    _launch,
-                    [sys.executable, "-m", f"pirl.{methods[method].entry}", "-m", *overrides],
-                    logs / f"{method}-{flow}.log",
-                ): (method, flow, n)
-                for method, flow, overrides, n in sweeps
-            }
+        for number, phase in enumerate(phases, start=1):
+            phase.sort(key=lambda m: not methods[m].learners)  # the longest jobs first
+            by_entry: dict[str, list[list[str]]] = defaultdict(list)
+            for method in phase:
+                for job in plan.jobs(method):
+                    if not (job.path(plan.jobs_dir) / "eval.json").is_file():
+                        by_entry[methods[method].entry].append(plan.job_overrides(job))
+            bar.total = run + sum(len(jobs) for jobs in by_entry.values())
+            futures = {}
+            for entry, jobs in by_entry.items():
+                name = f"phase{number}-{entry}"
+                job_file = write_json(logs / f"{name}.json", jobs)
+                cmd = [sys.executable, "-m", f"pirl.{entry}", "-m", "hydra/sweeper=pirl_jobs"]
+                cmd += [
+                    f"hydra.sweeper.jobs={job_file}",
+                    f"hydra.sweep.dir={plan.jobs_dir}",
+                    *plan.launcher_overrides(),
+                ]
+                futures[pool.submit(_launch, cmd, logs / f"{name}.log")] = (name, len(jobs))
             for future in as_completed(futures):
-                method, flow, n = futures[future]
+                name, n = futures[future]
                 if rc := future.result():
-                    log.warning("%s on %s: the multirun exited with status %d (see %s)", method, flow, rc, logs)
+                    log.warning("%s: the multirun exited with status %d (see %s)", name, rc, logs / f"{name}.log")
                 run += n
                 bar.update(n)
     bar.close()

@@ -92,7 +92,7 @@ class Plan:
         ]
 
     def common_overrides(self, spec: DictConfig) -> list[str]:
-        """The overrides every multirun of the method ``spec`` shares: sizes, logger, cache, launcher."""
+        """The overrides every job of the method ``spec`` shares: sizes, logger, cache."""
         out = [f"eval.episodes={self.sizes.eval_episodes}", "logger=none"]
         if self.sizes.horizon is not None:
             out.append(f"flow.horizon={self.sizes.horizon}")
@@ -101,25 +101,25 @@ class Plan:
             out.append(f"train.episodes={episodes}")
         if not any(o in ("baseline=critic", "baseline=none") for o in spec.overrides):
             out.append(f"baseline.cache_dir={self.jobs_dir / 'cache'}")
-        if self.cfg.report.launcher:
-            out.append(f"hydra/launcher={self.cfg.report.launcher}")
         return out
 
-    def overrides(self, method: str, flow: str, phis: list[float | None], seeds: list[int]) -> list[str]:
-        """The overrides of the multirun of ``method`` on ``flow`` over ``phis`` × ``seeds``
-        (a ``learners`` method: all the flow's row gains and seeds in one job)."""
-        spec = self.cfg.experiment.methods[method]
-        sweep_dir = self.jobs_dir / method / flow
-        out = [*spec.overrides, *self.common_overrides(spec), f"flow={flow}", f"hydra.sweep.dir={sweep_dir}"]
+    def launcher_overrides(self) -> list[str]:
+        """The launcher of every multirun (``report.launcher``; null: Hydra's basic one)."""
+        return [] if not self.cfg.report.launcher else [f"hydra/launcher={self.cfg.report.launcher}"]
+
+    def job_overrides(self, job: Job) -> list[str]:
+        """The overrides of one job (a ``learners`` method's: all the flow's row gains and
+        seeds), into its directory :meth:`Job.path` under the sweep directory ``jobs_dir``."""
+        spec = self.cfg.experiment.methods[job.method]
+        subdir = job.path(self.jobs_dir).relative_to(self.jobs_dir)
+        out = [*spec.overrides, *self.common_overrides(spec), f"flow={job.flow}", f"hydra.sweep.subdir={subdir}"]
         if spec.learners:
-            phi_list = ",".join(phi_str(p) for p in self.row_phis(flow))
-            return [*out, f"agent.learners={self.sizes.seeds}", f"agent.phis=[{phi_list}]", "hydra.sweep.subdir=seed_0"]
-        out.append(f"seed={','.join(map(str, seeds))}")
-        if phis == [None]:
-            return [*out, "hydra.sweep.subdir=seed_${seed}"]
-        key = spec.phi_key
-        out += [f"{key}={','.join(phi_str(p) for p in phis)}", f"hydra.sweep.subdir=phi_${{{key}}}/seed_${{seed}}"]
+            phi_list = ",".join(phi_str(p) for p in self.row_phis(job.flow))
+            return [*out, f"agent.learners={self.sizes.seeds}", f"agent.phis=[{phi_list}]"]
+        out.append(f"seed={job.seed}")
+        if job.phi is not None:
+            out.append(f"{spec.phi_key}={phi_str(job.phi)}")
         if spec.checkpoint_from:
-            source = self.jobs_dir / spec.checkpoint_from / "${flow.name}" / f"phi_${{{key}}}" / "seed_${seed}"
-            out.append(f"agent.checkpoint={source}/checkpoint.pt")
+            source = Job(spec.checkpoint_from, job.flow, job.phi, job.seed).path(self.jobs_dir)
+            out.append(f"agent.checkpoint={source / 'checkpoint.pt'}")
         return out
