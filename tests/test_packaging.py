@@ -15,6 +15,8 @@ def test_pyproject_lists_every_package_of_the_tree():
     found = {str(p.parent.relative_to(ROOT)) for p in (ROOT / "pirl").rglob("__init__.py")}
     found |= {str(p.parent.relative_to(ROOT)) for p in (ROOT / "conf").rglob("__init__.py")}
     found |= {str(p.parent.relative_to(ROOT)) for p in (ROOT / "hydra_plugins").rglob("__init__.py")}
+    # hydra_plugins is a namespace package, shared with Hydra's other plugins: no __init__.py
+    found.add("hydra_plugins")
     assert listed == found
 
 
