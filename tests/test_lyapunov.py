@@ -72,7 +72,8 @@ def test_fit_cramer_standard_errors_are_calibrated():
         assert abs(z.std() - 1) < Z / math.sqrt(2 * repeats)
 
 
-def test_estimate_dtilde_caches_in_the_run_directory(tmp_path, monkeypatch):
+def test_estimate_dtilde_caches_in_the_run_directory_and_the_process(tmp_path, monkeypatch):
+    monkeypatch.setattr(lyapunov, "_ESTIMATES", {})
     cfg = flow_config("bk")
     first = lyapunov.estimate_dtilde(cfg, seed=3, samples=500, cache_dir=tmp_path)
     (path,) = tmp_path.glob("dtilde-*.json")
@@ -84,6 +85,9 @@ def test_estimate_dtilde_caches_in_the_run_directory(tmp_path, monkeypatch):
 
     monkeypatch.setattr(lyapunov, "estimate_lyapunov", not_again)
     assert lyapunov.estimate_dtilde(cfg, seed=3, samples=500, cache_dir=tmp_path) == first
+    # another run directory of the same process: the estimate is written there, not redone
+    assert lyapunov.estimate_dtilde(cfg, seed=3, samples=500, cache_dir=tmp_path / "other") == first
+    assert json.loads(next((tmp_path / "other").glob("dtilde-*.json")).read_text())["dtilde"] == first
     with pytest.raises(AssertionError, match="recomputed"):
         lyapunov.estimate_dtilde(cfg, seed=4, samples=500, cache_dir=tmp_path)
 

@@ -262,6 +262,11 @@ def estimate_lyapunov(
     return LyapunovEstimate.from_exponents(exponents, time)
 
 
+#: The estimates this process has made, by :func:`estimate_dtilde`'s cache key: the jobs
+#: of a population (or any caller) with one flow and seed estimate D̃ once.
+_ESTIMATES: dict[str, dict[str, float]] = {}
+
+
 def estimate_dtilde(
     flow: str | FlowConfig,
     *,
@@ -273,7 +278,8 @@ def estimate_dtilde(
 
     With ``cache_dir`` the result is stored there as ``dtilde-<hash>.json`` (the hash
     covers the flow parameters, ``seed`` and ``samples``) with λ̄₁, S'' and their
-    standard errors, and read back by later calls with the same arguments.
+    standard errors, and read back by later calls with the same arguments; within one
+    process an estimate is made once per flow, seed and ``samples``.
     """
     config = make_flow(flow).config if isinstance(flow, str) else flow.validate()
     key = json.dumps({"flow": dataclasses.asdict(config), "seed": seed, "samples": samples}, sort_keys=True)
@@ -286,19 +292,21 @@ def estimate_dtilde(
                 "flow %s: D̃ = %.4f ± %.4f read from %s", config.name, cached["dtilde"], cached["dtilde_se"], path
             )
             return cached["dtilde"]
-    estimate = estimate_lyapunov(config, seed=seed, samples=samples)
-    result = estimate.summary()
-    logger.info(
-        "flow %s: λ̄₁(T=%g) = %.4f ± %.4f, S'' = %.3f ± %.3f, D̃ = %.4f ± %.4f",
-        config.name,
-        estimate.time,
-        estimate.lambda1,
-        estimate.lambda1_se,
-        estimate.curvature,
-        estimate.curvature_se,
-        estimate.dtilde,
-        estimate.dtilde_se,
-    )
+    result = _ESTIMATES.get(key)
+    if result is None:
+        estimate = estimate_lyapunov(config, seed=seed, samples=samples)
+        result = _ESTIMATES[key] = estimate.summary()
+        logger.info(
+            "flow %s: λ̄₁(T=%g) = %.4f ± %.4f, S'' = %.3f ± %.3f, D̃ = %.4f ± %.4f",
+            config.name,
+            estimate.time,
+            estimate.lambda1,
+            estimate.lambda1_se,
+            estimate.curvature,
+            estimate.curvature_se,
+            estimate.dtilde,
+            estimate.dtilde_se,
+        )
     if path is not None:
         write_json(path, {"key": json.loads(key), **result})
     return result["dtilde"]
