@@ -121,7 +121,10 @@ def plot_learning_curve(curve: LearningCurve, path: str | Path, title: str, refe
     from pirl.io import save_png
 
     gains = [(e, g) for e, g in zip(curve.episodes, curve.mean_gain, strict=True) if not math.isnan(g)]
-    fig = Figure(figsize=(6, 6.5 if gains else 4), layout="constrained")
+    # fixed margins, not a layout engine: every training run (each member of a population)
+    # draws one, and the engine would be most of its cost
+    fig = Figure(figsize=(6, 6.5 if gains else 4))
+    fig.subplots_adjust(left=0.16, right=0.97, bottom=0.09 if gains else 0.13, top=0.93, hspace=0.08)
     axes = fig.subplots(2 if gains else 1, 1, sharex=True, squeeze=False)[:, 0]
     ax = axes[0]
     episodes, returns = curve.returns()

@@ -19,6 +19,8 @@ from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.core.config_store import ConfigStore
 from omegaconf import OmegaConf
 
+from hydra_plugins.pirl_population.population_launcher import PopulationLauncher
+
 log = logging.getLogger(__name__)
 
 
@@ -53,7 +55,11 @@ class JobListSweeper(BasicSweeper):
         sweep_dir = Path(self.config.hydra.sweep.dir)
         sweep_dir.mkdir(parents=True, exist_ok=True)
         OmegaConf.save(self.config, sweep_dir / "multirun.yaml")
-        self.validate_batch_is_legal(batch)
+        if not isinstance(self.launcher, PopulationLauncher):
+            # the population launcher composes every job before it runs any, so a bad
+            # override fails the multirun there, before any job runs: validating here
+            # would compose every job twice
+            self.validate_batch_is_legal(batch)
         log.info("pirl_jobs sweeper: %d jobs from %s", len(batch), path)
         results = self.launcher.launch(batch, initial_job_idx=0)
         for result in results:  # a failed job's error is raised once every job has run
