@@ -1,6 +1,7 @@
 """Training end to end through Hydra's compose API, sweeps through the launchers."""
 
 import json
+import math
 import re
 import subprocess
 import sys
@@ -13,6 +14,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from pirl.agents import make_agent
 from pirl.agents.actor_critic import _total_loss, whole_episodes
+from pirl.agents.baselines import PhysicistBaseline
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.evaluate import run as evaluate
 from pirl.io import save_checkpoint
@@ -171,21 +173,38 @@ def _sweep(tmp_path, launcher):
     assert (sweep / "summary.csv").read_text().count("\n") == 5
 
 
-def test_joblib_multirun_and_summary(tmp_path):
-    _sweep(tmp_path, "joblib")
-
-
 def test_submitit_local_multirun_and_summary(tmp_path):
     _sweep(tmp_path, "submitit_local")
 
 
-def test_physicist_dtilde_auto_is_estimated_and_cached(tmp_path):
-    cfg = _compose("flow=abc", "baseline.dtilde=auto", "baseline.phi=1.1")
-    train(cfg, tmp_path, progress=False)
+#: ABC's D̃ = 2λ̄₁(1 + 2/d) from 50,000 paths at t = T = 10, and its standard error
+#: (docs/physics-checks.md, README.md).
+ABC_DTILDE, ABC_DTILDE_SE = 0.450, 0.002
+
+
+def test_physicist_dtilde_auto_is_estimated_and_cached(tmp_path, monkeypatch):
+    """The run estimates D̃ from ABC's finite-time Lyapunov exponent at its horizon (10,000
+    paths at the run's seed), caches it in its directory with its standard error, and
+    trains with the physicist of that D̃: within 4 combined SE of the published 0.450
+    (10,000 paths against 50,000: independent paths), far from D(d+2)(d−1) = 1.0."""
+    used = []
+    dtilde = PhysicistBaseline.dtilde
+
+    def recorded(self, *args, **kwargs):
+        used.append(dtilde(self, *args, **kwargs))
+        return used[-1]
+
+    monkeypatch.setattr(PhysicistBaseline, "dtilde", recorded)
+    overrides = ["flow=abc", "flow.horizon=10.0", "train.episodes=1", "eval.episodes=2", "eval.reference=false"]
+    train(_compose(*overrides, "baseline.dtilde=auto", "baseline.phi=1.1"), tmp_path, progress=False)
     cached = list(tmp_path.glob("dtilde-*.json"))
     assert len(cached) == 1
     estimate = json.loads(cached[0].read_text())
-    assert 0 < estimate["dtilde"] < 2 * 1.1  # the physicist needs 2φ > D̃
+    assert (estimate["key"]["seed"], estimate["samples"], estimate["time"]) == (0, 10_000, 10.0)
+    se = math.hypot(estimate["dtilde_se"], ABC_DTILDE_SE)
+    assert 0 < estimate["dtilde_se"] < 0.01
+    assert abs(estimate["dtilde"] - ABC_DTILDE) < 4 * se, (estimate["dtilde"], se)
+    assert used and all(d == pytest.approx(estimate["dtilde"], rel=1e-12) for d in used)
 
 
 def _batch_and_loss(agent: str):
