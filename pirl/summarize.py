@@ -78,22 +78,32 @@ def collect(sweep_dir: str | Path) -> tuple[list[dict], list[dict], list[str]]:
     return rows, failed, swept
 
 
-def markdown(rows: list[dict], failed: list[dict], swept: list[str]) -> str:
-    """The grouped table (mean over seeds ± SE), then the failed jobs."""
+def grouped(rows: list[dict], swept: list[str]) -> tuple[list[str], dict[tuple, dict]]:
+    """The finished jobs grouped by the swept keys other than ``seed``: the group keys,
+    and per group (its key values, sorted) its ``seeds``, each metric's ``(mean, SE)``
+    over the seeds' means, and its ``terminated`` episodes."""
     group_keys = [k for k in swept if k != "seed"]
     groups: dict[tuple, list[dict]] = defaultdict(list)
     for row in rows:
         groups[tuple(row.get(k, "") for k in group_keys)].append(row)
+    return group_keys, {
+        key: {
+            "seeds": len(members),
+            **{metric: mean_se([m["result"][metric]["mean"] for m in members]) for metric in METRICS},
+            "terminated": sum(m["result"]["terminated_episodes"] for m in members),
+        }
+        for key, members in sorted(groups.items())
+    }
+
+
+def markdown(rows: list[dict], failed: list[dict], swept: list[str]) -> str:
+    """The grouped table (mean over seeds ± SE), then the failed jobs."""
+    group_keys, groups = grouped(rows, swept)
     header = [*group_keys, "seeds", *(f"{m} (mean ± SE)" for m in METRICS), "terminated"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for key in sorted(groups):
-        members = groups[key]
-        cells = [*key, str(len(members))]
-        for metric in METRICS:
-            mean, se = mean_se([m["result"][metric]["mean"] for m in members])
-            cells.append(f"{mean:.5f} ± {se:.5f}")
-        cells.append(str(sum(m["result"]["terminated_episodes"] for m in members)))
-        lines.append("| " + " | ".join(cells) + " |")
+    for key, group in groups.items():
+        cells = [*key, str(group["seeds"]), *(f"{group[m][0]:.5f} ± {group[m][1]:.5f}" for m in METRICS)]
+        lines.append("| " + " | ".join([*cells, str(group["terminated"])]) + " |")
     if failed:
         lines += ["", "Failed jobs:", ""]
         lines += [f"- `{f['job']}` ({', '.join(f'{k}={f[k]}' for k in swept if k in f)}): {f['error']}" for f in failed]

@@ -2,8 +2,14 @@
 
 import json
 
+import pytest
+import yaml
+from fixture_runs import write_eval
+from omegaconf import OmegaConf
+
 from pirl import bench
 from pirl.physics.flows import FLOWS
+from pirl.schema import compose_config
 
 
 def test_bench_json_layout(capsys):
@@ -19,3 +25,28 @@ def test_bench_json_layout(capsys):
         assert all(value > 0 for value in [*r["substeps_per_s"].values(), *baselines])
     assert "| abc |" in bench.format_table(result) and "training" in bench.format_table(result)
     json.dumps(result)
+
+
+def test_sweep_results_pool_the_seeds_and_count_a_population_s_steps(tmp_path):
+    """A hand-written sweep of 2 gains × 2 seeds, run as one population of 4 members of
+    8 envs (1 batch of 8 × 40 steps on T = 2: 320 steps each) in 0.5 s."""
+    returns = {(0.6, 0): -0.20, (0.6, 1): -0.22, (1.1, 0): -0.30, (1.1, 1): -0.36}
+    for job, ((phi, seed), paper) in enumerate(returns.items()):
+        overrides = [f"baseline.phi={phi}", f"seed={seed}"]
+        cfg = compose_config("train", ["collector.num_envs=8", "flow.horizon=2.0", "train.episodes=8", *overrides])
+        (tmp_path / str(job) / ".hydra").mkdir(parents=True)
+        OmegaConf.save(cfg, tmp_path / str(job) / ".hydra" / "config.yaml")
+        (tmp_path / str(job) / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(overrides))
+        result = json.loads(write_eval(tmp_path / str(job), paper).read_text())
+        bench_keys = {"population": 4, "train_seconds": 0.5}
+        (tmp_path / str(job) / "eval.json").write_text(json.dumps(result | bench_keys))
+    got = bench.sweep_results(tmp_path)
+    assert (got["jobs"], got["flow"], got["num_envs"]) == (4, "bk_colored", 8)
+    assert got["train_steps_per_s"] == pytest.approx(4 * 320 / 0.5)
+    assert got["groups"] == {
+        "baseline.phi=0.6": {"mean": pytest.approx(-0.21), "sem": pytest.approx(0.01), "seeds": 2},
+        "baseline.phi=1.1": {"mean": pytest.approx(-0.33), "sem": pytest.approx(0.03), "seeds": 2},
+    }
+    (tmp_path / "3" / "eval.json").unlink()
+    with pytest.raises(RuntimeError, match="failed jobs"):
+        bench.sweep_results(tmp_path)
