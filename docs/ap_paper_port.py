@@ -324,7 +324,9 @@ def train_learners(seeds: list[int], phis: np.ndarray, args) -> dict:
             advantage = torch.where(mask.unsqueeze(-1), advantage, 0.0)
             outputs = policy(torch.tensor(states[:, :k], dtype=torch.float32))
             loss = torch.where(
-                mask, stacked_loss(outputs, torch.tensor(actions[:, :k], dtype=torch.float32), advantage, args.diagonal), 0.0
+                mask,
+                stacked_loss(outputs, torch.tensor(actions[:, :k], dtype=torch.float32), advantage, args.diagonal),
+                0.0,
             ).sum()
             optim.zero_grad()
             loss.backward()
@@ -373,8 +375,17 @@ def self_check(learners: int = 3, steps: int = 30) -> None:
         optim = torch.optim.Adam(policy.parameters(), lr=1e-3)
         for k in range(1, steps + 1):
             for i, net in enumerate(nets):
-                update(net, optims[i], states[i, :k], actions[i, :k], rewards[i, :k], values[i, :k], next_values[i, :k],
-                       td_gamma=1.0, diagonal=diagonal)
+                update(
+                    net,
+                    optims[i],
+                    states[i, :k],
+                    actions[i, :k],
+                    rewards[i, :k],
+                    values[i, :k],
+                    next_values[i, :k],
+                    td_gamma=1.0,
+                    diagonal=diagonal,
+                )
             advantage = torch.tensor((rewards + next_values - values)[:, :k, 0], dtype=torch.float32)
             outputs = policy(torch.tensor(states[:, :k], dtype=torch.float32))
             loss = stacked_loss(outputs, torch.tensor(actions[:, :k, 0], dtype=torch.float32), advantage, diagonal)
@@ -385,9 +396,14 @@ def self_check(learners: int = 3, steps: int = 30) -> None:
             for p, q in zip(net.parameters(), policy.net(i).parameters(), strict=True):
                 torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-5)
         torch.manual_seed(0)
-        moved = max((p - q).abs().max().item() for p, q in zip(nets[0].parameters(), PolicyNet().parameters()))
-        log.info("self-check (diagonal=%s): the stacked update is their update (parameters moved by up to %.2g)",
-                 diagonal, moved)
+        moved = max(
+            (p - q).abs().max().item() for p, q in zip(nets[0].parameters(), PolicyNet().parameters(), strict=True)
+        )
+        log.info(
+            "self-check (diagonal=%s): the stacked update is their update (parameters moved by up to %.2g)",
+            diagonal,
+            moved,
+        )
 
 
 @torch.no_grad()
