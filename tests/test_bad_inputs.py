@@ -1,9 +1,8 @@
 """Bad inputs a user can give, each refused with one line naming what to change (the
 issue "No silent wrong answers"): checkpoints from another run, flow or file, resuming
 without a checkpoint, missing extras, unusable run directories, devices this torch
-lacks, bad seeds and actions, a failing job in a multirun."""
+lacks, bad seeds and actions (a failing job in a multirun: test_sweep_failures.py)."""
 
-import json
 import os
 import re
 import subprocess
@@ -186,12 +185,3 @@ def test_the_cli_prints_one_line_for_a_foreign_checkpoint_and_an_unusable_run_di
     assert out.stderr.strip().splitlines() == [
         f"error: hydra.run.dir={blocked / 'run'} cannot be a run directory: {blocked} is a file"
     ]
-
-
-def test_a_failing_job_of_a_multirun_is_one_line_in_its_log(tmp_path):
-    out = _cli("pirl.evaluate", "-m", "agent=pc", "agent.phi=0.5,9", "eval.episodes=8", f"hydra.sweep.dir={tmp_path}")
-    assert out.returncode == 1 and "Traceback" not in out.stderr
-    assert "error: agent.phi must be in [-5, 5], got 9.0" in out.stderr.splitlines()
-    log = (tmp_path / "1" / "evaluate.log").read_text().strip().splitlines()
-    assert len(log) == 1 and log[0].endswith("job failed: ValueError: agent.phi must be in [-5, 5], got 9.0")
-    assert json.loads((tmp_path / "0" / "eval.json").read_text())["phi"] == 0.5  # the other job ran

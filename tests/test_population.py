@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 import torch
@@ -128,34 +129,41 @@ def test_the_launcher_writes_every_job_as_the_basic_launcher_and_fails_a_bad_mem
 
 def test_a_killed_population_resumes_to_the_uninterrupted_results(tmp_path):
     """SIGKILL mid-training, the same command with train.resume=true: every member's eval.json
-    is the uninterrupted population's."""
-    sweep = [
-        "pirl.train", "-m", "baseline.phi=0.6,1.1", "seed=0,1", "collector.num_envs=8", "train.episodes=40",
-        "flow.horizon=2.0", "train.checkpoint_every=1", "eval.episodes=16", "logger=none", "baseline.dtilde=null",
+    is the uninterrupted population's (trained in this process, in a thread, meanwhile)."""
+    options = [
+        "collector.num_envs=8", "train.episodes=40", "flow.horizon=2.0", "train.checkpoint_every=1",
+        "eval.episodes=16", "logger=none", "baseline.dtilde=null",
     ]  # fmt: skip
-    full = _sweep(*sweep, f"hydra.sweep.dir={tmp_path / 'full'}")
-    assert full.returncode == 0, full.stderr[-2000:]
+    jobs = [[f"baseline.phi={phi}", f"seed={seed}"] for phi in (0.6, 1.1) for seed in (0, 1)]
+    sweep = ["pirl.train", "-m", "baseline.phi=0.6,1.1", "seed=0,1", *options]
     killed = subprocess.Popen(
         [sys.executable, "-m", *sweep, f"hydra.sweep.dir={tmp_path / 'run'}", "hydra/launcher=population"],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    state_path, kill_at = tmp_path / "run" / "0" / "population.pt", random.Random(3).randint(3, 10)
-    deadline = time.monotonic() + 300
-    while killed.poll() is None and time.monotonic() < deadline:
-        try:
-            if load_checkpoint(state_path)["iteration"] >= kill_at:
-                break
-        except ValueError:  # not written yet
-            pass
-        time.sleep(0.05)
-    killed.send_signal(signal.SIGKILL)
-    assert killed.wait() == -signal.SIGKILL
+    members = [
+        member(compose_config("train", [*options, *job]), tmp_path / "full" / str(i), True)
+        for i, job in enumerate(jobs)
+    ]
+    with ThreadPoolExecutor(1) as pool:
+        uninterrupted = pool.submit(train_population, members, progress=False)
+        state_path, kill_at = tmp_path / "run" / "0" / "population.pt", random.Random(3).randint(3, 10)
+        deadline = time.monotonic() + 300  # a safety net only: the loop ends when the run does
+        while killed.poll() is None and time.monotonic() < deadline:
+            try:
+                if load_checkpoint(state_path)["iteration"] >= kill_at:
+                    break
+            except ValueError:  # not written yet
+                pass
+            time.sleep(0.05)
+        killed.send_signal(signal.SIGKILL)
+        assert killed.wait() == -signal.SIGKILL
+        full = uninterrupted.result()
     assert not load_checkpoint(state_path)["finished"] and not (tmp_path / "run" / "0" / "eval.json").exists()
     resumed = _sweep(*sweep, f"hydra.sweep.dir={tmp_path / 'run'}", "train.resume=true")
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     for job in range(4):
-        results = [json.loads((tmp_path / run / str(job) / "eval.json").read_text()) for run in ("full", "run")]
+        results = [full[job], json.loads((tmp_path / "run" / str(job) / "eval.json").read_text())]
         for result in results:
             result.pop("train_seconds")
         assert results[0] == results[1]

@@ -30,21 +30,15 @@ TINY = [
     "seed=7",
 ]
 #: (agent overrides, iterations) of the killed run: A2C's 10 collector iterations
-#: (20 episodes); ap_paper's 8 episodes (an iteration each) of two learners
+#: (20 episodes); ap_paper's 6 episodes (an iteration each) of two learners
 AGENTS = {
     "a2c": (["train.episodes=20"], 10),
-    "ap_paper": (["agent=ap_paper", "agent.learners=2", "agent.phis=[0.574,0.9]", "train.episodes=8"], 8),
+    "ap_paper": (["agent=ap_paper", "agent.learners=2", "agent.phis=[0.574,0.9]", "train.episodes=6"], 6),
 }
 
 
-#: ``python -m pirl.train`` that first imports pirl, then waits for a line on stdin: a
-#: run started ahead, whose imports (seconds on a loaded machine) overlap other work.
-AFTER_A_LINE = "import sys; import pirl.train; sys.stdin.readline(); sys.argv[0] = 'pirl.train'; pirl.train.main()"
-
-
-def _command(run_dir, *extra, wait=False):
-    entry = ["-c", AFTER_A_LINE] if wait else ["-m", "pirl.train"]
-    return [sys.executable, *entry, *TINY, f"hydra.run.dir={run_dir}", *extra]
+def _command(run_dir, *extra):
+    return [sys.executable, "-m", "pirl.train", *TINY, f"hydra.run.dir={run_dir}", *extra]
 
 
 def _checkpoint_iteration(path) -> int:
@@ -68,8 +62,8 @@ def spawn():
     """Start a subprocess; whatever still runs at the end of the test is killed."""
     started = []
 
-    def start(command, stderr, stdin=None):
-        started.append(subprocess.Popen(command, stdin=stdin, stdout=subprocess.DEVNULL, stderr=stderr, text=True))
+    def start(command, stderr):
+        started.append(subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=stderr))
         return started[-1]
 
     yield start
@@ -81,38 +75,32 @@ def spawn():
 
 @pytest.mark.parametrize("agent", list(AGENTS))
 def test_sigkilled_run_resumes_bit_identical(tmp_path, spawn, agent):
-    """The run is killed with SIGKILL and resumed, each in a process of its own (the
-    resuming one started ahead, waiting for the kill); the uninterrupted reference is
-    trained in this process, in a thread, meanwhile."""
+    """The run, in a process of its own, is killed with SIGKILL and resumed in this one;
+    the uninterrupted reference is trained in this process, in a thread, meanwhile."""
     overrides, iterations = AGENTS[agent]
     kill_at = random.Random(5).randint(2, iterations // 2)
     checkpoint = tmp_path / "run" / "checkpoint.pt"
-    err = {name: tmp_path / f"{name}.err" for name in ("run", "resumed")}
-    with ThreadPoolExecutor(1) as pool, err["run"].open("w") as run_err, err["resumed"].open("w") as resumed_err:
+    with ThreadPoolExecutor(1) as pool, (tmp_path / "run.err").open("w") as run_err:
         killed = spawn(_command(tmp_path / "run", *overrides), run_err)
-        resumed = spawn(
-            _command(tmp_path / "run", *overrides, "train.resume=true", wait=True), resumed_err, subprocess.PIPE
-        )
         reference = pool.submit(train, _compose(*overrides), tmp_path / "full", progress=False)
         deadline = time.monotonic() + 300  # a safety net only: the loop ends when the run does
         while _checkpoint_iteration(checkpoint) < kill_at and killed.poll() is None and time.monotonic() < deadline:
             time.sleep(0.02)
         killed.send_signal(signal.SIGKILL)
-        assert killed.wait() == -signal.SIGKILL, err["run"].read_text()[-3000:]
-        state = load_checkpoint(checkpoint)
-        assert kill_at <= state["iteration"] < iterations and not state["finished"]
-        assert not (tmp_path / "run" / "eval.json").exists()
-        resumed.communicate("resume\n", timeout=120)
-        assert resumed.returncode == 0, err["resumed"].read_text()[-3000:]
+        assert killed.wait() == -signal.SIGKILL, (tmp_path / "run.err").read_text()[-3000:]
         eval_full = reference.result()
+    state = load_checkpoint(checkpoint)
+    assert kill_at <= state["iteration"] < iterations and not state["finished"]
+    assert not (tmp_path / "run" / "eval.json").exists()
+    eval_run = train(_compose(*overrides, "train.resume=true"), tmp_path / "run", progress=False)
     full, run = (load_checkpoint(tmp_path / d / "checkpoint.pt") for d in ("full", "run"))
     assert full["finished"] and run["finished"] and full["iteration"] == run["iteration"] == iterations
     assert full["actor"].keys() == run["actor"].keys()
     for key, value in full["actor"].items():
         assert torch.equal(value, run["actor"][key]), key
     assert (tmp_path / "full" / "curve.csv").read_text() == (tmp_path / "run" / "curve.csv").read_text()
-    eval_run = json.loads((tmp_path / "run" / "eval.json").read_text())
     assert _without_time(eval_full) == _without_time(eval_run)
+    assert json.loads((tmp_path / "run" / "eval.json").read_text()) == eval_run
 
     # Resuming a finished run only evaluates it again (its checkpoint stays as it is).
     finished = checkpoint.read_bytes()

@@ -20,13 +20,15 @@ def test_one_failing_job_leaves_the_others_and_is_summarized(tmp_path, launcher)
     out = subprocess.run(
         [*command, f"hydra/launcher={launcher}", f"hydra.sweep.dir={sweep}"], capture_output=True, text=True
     )
-    # Hydra runs every job, then re-raises the first failure: exit status 1.
+    # Hydra runs every job, then re-raises the first failure: exit status 1, one line, no traceback.
     assert out.returncode == 1, out.stderr[-3000:]
-    assert MESSAGE in out.stderr
+    assert "error: agent.phi must be in [-5, 5], got -9.0" in out.stderr.splitlines()
+    assert "Traceback" not in out.stderr
     assert out.stdout.count("return_paper=") == 2
     assert [(sweep / job / "eval.json").exists() for job in ("0", "1", "2")] == [True, False, True]
     assert json.loads((sweep / "2" / "eval.json").read_text())["phi"] == 0.9
-    assert f"[pirl.cli][ERROR] - job failed: {MESSAGE}" in (sweep / "1" / "evaluate.log").read_text()
+    log = (sweep / "1" / "evaluate.log").read_text().strip().splitlines()
+    assert len(log) == 1 and log[0].endswith(f"[pirl.cli][ERROR] - job failed: {MESSAGE}")
 
     summary = subprocess.run([sys.executable, "-m", "pirl.summarize", str(sweep)], capture_output=True, text=True)
     assert summary.returncode == 0, summary.stderr[-3000:]

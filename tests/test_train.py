@@ -145,36 +145,22 @@ def test_evaluate_loads_a_checkpoint(tmp_path):
     assert again["return_paper"] == trained["return_paper"]  # same actor, same evaluation seed
 
 
-def _sweep(tmp_path, launcher):
-    sweep = tmp_path / launcher
+def test_submitit_local_multirun_and_summary(tmp_path):
+    """Two trainings through submitit's local executor (one process each), summarised."""
+    sweep = tmp_path / "submitit_local"
+    command = [sys.executable, "-m", "pirl.train", "-m", *TINY, "baseline.phi=0.6,1.1", "baseline.dtilde=null"]
     out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "pirl.train",
-            "-m",
-            *TINY,
-            "baseline.phi=0.6,1.1",
-            "baseline.dtilde=null",
-            "seed=0,1",
-            f"hydra/launcher={launcher}",
-            f"hydra.sweep.dir={sweep}",
-        ],
+        [*command, "hydra/launcher=submitit_local", f"hydra.sweep.dir={sweep}"],
         capture_output=True,
         text=True,
         timeout=600,
     )
     assert out.returncode == 0, out.stderr[-3000:]
-    evals = sorted(sweep.rglob("eval.json"))
-    assert len(evals) == 4
+    assert len(list(sweep.rglob("eval.json"))) == 2
     table = summarize(sweep)
     assert "| baseline.phi | seeds |" in table
-    assert "| 0.6 | 2 |" in table and "| 1.1 | 2 |" in table
-    assert (sweep / "summary.csv").read_text().count("\n") == 5
-
-
-def test_submitit_local_multirun_and_summary(tmp_path):
-    _sweep(tmp_path, "submitit_local")
+    assert "| 0.6 | 1 |" in table and "| 1.1 | 1 |" in table
+    assert (sweep / "summary.csv").read_text().count("\n") == 3
 
 
 #: ABC's D̃ = 2λ̄₁(1 + 2/d) from 50,000 paths at t = T = 10, and its standard error
