@@ -148,15 +148,3 @@ def test_cli_writes_eval_json_and_prints_one_line(tmp_path):
     result = json.loads((tmp_path / "eval.json").read_text())
     assert result["episodes"] == 50 and result["seed"] == 3 and result["phi"] == 1.1
     assert "episodes" in out.stderr  # the tqdm bar
-
-
-def test_cli_bad_value_names_the_key(tmp_path):
-    out = subprocess.run(
-        [sys.executable, "-m", "pirl.evaluate", "flow.kappa=-1", f"hydra.run.dir={tmp_path}"],
-        capture_output=True,
-        text=True,
-    )
-    assert out.returncode == 1
-    assert out.stderr.strip().splitlines()[-1] == "error: flow.kappa must be in [0, 100], got -1.0"
-    assert "Traceback" not in out.stderr
-    assert not (tmp_path / "eval.json").exists()

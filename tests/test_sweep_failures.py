@@ -13,13 +13,16 @@ from pirl.summarize import summarize
 MESSAGE = "ValueError: agent.phi must be in [-5, 5], got -9.0"
 
 
-@pytest.mark.parametrize("launcher", ["basic", "joblib"])
+#: the launcher's overrides: joblib with one worker process (its jobs still out of the
+#: launching process), which is all the test needs of it
+LAUNCHERS = {"basic": ["hydra/launcher=basic"], "joblib": ["hydra/launcher=joblib", "hydra.launcher.n_jobs=1"]}
+
+
+@pytest.mark.parametrize("launcher", list(LAUNCHERS))
 def test_one_failing_job_leaves_the_others_and_is_summarized(tmp_path, launcher):
     sweep = tmp_path / launcher
     command = [sys.executable, "-m", "pirl.evaluate", "-m", "agent=pc", "agent.phi=0.5,-9,0.9", "eval.episodes=20"]
-    out = subprocess.run(
-        [*command, f"hydra/launcher={launcher}", f"hydra.sweep.dir={sweep}"], capture_output=True, text=True
-    )
+    out = subprocess.run([*command, *LAUNCHERS[launcher], f"hydra.sweep.dir={sweep}"], capture_output=True, text=True)
     # Hydra runs every job, then re-raises the first failure: exit status 1, one line, no traceback.
     assert out.returncode == 1, out.stderr[-3000:]
     assert "error: agent.phi must be in [-5, 5], got -9.0" in out.stderr.splitlines()
