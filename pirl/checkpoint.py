@@ -35,21 +35,31 @@ def training_config(cfg: DictConfig) -> dict:
     return {k: v for k, v in flat.items() if not k.startswith(RESUMABLE_CHANGES)}
 
 
+def checkpoint_to_resume(resume: bool | str, path: Path, where: str) -> dict | None:
+    """The state at ``path`` under ``train.resume=resume`` (None without it): with ``true``
+    it must be there (else an error that says ``where`` to look), with ``auto`` a run
+    without one starts from scratch (a warning says so)."""
+    if not resume:
+        return None
+    if not path.exists():
+        if resume != "auto":
+            raise ValueError(
+                f"train.resume=true but there is no {path}: {where}, "
+                "or train.resume=auto to start from scratch where there is none"
+            )
+        log.warning("train.resume=auto and there is no %s: training from scratch", path)
+        return None
+    return load_checkpoint(path, key="train.resume")
+
+
 def resume_checkpoint(cfg: DictConfig, path: Path) -> dict | None:
     """The checkpoint at ``path`` to continue from, checked against ``cfg``: with
     ``train.resume=true`` it must be there; with ``train.resume=auto`` a run without one
     starts from scratch (a warning says so); None without ``train.resume``."""
-    if not cfg.train.resume:
+    where = "give the directory of the run to resume (hydra.run.dir=<run dir>)"
+    state = checkpoint_to_resume(cfg.train.resume, path, where)
+    if state is None:
         return None
-    if not path.exists():
-        if cfg.train.resume != "auto":
-            raise ValueError(
-                f"train.resume=true but there is no {path}: give the directory of the run to resume "
-                "(hydra.run.dir=<run dir>), or train.resume=auto to start from scratch where there is none"
-            )
-        log.warning("train.resume=auto and there is no %s: training from scratch", path)
-        return None
-    state = load_checkpoint(path, key="train.resume")
     saved, now = state["config"], training_config(cfg)
     changed = [
         f"{k}: {saved.get(k)!r} in the checkpoint, {now.get(k)!r} now"

@@ -135,16 +135,20 @@ def _run_group(group, hydra_context, config, task_function, singleton_state) -> 
     Singleton.set_state(singleton_state)
     if len(group) == 1:
         (job,) = group
-        HydraConfig.instance().set_config(job.sweep_config)
-        ret = run_job(
-            hydra_context=hydra_context,
-            config=job.sweep_config,
-            task_function=task_function,
-            job_dir_key="hydra.sweep.dir",
-            job_subdir_key="hydra.sweep.subdir",
-        )
-        return [(job.idx, ret)]
+        return [(job.idx, _run_job(job, hydra_context, task_function))]
     return _run_population(group, hydra_context)
+
+
+def _run_job(job: "_Job", hydra_context: HydraContext, task_function: TaskFunction) -> JobReturn:
+    """``task_function`` on the job's config, in its directory, as Hydra's basic launcher runs it."""
+    HydraConfig.instance().set_config(job.sweep_config)
+    return run_job(
+        hydra_context=hydra_context,
+        config=job.sweep_config,
+        task_function=task_function,
+        job_dir_key="hydra.sweep.dir",
+        job_subdir_key="hydra.sweep.subdir",
+    )
 
 
 def _run_population(group: list[_Job], hydra_context: HydraContext) -> list[tuple[int, JobReturn]]:
@@ -155,19 +159,12 @@ def _run_population(group: list[_Job], hydra_context: HydraContext) -> list[tupl
 
     returns, members, logs = [], [], []
     for job in group:
-        HydraConfig.instance().set_config(job.sweep_config)
         prepared: dict[str, Any] = {}
 
         def prepare(cfg: DictConfig, prepared=prepared) -> None:
             prepared["dir"] = Path(HydraConfig.get().runtime.output_dir)
 
-        ret = run_job(
-            hydra_context=hydra_context,
-            config=job.sweep_config,
-            task_function=prepare,
-            job_dir_key="hydra.sweep.dir",
-            job_subdir_key="hydra.sweep.subdir",
-        )
+        ret = _run_job(job, hydra_context, prepare)
         job.member.out_dir = prepared["dir"]
         returns.append((job.idx, ret))
         members.append(job.member)

@@ -56,7 +56,7 @@ from pirl.agents import Agent, check_run
 from pirl.agents.actor_critic import COLLECTED, ESTIMATED, ActorCriticAgent, nonfinite_source, whole_episodes
 from pirl.agents.evaluation import EVAL_SEED_OFFSET, evaluation_result, reference_result
 from pirl.agents.run_log import RunLog
-from pirl.checkpoint import _flat, training_config
+from pirl.checkpoint import _flat, checkpoint_to_resume, training_config
 from pirl.curve import LearningCurve, plot_learning_curve
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.envs.transforms import PreviousReward
@@ -383,19 +383,11 @@ class Population:
 
     def _resume_state(self) -> dict | None:
         """The population's state to continue from, checked against every member's config."""
-        resume = self.cfg.train.resume
-        if not resume:
-            return None
         path = self.members[0].out_dir / POPULATION_FILE
-        if not path.exists():
-            if resume != "auto":
-                raise ValueError(
-                    f"train.resume=true but there is no {path}: relaunch the sweep into its own directory "
-                    "(hydra.sweep.dir=<sweep dir>), or train.resume=auto to start from scratch where there is none"
-                )
-            log.warning("train.resume=auto and there is no %s: training from scratch", path)
+        where = "relaunch the sweep into its own directory (hydra.sweep.dir=<sweep dir>)"
+        state = checkpoint_to_resume(self.cfg.train.resume, path, where)
+        if state is None:
             return None
-        state = load_checkpoint(path, key="train.resume")
         now = ([str(m.out_dir) for m in self.members], [training_config(m.cfg) for m in self.members])
         if (state["members"], state["configs"]) != now:
             raise ValueError(f"train.resume: {path} is of another population (other members or configs)")
