@@ -119,6 +119,15 @@ def fixture_plan(tmp_path):
     return plan
 
 
+def test_the_figures_name_the_actor_physicist_jobs_that_did_not_finish(fixture_plan, tmp_path):
+    """The figures' flow is abc, whose AP jobs the fixture lacks: one error naming them,
+    before any figure is simulated."""
+    message = "the figures need the actor-physicist jobs ap/abc/phi_1.1/seed_0, which did not finish"
+    with pytest.raises(ValueError, match="^" + re.escape(message)):
+        pirl.report.make_figures(fixture_plan, tmp_path)
+    assert not (tmp_path / "data").exists()
+
+
 def test_table2_cells_are_mean_and_se_over_seeds(fixture_plan):
     """Each cell is mean ± std(ddof=1)/√n over seeds; AP − PC's SE is √(se_AP² + se_PC²);
     a cell without a finished job is ``failed``; the CSV holds the unrounded numbers."""

@@ -33,11 +33,15 @@ def test_one_failing_job_leaves_the_others_and_is_summarized(tmp_path, launcher)
     log = (sweep / "1" / "evaluate.log").read_text().strip().splitlines()
     assert len(log) == 1 and log[0].endswith(f"[pirl.cli][ERROR] - job failed: {MESSAGE}")
 
-    summary = subprocess.run([sys.executable, "-m", "pirl.summarize", str(sweep)], capture_output=True, text=True)
-    assert summary.returncode == 0, summary.stderr[-3000:]
-    assert "| 0.5 | 1 |" in summary.stdout and "| 0.9 | 1 |" in summary.stdout
-    assert f"- `1` (agent.phi=-9): {MESSAGE}" in summary.stdout
-    assert (sweep / "summary.md").read_text() == summary.stdout
+    if launcher == "basic":  # the CLI once; the joblib sweep's summary in this process
+        summary = subprocess.run([sys.executable, "-m", "pirl.summarize", str(sweep)], capture_output=True, text=True)
+        assert summary.returncode == 0, summary.stderr[-3000:]
+        text = summary.stdout
+    else:
+        text = summarize(sweep)
+    assert "| 0.5 | 1 |" in text and "| 0.9 | 1 |" in text
+    assert f"- `1` (agent.phi=-9): {MESSAGE}" in text
+    assert (sweep / "summary.md").read_text() == text
     assert (sweep / "summary.csv").read_text().count("\n") == 3  # header and the two finished jobs
 
 

@@ -55,15 +55,26 @@ def make_figures(plan: Plan, out_dir: Path) -> list[Figure]:
     def ap_job(flow: str, phi: float) -> Path:
         return Job("ap", flow, float(phi), 0).path(plan.jobs_dir)
 
+    def finished(path: Path) -> bool:
+        return (path / "eval.json").is_file()
+
     methods = plan.cfg.experiment.methods
-    runs = {
-        flow: {
+    runs = {}
+    for flow, phi in cfg.phi.items():
+        # Fig. sep shows the seeds that finished (its caption counts them per method)
+        jobs = {
             methods[m].label: [Job(m, flow, float(phi), s).path(plan.jobs_dir) for s in plan.seeds]
             for m in cfg.sep_methods
         }
-        for flow, phi in cfg.phi.items()
-    }
+        runs[flow] = {label: done for label, paths in jobs.items() if (done := [p for p in paths if finished(p)])}
     phi = float(cfg.phi[cfg.flow])
+    needed = [ap_job(cfg.flow, p) for p in {phi, *plan.row_phis(cfg.flow)}]
+    if missing := [str(job.relative_to(plan.jobs_dir)) for job in needed if not finished(job)]:
+        raise ValueError(
+            f"the figures need the actor-physicist jobs {', '.join(sorted(missing))}, which did not finish "
+            f"(their multirun's log is under {plan.jobs_dir / 'logs'}): table2.csv is written; run the report "
+            "again to retry them"
+        )
     return [
         make_s_dist(out_dir, quick=quick),
         make_return_val(out_dir, quick=quick),
