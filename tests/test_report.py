@@ -177,6 +177,7 @@ def test_divergence_counts_the_seeds_with_terminated_episodes(fixture_plan):
         ("experiment.methods.hybrid.checkpoint_from=nope", "experiment.methods.hybrid.checkpoint_from must be one of"),
         ("experiment.methods.pc.entry=fit", "experiment.methods.pc.entry must be one of"),
         ("report.parallel=0", "report.parallel must be"),
+        ("report.launcher=nope", "report.launcher must be one of ['basic', 'population', 'local'"),
         ("threads=0", "threads must be"),
         ("experiment.quick.horizon=0.07", "experiment.quick.horizon: flow.horizon must be an integer multiple"),
         ("experiment.full.horizon=-1", "experiment.full.horizon: flow.horizon must be"),

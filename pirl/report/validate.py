@@ -15,6 +15,7 @@ from pirl.validation import check_choice, check_int
 
 #: The Hydra plugin (module under ``hydra_plugins``) each launcher config needs.
 LAUNCHER_PLUGINS = {
+    "basic": None,
     "population": "pirl_population",
     "local": "hydra_joblib_launcher",
     "joblib": "hydra_joblib_launcher",
@@ -26,8 +27,13 @@ LAUNCHER_PLUGINS = {
 
 
 def _check_launcher(launcher: str | None) -> None:
-    """The sweeps' launcher must be installed: a missing plugin would fail every job."""
-    plugin = LAUNCHER_PLUGINS.get(launcher)
+    """The sweeps' launcher must be one of ``hydra/launcher``'s and installed: either
+    mistake would fail every job."""
+    if launcher is None:
+        return
+    if launcher not in LAUNCHER_PLUGINS:
+        raise ValueError(f"report.launcher must be one of {list(LAUNCHER_PLUGINS)} or null, got {launcher!r}")
+    plugin = LAUNCHER_PLUGINS[launcher]
     if plugin is not None and importlib.util.find_spec(f"hydra_plugins.{plugin}") is None:
         raise ValueError(
             f"report.launcher={launcher} needs the Hydra plugin {plugin.replace('_', '-')} "
