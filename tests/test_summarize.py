@@ -1,13 +1,14 @@
 """``pirl.summarize`` on a fake sweep of hand-written eval.json files: the grouped means
 and standard errors over seeds in summary.md, and the per-job rows of summary.csv, are
-the values computed by hand."""
+the values computed by hand; a directory without jobs is one line."""
 
 import csv
 import json
 
+import pytest
 import yaml
 
-from pirl.summarize import summarize
+from pirl.summarize import main, summarize
 
 #: (job, phi, seed, return_paper mean, return_discounted mean, terminated episodes),
 #: the jobs numbered out of the order of their groups.
@@ -77,3 +78,10 @@ def test_summary_csv_has_each_job_with_its_own_values(tmp_path):
         assert float(row["return_discounted_median"]) == discounted + 0.01
         assert int(row["terminated_episodes"]) == terminated and int(row["episodes"]) == 1000
         assert (row["flow"], row["agent"], row["baseline"], float(row["phi"])) == ("bk", "pc", "physicist", float(phi))
+
+
+def test_a_directory_without_jobs_is_one_line(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main([str(tmp_path)])
+    assert exit_.value.code == 2
+    assert capsys.readouterr().err == f"error: no Hydra jobs (.hydra/overrides.yaml) under {tmp_path}\n"
