@@ -17,7 +17,7 @@ import json
 import math
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import gymnasium
@@ -187,7 +187,7 @@ def bench_gym(
 
 
 #: The paper's actor-physicist sweep (Table II's AP column on bk_colored), default budget.
-AP_SWEEP = ["flow=bk_colored", "agent=a2c", "baseline=physicist", "baseline.phi=0.3,0.574,0.9,1.2", "seed=0,1,2,3,4"]
+AP_SWEEP = ("flow=bk_colored", "agent=a2c", "baseline=physicist", "baseline.phi=0.3,0.574,0.9,1.2", "seed=0,1,2,3,4")
 
 
 def sweep_results(sweep_dir: Path) -> dict:
@@ -227,7 +227,9 @@ def sweep_results(sweep_dir: Path) -> dict:
 
 
 def bench_sweep(
-    overrides: list[str] = AP_SWEEP, launchers: tuple[str, ...] = ("population", "joblib"), out_dir: Path | None = None
+    overrides: Sequence[str] = AP_SWEEP,
+    launchers: Sequence[str] = ("population", "joblib"),
+    out_dir: Path | None = None,
 ) -> dict:
     """The multirun ``python -m pirl.train -m <overrides>`` through each Hydra launcher in
     turn, in ``out_dir`` (default: a temporary directory): per launcher its wall seconds
