@@ -34,9 +34,12 @@ def run_jobs(plan: Plan, progress: bool = True) -> dict[str, int]:
     """Launch every unfinished job (no ``eval.json``): per phase (first the methods that
     need no other's actors, then those whose ``checkpoint_from`` does), one multirun of
     ``pirl.train`` and one of ``pirl.evaluate`` over their jobs (Hydra's ``pirl_jobs``
-    sweeper of an explicit job list, ``jobs/logs/<phase>-<entry>.json``), through
-    ``hydra/launcher=<report.launcher>``, ``report.parallel`` at a time; return the jobs
-    run and reused. A failed multirun is logged and leaves its jobs unfinished."""
+    sweeper of an explicit job list, ``jobs/logs/<phase>-<entry>.json``), and one multirun
+    for each job of a ``learners`` method (``<phase>-<entry>-<method>-<flow>``: one
+    process of many learners each, the longest jobs, launched first so that they run
+    beside the rest), through ``hydra/launcher=<report.launcher>``, ``report.parallel``
+    at a time; return the jobs run and reused. A failed multirun is logged and leaves its
+    jobs unfinished."""
     methods = plan.cfg.experiment.methods
     logs = plan.jobs_dir / "logs"
     logs.mkdir(parents=True, exist_ok=True)
@@ -50,15 +53,16 @@ def run_jobs(plan: Plan, progress: bool = True) -> dict[str, int]:
     with ThreadPoolExecutor(max_workers=plan.cfg.report.parallel) as pool:
         for number, phase in enumerate(phases, start=1):
             phase.sort(key=lambda m: not methods[m].learners)  # the longest jobs first
-            by_entry: dict[str, list[list[str]]] = defaultdict(list)
+            multiruns: dict[tuple[str, str], list[list[str]]] = defaultdict(list)
             for method in phase:
+                entry = methods[method].entry
                 for job in plan.jobs(method):
                     if not (job.path(plan.jobs_dir) / "eval.json").is_file():
-                        by_entry[methods[method].entry].append(plan.job_overrides(job))
-            bar.total = run + sum(len(jobs) for jobs in by_entry.values())
+                        name = f"phase{number}-{entry}" + (f"-{method}-{job.flow}" if methods[method].learners else "")
+                        multiruns[name, entry].append(plan.job_overrides(job))
+            bar.total = run + sum(len(jobs) for jobs in multiruns.values())
             futures = {}
-            for entry, jobs in by_entry.items():
-                name = f"phase{number}-{entry}"
+            for (name, entry), jobs in multiruns.items():
                 job_file = write_json(logs / f"{name}.json", jobs)
                 cmd = [sys.executable, "-m", f"pirl.{entry}", "-m", "hydra/sweeper=pirl_jobs"]
                 cmd += [
