@@ -10,10 +10,12 @@ the two policies identical: every difference is 0 and the test fails.
 Budgets (seconds each on one core). The actor-critic agents (``agent.actor.init_gain=2.0``,
 far above the best constant gain ≈ 0.5) train on T = 2 (40 steps) with batches of whole
 episodes (``collector.rollout_steps=40``, ``collector.desynchronize=false``), 10
-collector iterations: 512 envs for A2C and the hybrid, 256 for PPO (16 gradient steps
+collector iterations: 512 envs for A2C and the hybrid, 128 for PPO (16 gradient steps
 a batch); the physicist is at the start's gain, φ = 2.0 (the hybrid's fallback too, so
-that only its actor can improve it). Measured over the seeds 0–7, every case improves
-(smallest paired z ≈ 70) and lowers its gain. ``ap_paper`` starts where the authors'
+that only its actor can improve it). Measured over the seeds 0–7 (PPO with 256 envs;
+with 128, over the seeds 0–3, paired z ≥ 200), every case improves (smallest paired
+z ≈ 70) and lowers its gain; at 256 envs A2C with a learned critic did not lower it for
+every seed. ``ap_paper`` starts where the authors'
 actor does, at gain 0 (its last layer is zero): on T = 3 gain 0 costs −0.15 against
 ≈ −0.12 near φ*, and 4 learners at the authors' lr 1e-5 for 4 episodes (240 Adam
 steps each) raise the gain and the pooled return (z ≥ 9.7 over the seeds 0–7).
@@ -37,9 +39,9 @@ WHOLE_EPISODES = ["flow.horizon=2.0", "collector.rollout_steps=40", "collector.d
 START = ["agent.actor.init_gain=2.0"]
 #: The physicist valuing the start's gain (D̃ = D(d+2)(d−1): no Lyapunov estimate).
 PHYSICIST = ["baseline=physicist", "baseline.dtilde=null", "baseline.phi=2.0"]
-#: 10 iterations of 512 envs × 40 steps, and of 256 for PPO.
+#: 10 iterations of 512 envs × 40 steps, and of 128 for PPO.
 A2C = [*WHOLE_EPISODES, *START, "collector.num_envs=512", "train.episodes=5120"]
-PPO = [*WHOLE_EPISODES, *START, "collector.num_envs=256", "train.episodes=2560"]
+PPO = [*WHOLE_EPISODES, *START, "collector.num_envs=128", "train.episodes=1280"]
 
 #: case: (overrides, the untrained deterministic gain, the sign its change must have)
 CASES = {
