@@ -34,12 +34,12 @@ def run_jobs(plan: Plan, progress: bool = True) -> dict[str, int]:
     """Launch every unfinished job (no ``eval.json``): per phase (first the methods that
     need no other's actors, then those whose ``checkpoint_from`` does), one multirun of
     ``pirl.train`` and one of ``pirl.evaluate`` over their jobs (Hydra's ``pirl_jobs``
-    sweeper of an explicit job list, ``jobs/logs/<phase>-<entry>.json``), and one multirun
-    for each job of a ``learners`` method (``<phase>-<entry>-<method>-<flow>``: one
-    process of many learners each, the longest jobs, launched first so that they run
-    beside the rest), through ``hydra/launcher=<report.launcher>``, ``report.parallel``
-    at a time; return the jobs run and reused. A failed multirun is logged and leaves its
-    jobs unfinished."""
+    sweeper of an explicit job list, ``jobs/logs/<phase>-<entry>.json``), and, but in a
+    quick report, one multirun for each job of a ``learners`` method
+    (``<phase>-<entry>-<method>-<flow>``: one process of many learners each, the longest
+    jobs, launched first so that they run beside the rest), through
+    ``hydra/launcher=<report.launcher>``, ``report.parallel`` at a time; return the jobs
+    run and reused. A failed multirun is logged and leaves its jobs unfinished."""
     methods = plan.cfg.experiment.methods
     logs = plan.jobs_dir / "logs"
     logs.mkdir(parents=True, exist_ok=True)
@@ -48,6 +48,11 @@ def run_jobs(plan: Plan, progress: bool = True) -> dict[str, int]:
         [m for m in methods if methods[m].checkpoint_from is not None],
     ]
     needed = sum(len(plan.jobs(m)) for m in methods)
+
+    def alone(method: str) -> bool:
+        # quick jobs are all short: another multirun would cost more to start than it saves
+        return methods[method].learners and not plan.cfg.report.quick
+
     run = 0
     bar = tqdm(desc="jobs", unit="job", disable=not progress)
     with ThreadPoolExecutor(max_workers=plan.cfg.report.parallel) as pool:
@@ -58,7 +63,7 @@ def run_jobs(plan: Plan, progress: bool = True) -> dict[str, int]:
                 entry = methods[method].entry
                 for job in plan.jobs(method):
                     if not (job.path(plan.jobs_dir) / "eval.json").is_file():
-                        name = f"phase{number}-{entry}" + (f"-{method}-{job.flow}" if methods[method].learners else "")
+                        name = f"phase{number}-{entry}" + (f"-{method}-{job.flow}" if alone(method) else "")
                         multiruns[name, entry].append(plan.job_overrides(job))
             bar.total = run + sum(len(jobs) for jobs in multiruns.values())
             futures = {}
