@@ -116,9 +116,9 @@ def training_steps_per_s(overrides: list[str], episodes: int) -> float:
     physicist's D̃ (a Lyapunov estimate of a few seconds, cached per flow and seed in
     a run) is estimated before the clock starts: it is not training."""
     import tempfile
-    from pathlib import Path
 
     from pirl.agents import check_run
+    from pirl.agents.actor_critic import training_frames
     from pirl.schema import compose_config, validate_run
 
     cfg = compose_config("train", [*overrides, f"train.episodes={episodes}", "logger=none"])
@@ -130,13 +130,6 @@ def training_steps_per_s(overrides: list[str], episodes: int) -> float:
         agent.train(Path(out), progress=False)
         elapsed = time.perf_counter() - start
     return training_frames(cfg, flow.n_steps) / elapsed
-
-
-def training_frames(cfg, n_steps: int) -> int:
-    """The env steps an actor-critic run of ``cfg`` trains on: its episodes, rounded up
-    to whole collector batches."""
-    frames_per_batch = cfg.collector.num_envs * cfg.collector.rollout_steps
-    return math.ceil(cfg.train.episodes * n_steps / frames_per_batch) * frames_per_batch
 
 
 def bench_training(episodes: int = 250, single_env_episodes: int = 5) -> dict:
@@ -199,6 +192,7 @@ def sweep_results(sweep_dir: Path) -> dict:
     would not be the sweep's."""
     from omegaconf import OmegaConf
 
+    from pirl.agents.actor_critic import training_frames
     from pirl.physics.flows import flow_config
     from pirl.summarize import collect, grouped
 

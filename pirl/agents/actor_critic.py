@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import ClassVar
 
 import torch
+from omegaconf import DictConfig
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
@@ -138,6 +139,31 @@ def _total_loss(losses: TensorDictBase, iteration: int) -> torch.Tensor:
     return total
 
 
+def estimate_advantage(loss_module, data: TensorDictBase, relative: bool, iteration: int) -> None:
+    """The loss's value estimate of one collected batch, in place (``relative``: the
+    advantage over |V|, the physicist's only: check_run refuses it otherwise); a
+    non-finite entry collected or estimated is a FloatingPointError naming the iteration."""
+    # the collected entries before the estimator: the physicist would refuse a non-finite
+    # one with a ValueError that names no iteration
+    source = nonfinite_source(data, COLLECTED)
+    if source is None:
+        with torch.no_grad():
+            loss_module.value_estimator(data)
+            if relative:
+                scale = data["state_value"].abs().clamp_min(torch.finfo(data["state_value"].dtype).tiny)
+                data["advantage"] = data["advantage"] / scale
+        source = nonfinite_source(data, ESTIMATED)
+    if source is not None:
+        raise FloatingPointError(f"iteration {iteration}: the batch's {source!r} is not finite (before the loss)")
+
+
+def training_frames(cfg: DictConfig, n_steps: int) -> int:
+    """The env steps a run of ``cfg`` collects (a population's, per member): its episodes
+    of ``n_steps`` steps, rounded up to whole collector batches."""
+    frames_per_batch = cfg.collector.num_envs * cfg.collector.rollout_steps
+    return math.ceil(cfg.train.episodes * n_steps / frames_per_batch) * frames_per_batch
+
+
 def _step(loss_module, optim, params: list, batch: TensorDictBase, max_norm: float, iteration: int) -> None:
     """One clipped gradient step; a non-finite gradient raises before it reaches the
     parameters, naming the first parameter it reached."""
@@ -228,18 +254,7 @@ class ActorCriticAgent(Agent):
 
     def optimise(self, loss_module, optim, data: TensorDictBase, iteration: int) -> None:
         """The value estimate, then the gradient steps of :meth:`batches` on one batch."""
-        # the collected entries before the estimator: the physicist would refuse a non-finite
-        # one with a ValueError that names no iteration
-        source = nonfinite_source(data, COLLECTED)
-        if source is None:
-            with torch.no_grad():
-                loss_module.value_estimator(data)
-                if self.cfg.loss.relative_advantage:  # the physicist's only: check_run refuses it otherwise
-                    scale = data["state_value"].abs().clamp_min(torch.finfo(data["state_value"].dtype).tiny)
-                    data["advantage"] = data["advantage"] / scale
-            source = nonfinite_source(data, ESTIMATED)
-        if source is not None:
-            raise FloatingPointError(f"iteration {iteration}: the batch's {source!r} is not finite (before the loss)")
+        estimate_advantage(loss_module, data, bool(self.cfg.loss.relative_advantage), iteration)
         params = list(loss_module.parameters())
         flat = data.reshape(-1)
         for frames in self.minibatches(flat.numel()):
@@ -292,12 +307,11 @@ class ActorCriticAgent(Agent):
             actor.load_state_dict(state["actor"])
             return Trained(actor, restored_curve(state), state["train_seconds"])
         frames_per_batch = cfg.collector.num_envs * cfg.collector.rollout_steps
-        total_frames = math.ceil(cfg.train.episodes * flow.n_steps / frames_per_batch) * frames_per_batch
         collector = Collector(
             env,
             actor,
             frames_per_batch=frames_per_batch,
-            total_frames=total_frames,
+            total_frames=training_frames(cfg, flow.n_steps),
             auto_register_policy_transforms=False,
         )
         earlier_seconds = 0.0

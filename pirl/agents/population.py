@@ -53,7 +53,7 @@ from torchrl.envs import RewardSum, TransformedEnv
 from tqdm.auto import tqdm
 
 from pirl.agents import Agent, check_run
-from pirl.agents.actor_critic import COLLECTED, ESTIMATED, ActorCriticAgent, nonfinite_source, whole_episodes
+from pirl.agents.actor_critic import ActorCriticAgent, estimate_advantage, training_frames, whole_episodes
 from pirl.agents.evaluation import EVAL_SEED_OFFSET, evaluation_result, reference_result
 from pirl.agents.run_log import RunLog
 from pirl.checkpoint import _flat, checkpoint_to_resume, training_config
@@ -242,9 +242,10 @@ class Population:
         kwargs = first.agent.loss_kwargs() | {"reduction": "none"}
         if entropy[0] > 0:  # the weights are each member's, applied by member_losses
             kwargs["entropy_coeff"] = 1.0
-        if kwargs.get("normalize_advantage"):  # each member's minibatch on its own, in _optimise
+        # each member's minibatch standardised on its own, in _optimise
+        self.normalize_advantage = bool(kwargs.get("normalize_advantage"))
+        if self.normalize_advantage:
             kwargs["normalize_advantage"] = False
-        self.normalize_advantage = bool(first.cfg.loss.get("normalize_advantage")) and "clip_epsilon" in kwargs
         lmbda = float(first.cfg.loss.lmbda)
         self.loss = first.agent.baseline.loss(first.agent, self.actor, self.value, self.gamma, lmbda, **kwargs)
         self.optim = MemberAdam(self.loss.parameters(), [float(m.cfg.optim.lr) for m in members])
@@ -253,16 +254,7 @@ class Population:
     # ---------------------------------------------------------------- training
     def _optimise(self, data: TensorDictBase, iteration: int) -> None:
         """The value estimate, then each member's gradient steps on its own frames."""
-        source = nonfinite_source(data, COLLECTED)
-        if source is None:
-            with torch.no_grad():
-                self.loss.value_estimator(data)
-                if self.cfg.loss.relative_advantage:
-                    scale = data["state_value"].abs().clamp_min(torch.finfo(data["state_value"].dtype).tiny)
-                    data["advantage"] = data["advantage"] / scale
-            source = nonfinite_source(data, ESTIMATED)
-        if source is not None:
-            raise FloatingPointError(f"iteration {iteration}: the batch's {source!r} is not finite (before the loss)")
+        estimate_advantage(self.loss, data, bool(self.cfg.loss.relative_advantage), iteration)
         flat = data.reshape(-1)
         frames = flat.numel() // self.size
         schedules = [m.agent.minibatches(frames, self.generators.generators[i]) for i, m in enumerate(self.members)]
@@ -295,12 +287,11 @@ class Population:
             self._load_modules(state)
             return state["train_seconds"]
         frames_per_member = num_envs * cfg.collector.rollout_steps
-        total_frames = math.ceil(cfg.train.episodes * flow.n_steps / frames_per_member) * frames_per_member
         collector = Collector(
             env,
             self.actor,
             frames_per_batch=self.size * frames_per_member,
-            total_frames=self.size * total_frames,
+            total_frames=self.size * training_frames(cfg, flow.n_steps),
             auto_register_policy_transforms=False,
         )
         earlier = 0.0
