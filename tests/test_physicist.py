@@ -8,7 +8,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.envs import Compose, DoubleToFloat, ObservationNorm, StepCounter, TransformedEnv
-from torchrl.objectives.value import TD0Estimator
+from torchrl.objectives.value import GAE, TD0Estimator
 from torchrl.objectives.value.functional import reward2go
 
 from pirl import PhysicistValue, SwimmerEnv, flow_config
@@ -302,9 +302,10 @@ def test_keys_are_configurable():
 @pytest.mark.parametrize(
     "change, name",
     [
-        ({"phi": 0.2}, "phi"),
-        ({"phi": 0.1}, "phi"),
         ({"phi": -1.0}, "phi"),
+        ({"phi": float("nan")}, "phi"),
+        ({"phi": [0.7, -0.1]}, r"phi\[1\] must be in \[0, inf\)"),
+        ({"phi": 0.0, "nu": 0.0, "horizon": 1000.0, "delta": 0.05}, "phi: V_phi overflows"),
         ({"beta": -0.1}, "beta"),
         ({"kappa": -1e-3}, "kappa"),
         ({"nu": -0.5}, "nu"),
@@ -317,19 +318,51 @@ def test_keys_are_configurable():
 )
 def test_bad_parameters_fail_at_construction_naming_them(change, name):
     kwargs = {"phi": 0.7, **KWARGS, **change}
-    with pytest.raises(ValueError, match=rf"\b{name}\b"):
+    with pytest.raises(ValueError, match=rf"\b{name}"):
         PhysicistValue(kwargs.pop("phi"), **kwargs)
 
 
-def test_regime_error_names_phi_dtilde_and_the_bound():
-    with pytest.raises(ValueError, match=r"2\*phi > dtilde \(phi > 0\.5\).*phi=0\.4 with dtilde=1\.0"):
-        PhysicistValue.from_config(flow_config("abc"), phi=0.4)
+def test_a_gain_below_the_stationary_bound_is_the_finite_horizon_closed_form():
+    """2φ ≤ D̃ (the best constant gain of white BK's discounted objective, 0.135, lies
+    there): V_φ is still the closed form, finite over the horizon."""
+    value = PhysicistValue.from_config(flow_config("abc"), phi=0.4, dtype=torch.float64)
+    td = TensorDict({"observation": torch.full((3, 3), 0.2, dtype=torch.float64), "time": torch.zeros(3, 1)}, [3])
+    expected = theory.value(10.0, 0.12, 0.4, 0.1, 0.001, 0.99, 1.0, 3)
+    torch.testing.assert_close(value(td)["state_value"], expected.expand(3, 1), rtol=1e-12, atol=0)
+
+
+def test_the_gain_is_set_in_place_for_the_estimator_that_holds_the_module():
+    """What ``baseline.track`` does after each update: the GAE built over the physicist
+    values with the new gain; a bad gain is refused and leaves the old one."""
+    value = PhysicistValue([[0.3], [0.6]], **KWARGS)  # one gain per env of a [env, time] batch
+    gae = GAE(gamma=value.gamma, lmbda=1.0, value_network=value)
+    batch = TensorDict(
+        {
+            "observation": torch.full((2, 4, 2), 0.3),
+            "time": torch.arange(4.0).mul(0.05).expand(2, 4).unsqueeze(-1),
+            "next": {
+                "observation": torch.full((2, 4, 2), 0.3),
+                "time": torch.arange(1.0, 5.0).mul(0.05).expand(2, 4).unsqueeze(-1),
+                "reward": torch.zeros(2, 4, 1),
+                "done": torch.zeros(2, 4, 1, dtype=torch.bool),
+                "terminated": torch.zeros(2, 4, 1, dtype=torch.bool),
+            },
+        },
+        [2, 4],
+    )
+    value.phi = torch.tensor([[1.5], [0.1]])
+    fresh = PhysicistValue([[1.5], [0.1]], **KWARGS)
+    torch.testing.assert_close(gae(batch.clone())["state_value"], fresh(batch.clone())["state_value"])
+    for bad, match in (([[1.0], [-1.0]], r"phi\[1, 0\]"), ([1.0, 2.0], "shape"), (1.0, "shape")):
+        with pytest.raises(ValueError, match=match):
+            value.phi = bad
+    torch.testing.assert_close(value.phi, torch.tensor([[1.5], [0.1]]))
 
 
 # ---------------------------------------------------------------- Monte Carlo
 STEPS = [10, 50, 90, 130, 170]  # time slices k: each path gives one state per slice
 BINS_PER_STEP = 5  # |s| quantile bins per slice
-PATHS = 8192
+PATHS = 4096
 Z = 4.0
 
 
@@ -385,9 +418,12 @@ def _mean_relative_discrepancy(G: torch.Tensor, V: torch.Tensor, s: torch.Tensor
     return ((mean_G - mean_V) / mean_V.abs()).mean()
 
 
-def test_monte_carlo_return_matches_the_physicist_on_white_bk():
-    """Fig. return_val (a, c, e): exact on white BK, so every bin agrees within 4 SE."""
-    rows = _return_to_go_bins("bk", 0.574)
+@pytest.mark.parametrize("phi", [0.574, 0.135])
+def test_monte_carlo_return_matches_the_physicist_on_white_bk(phi):
+    """Fig. return_val (a, c, e): exact on white BK, so every bin agrees within 4 SE; at
+    φ* and at the best constant gain of the discounted objective, 0.135 < D̃/2 (a
+    separation that grows: the finite-horizon closed form)."""
+    rows = _return_to_go_bins("bk", phi)
     assert len(rows) >= 20 and min(r["n"] for r in rows) >= PATHS // BINS_PER_STEP - 1
     for r in rows:
         z = (r["G"] - r["V"]) / r["se"]

@@ -16,8 +16,12 @@ SEPARATIONS = (0.0, 0.05, 2 * math.pi / 10, 3.0)
 
 
 def _gains(dtilde: float) -> tuple[float, ...]:
-    """Just above the bound 2φ = D̃ (the removable singularity g → 0⁺), φ*, and far above."""
-    return (dtilde / 2 * (1 + 1e-9), theory.optimal_gain(dtilde, BETA), dtilde / 2 + 1.0, 5.0)
+    """No control, below the bound 2φ = D̃ (a growing separation: V_φ is finite at a finite
+    horizon), either side of the removable singularity g = 2φ − D̃ → 0 (in the series
+    branch and just past it), φ*, and far above."""
+    below = (0.0, dtilde / 4, dtilde / 2 - 2e-3, dtilde / 2 * (1 - 1e-9))
+    above = (dtilde / 2 * (1 + 1e-9), dtilde / 2 + 2e-3, theory.optimal_gain(dtilde, BETA), dtilde / 2 + 1.0, 5.0)
+    return below + above
 
 
 def _quadrature_value(tau: np.ndarray, s2: float, phi: float, nu: float, dtilde: float, d: int) -> np.ndarray:
@@ -172,8 +176,6 @@ def test_lyapunov_closure_recovers_dtilde_on_bk():
 @pytest.mark.parametrize(
     "call",
     [
-        lambda phi, dt: theory.value_coefficients(1.0, phi, BETA, KAPPA, NU, dt, 2),
-        lambda phi, dt: theory.value(1.0, 0.1, phi, BETA, KAPPA, NU, dt, 2),
         lambda phi, dt: theory.stationary_pdf(0.1, phi, dt / 4, KAPPA, 2),
         lambda phi, dt: theory.stationary_normalisation(phi, dt / 4, KAPPA, 2),
     ],
@@ -182,6 +184,16 @@ def test_lyapunov_closure_recovers_dtilde_on_bk():
 def test_outside_the_stationary_regime_is_a_value_error_naming_phi_dtilde_and_the_bound(call, phi):
     with pytest.raises(ValueError, match=r"phi.*2\*phi > dtilde \(phi > 0\.2\).*dtilde=0\.4"):
         call(phi, 0.4)
+
+
+def test_the_value_takes_every_gain_phi_from_zero_and_refuses_a_negative_one():
+    """V_φ is a finite-horizon value: defined for 2φ ≤ D̃ too (test_value_equals_quadrature…
+    checks it there), a negative gain is named."""
+    for phi in (0.0, 0.1, 0.2):
+        B, C = theory.value_coefficients(torch.tensor(TAUS), phi, BETA, KAPPA, NU, 0.4, 2)
+        assert torch.isfinite(B).all() and torch.isfinite(C).all() and (B[1:] > 0).all()
+    with pytest.raises(ValueError, match=r"phi must be in \[0, inf\), got -1\.0"):
+        theory.value(1.0, 0.1, -1.0, BETA, KAPPA, NU, 0.4, 2)
 
 
 def test_bad_parameters_are_named():
@@ -199,7 +211,7 @@ def test_bad_parameters_are_named():
 
 def test_closed_forms_stay_finite_at_their_removable_singularities():
     tau = torch.tensor([0.0, 1e-300, 1e-12, 1.0, 1e3], dtype=torch.float64)
-    for phi in (0.2 + 1e-15, 0.2 + 1e-6, 0.2 + 1e-3):
+    for phi in (0.2 - 1e-3, 0.2 - 1e-15, 0.2, 0.2 + 1e-15, 0.2 + 1e-6, 0.2 + 1e-3):
         B, C = theory.value_coefficients(tau, phi, BETA, KAPPA, 0.0, 0.4, 2)
         assert torch.isfinite(B).all() and torch.isfinite(C).all()
     # g = 2φ − D̃ → 0⁺ at ν = 0: B → (β+φ²)τ and C → dκ(β+φ²)τ²/2 (here gτ ≤ 3e-12)

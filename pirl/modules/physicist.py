@@ -13,7 +13,6 @@ fixed critic. φ may differ per batch element (one physicist per env of a batch)
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections.abc import Sequence
 
@@ -77,6 +76,28 @@ class _BKValue(nn.Module):
         self.register_buffer("dtilde", dtilde.to(dtype))
         for name, value in (("beta", beta), ("kappa", kappa), ("nu", nu), ("horizon", horizon)):
             self.register_buffer(name, torch.tensor(float(value), dtype=dtype))
+
+    def check_horizon_values(self, phi: Tensor) -> None:
+        """Raise ``ValueError`` unless B(T) and C(T) at the gains ``phi`` are finite in the
+        module's dtype: where 2φ + ν < D̃ they grow as e^{(D̃ − 2φ − ν)T} (both are ≥ 0
+        and grow with τ, so t = 0 is the worst case)."""
+        f64 = torch.float64
+        B, C = theory.value_coefficients_unchecked(
+            self.horizon.to(f64),
+            phi.to(f64),
+            self.beta.to(f64),
+            self.kappa.to(f64),
+            self.nu.to(f64),
+            self.dtilde.to(f64),
+            self.d,
+        )
+        worst = torch.maximum(B, C).max()
+        if not worst < torch.finfo(self.phi.dtype).max:
+            g = (2 * phi.to(f64) + self.nu.to(f64) - self.dtilde.to(f64)).min().item()
+            raise ValueError(
+                f"phi: V_phi overflows {self.phi.dtype} over the horizon T = {self.horizon.item():g} "
+                f"(2*phi + nu - dtilde = {g:g}: V_phi grows as exp({-g:g}*T)); use a larger phi or a shorter horizon"
+            )
 
     def check_shapes(self, observation: Tensor, time: Tensor) -> None:
         """Raise ``ValueError`` unless observation is [*batch, width], time [*batch, 1]
@@ -172,22 +193,21 @@ def _per_element(name: str, value: float | Sequence[float] | Tensor) -> Tensor:
 
 def _gains(phi: float | Sequence[float] | Tensor, dtilde: float | Sequence[float] | Tensor) -> tuple[Tensor, Tensor]:
     """φ and D̃ as float64 tensors, each a scalar or one per batch element (then with a
-    trailing 1, to broadcast with the [..., 1] value); every gain checked against
-    2φ > D̃ (its own D̃ where there is one per element), its index named."""
+    trailing 1, to broadcast with the [..., 1] value); every gain checked to be a real
+    φ ≥ 0 and every D̃ ≥ 0, a bad one's index named."""
     gains, dtildes = _per_element("phi", phi), _per_element("dtilde", dtilde)
     if dtildes.ndim and dtildes.shape != gains.shape:
         raise ValueError(
             f"dtilde of shape {list(dtildes.shape)} (one per batch element) must have the shape of phi, "
             f"{list(gains.shape)}"
         )
+    for name, values in (("phi", gains), ("dtilde", dtildes)):
+        bad = ~(values >= 0) | ~values.isfinite()
+        if bad.any():
+            where = "" if values.ndim == 0 else str(bad.nonzero()[0].tolist())
+            raise ValueError(f"{name}{where} must be in [0, inf), got {values[bad][0].item()!r}")
     if gains.ndim == 0:
-        theory.check_gain(gains.item(), dtildes.item())
         return gains, dtildes
-    for index in itertools.product(*map(range, gains.shape)):
-        try:
-            theory.check_gain(gains[index].item(), (dtildes[index] if dtildes.ndim else dtildes).item())
-        except ValueError as err:
-            raise ValueError(f"phi{list(index)}: {err}") from None
     return gains.unsqueeze(-1), dtildes.unsqueeze(-1) if dtildes.ndim else dtildes
 
 
@@ -263,7 +283,8 @@ class PhysicistValue(TensorDictModule):
     discount :attr:`gamma` = e^{−νΔ}; :mod:`pirl.objectives` presets both losses.
 
     Args:
-        phi: the prescribed gain φ; needs 2φ > D̃. A sequence or tensor gives one
+        phi: the prescribed gain φ ≥ 0 (any gain at a finite horizon: 2φ < D̃, a
+            separation that grows, included). A sequence or tensor gives one
             gain per batch element: its shape must broadcast with the trailing batch
             dimensions of the input (``[N]`` for a batch ``[T, N]`` of ``N`` envs);
             each gain is checked and a bad one named by its index.
@@ -323,6 +344,7 @@ class PhysicistValue(TensorDictModule):
         if not dtype.is_floating_point:
             raise ValueError(f"dtype must be a floating-point dtype, got {dtype}")
         core = _BKValue(gains, beta, kappa, nu, horizon, dtildes, d, separation, width, tuple(in_keys), dtype)
+        core.check_horizon_values(core.phi)
         super().__init__(core, in_keys=in_keys, out_keys=out_keys)
         self.delta = float(delta)
         #: The per-step discount γ = e^{−νΔ} that matches the physicist (from the
@@ -422,6 +444,21 @@ class PhysicistValue(TensorDictModule):
         """The prescribed gain φ: a float, or the per-element gains in the shape given."""
         phi = self.module.phi
         return phi.item() if phi.ndim == 0 else phi.squeeze(-1)
+
+    @phi.setter
+    def phi(self, value: float | Sequence[float] | Tensor) -> None:
+        """Set the gain(s) in place, in the shape given at construction, checked as there
+        (the estimators and losses that hold this module see the new value at once)."""
+        shape = self.module.phi.shape
+        gains, _ = _gains(value, 0.0)
+        if gains.numel() != shape.numel() or gains.ndim != len(shape):
+            raise ValueError(
+                f"phi must have the shape {list(shape[:-1]) if shape else []} given at construction, "
+                f"got {list(torch.as_tensor(value).shape)}"
+            )
+        gains = gains.reshape(shape).to(self.module.phi)
+        self.module.check_horizon_values(gains)
+        self.module.phi.copy_(gains)
 
     @property
     def dtilde(self) -> float | Tensor:

@@ -94,10 +94,11 @@ def _exp_moments(a: Tensor, orders: range) -> Tensor:
 
 
 def _phi1_difference(a: Tensor, h: Tensor) -> Tensor:
-    r""":math:`[φ_1(a) − φ_1(a + h)]/h` for a ≥ 0, h > 0, without cancellation as h → 0
-    (there the Taylor series :math:`\sum_n (−h)^n M_{n+1}(a)/(n+1)!` is used)."""
+    r""":math:`[φ_1(a) − φ_1(a + h)]/h` for a ≥ 0 and h of either sign, without
+    cancellation as h → 0 (there the Taylor series :math:`\sum_n (−h)^n M_{n+1}(a)/(n+1)!`
+    is used); at h = 0 it is the limit :math:`−φ_1'(a) = M_1(a)`."""
     a, h = torch.broadcast_tensors(a, h)
-    small = h < 1e-3
+    small = h.abs() < 1e-3
     safe = torch.where(small, torch.ones_like(h), h)
     direct = (phi1(a) - phi1(a + safe)) / safe
     coefficients = torch.stack([(-h) ** n / math.factorial(n + 1) for n in range(5)], -1)
@@ -114,10 +115,12 @@ def second_moment(t: Number, s2: Number, phi: Number, dt: float, kappa: float, d
 
 
 def check_physicist(phi: float, beta: float, kappa: float, nu: float, dt: float, d: int) -> None:
-    r"""Raise ``ValueError`` naming the parameter unless :math:`V_φ` is defined:
-    2φ > D̃ (see :func:`check_gain`), β, κ, ν ≥ 0 and d ∈ {2, 3}."""
-    check_gain(phi, dt)
-    for name, value in (("beta", beta), ("kappa", kappa), ("nu", nu)):
+    r"""Raise ``ValueError`` naming the parameter unless :math:`V_φ` is defined: φ ≥ 0,
+    D̃, β, κ, ν ≥ 0 and d ∈ {2, 3}. At a finite horizon :math:`V_φ` is finite for every
+    gain, 2φ < D̃ (a separation that grows) included; only stationary quantities
+    (:func:`optimal_gain`, :func:`stationary_pdf`) need 2φ > D̃ (:func:`check_gain`)."""
+    check_real("phi", phi, low=0.0)
+    for name, value in (("dtilde", dt), ("beta", beta), ("kappa", kappa), ("nu", nu)):
         check_real(name, value, low=0.0)
     check_int("d", d, low=2, high=3)
 
@@ -128,10 +131,11 @@ def value_coefficients(
     r"""B(τ) and C(τ) of the physicist :math:`V_φ = −(B |s|^2 + C)` (eq. b-BK-1):
 
     :math:`B = (β+φ^2)(1 − e^{−(ν+g)τ})/(ν+g)`,
-    :math:`C = dκ(β+φ^2)(1 − e^{−ντ})/(νg) − dκ B/g`, with g = 2φ − D̃ > 0,
+    :math:`C = dκ(β+φ^2)(1 − e^{−ντ})/(νg) − dκ B/g`, with g = 2φ − D̃ of either sign,
     written as :math:`B = (β+φ^2)\, τ φ_1((ν+g)τ)` and
-    :math:`C = dκ(β+φ^2)\, τ^2 [φ_1(ντ) − φ_1((ν+g)τ)]/(gτ)` so that ν → 0 and
-    g → 0⁺ lose no precision.
+    :math:`C = dκ(β+φ^2)\, τ^2 [φ_1(ντ) − φ_1((ν+g)τ)]/(gτ)`: the factors 1/(ν+g) and
+    1/g are removable singularities, so ν → 0, g → 0 (from either side) and ν + g → 0
+    lose no precision.
     """
     check_physicist(phi, beta, kappa, nu, dt, d)
     tau = _as64(tau)
