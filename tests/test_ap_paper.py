@@ -136,9 +136,9 @@ def test_learner_gains_and_their_physicists(tmp_path):
     for j, phi in enumerate(agent.gains()):
         alone = PhysicistValue.from_config(FLOW, phi)(td[:, j].clone())["state_value"]
         torch.testing.assert_close(out[:, j], alone, rtol=0, atol=0)
-    with pytest.raises(ValueError, match=r"phi\[2\]: phi must satisfy 2\*phi > dtilde \(phi > 0\.2\)"):
-        PhysicistValue.from_config(FLOW, [0.574, 0.9, 0.15])
-    with pytest.raises(ValueError, match=r"agent.phis\[1\] must be in \[-5, 5\], got 6.0"):
+    with pytest.raises(ValueError, match=r"phi\[2\] must be in \[0, inf\), got -0\.15"):
+        PhysicistValue.from_config(FLOW, [0.574, 0.9, -0.15])
+    with pytest.raises(ValueError, match=r"agent.phis\[1\] must be in \[0, 5\], got 6.0"):
         train(_compose("agent.phis=[0.574,6.0]"), tmp_path, progress=False)
     with pytest.raises(ValueError, match=r"agent.learners must be an integer in \[1, 100000\], got 0"):
         train(_compose("agent.learners=0"), tmp_path, progress=False)

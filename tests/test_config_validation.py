@@ -142,10 +142,18 @@ BAD = [
     ),
     (["agent=sac"], "Could not find 'agent/sac'"),
     # baseline
-    (["baseline.phi=5.5"], "baseline.phi must be in [-5, 5], got 5.5"),
+    (["baseline.phi=5.5"], "baseline.phi must be in [0, 5], got 5.5"),
+    (["baseline.phi=-0.1"], "baseline.phi must be in [0, 5], got -0.1"),
+    (["baseline.track_rate=0.5"], "baseline.track_rate is read with baseline.track=true only, got 0.5"),
+    (["baseline.track=true", "baseline.track_rate=0"], "baseline.track_rate must be in (0, 1], got 0.0"),
+    (["baseline.track=true", "baseline.track_margin=-1"], "baseline.track_margin must be in [0, 5], got -1.0"),
+    (
+        ["agent=ap_paper", "baseline.track=true"],
+        "baseline.track=true moves the physicist's gain with a learned actor's: use agent=a2c|hybrid|ppo, "
+        "got agent=ap_paper",
+    ),
     (["baseline.dtilde=-1"], "baseline.dtilde must be in (0, 100], got -1.0"),
     (["baseline.dtilde=fast"], "baseline.dtilde must be 'auto', null or a real number in (0, 100], got 'fast'"),
-    (["baseline.phi=0.1", "baseline.dtilde=null"], "baseline.phi must satisfy 2*phi > dtilde (phi > 0.2)"),
     (["baseline=critic", "baseline.coeff=0"], "baseline.coeff must be in (0, inf), got 0.0"),
     (
         ["baseline=critic", "baseline.hidden=[0]"],

@@ -187,6 +187,7 @@ class ActorCriticAgent(Agent):
 
     learns = True
     joins_populations = True
+    tracks_physicist = True
     loss_options = frozenset({"gamma", "lmbda", "entropy_coeff", "relative_advantage"})
     loss_options_reason = "TorchRL's A2CLoss has no such option"
     #: TorchRL's loss of the agent, its physicist preset, and the ``critic_coeff`` that
@@ -305,7 +306,8 @@ class ActorCriticAgent(Agent):
         if state is not None and state["finished"]:
             log.info("%s is of a finished run: evaluating its actor without training", path)
             actor.load_state_dict(state["actor"])
-            return Trained(actor, restored_curve(state), state["train_seconds"])
+            loss_module.load_state_dict(state["loss"])  # a tracking physicist's final gain
+            return Trained(actor, restored_curve(state), state["train_seconds"], self.tracked_phi(value))
         frames_per_batch = cfg.collector.num_envs * cfg.collector.rollout_steps
         collector = Collector(
             env,
@@ -358,7 +360,6 @@ class ActorCriticAgent(Agent):
         resumed_at = iteration
         run_log = RunLog(cfg, out_dir, None if state is None else iteration)
         gain_mode = flow.action_mode == "gain"
-        physicist_phi = math.nan if self.baseline.phi is None else self.baseline.phi
 
         def budget_used(iteration: int) -> int:
             """The budget spent after ``iteration``, in episodes' worth of env steps."""
@@ -379,13 +380,14 @@ class ActorCriticAgent(Agent):
                 episodes=episodes,
                 mean_return=mean_return,
                 mean_gain=mean_action if gain_mode else math.nan,
-                physicist_phi=physicist_phi,
+                physicist_phi=self.baseline.gains(value)[0],
             )
             if returns.numel():
                 bar.set_postfix(episodes=episodes, mean_return=f"{mean_return:.4f}")
             run_log.update(curve)
             log.info("iteration %d: %d episodes, mean action %.4f", iteration, episodes, mean_action)
             self.optimise(loss_module, optim, data, iteration)
+            self.baseline.after_update(value, actor, data)
             collector.update_policy_weights_()
             bar.update(budget_used(iteration) - bar.n)
             if iteration % cfg.train.checkpoint_every == 0:
@@ -394,4 +396,8 @@ class ActorCriticAgent(Agent):
         run_log.update(curve, final=True)
         checkpoint(finished=True)
         collector.shutdown()
-        return Trained(actor, curve, seconds())
+        return Trained(actor, curve, seconds(), self.tracked_phi(value))
+
+    def tracked_phi(self, value) -> float | None:
+        """The physicist's gain at the end of training with ``baseline.track`` (None without)."""
+        return self.baseline.gains(value)[0] if self.cfg.baseline.get("track") else None

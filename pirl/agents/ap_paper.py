@@ -68,7 +68,7 @@ from pirl.envs.swimmer import SwimmerEnv, resolve_dtype
 from pirl.io import save_checkpoint
 from pirl.modules.actor import LearnerPool, gain_actor, learner_actor
 from pirl.objectives import ActorPhysicistLoss
-from pirl.physics.config import check_action_gain
+from pirl.physics.config import ACTION_BOUND
 from pirl.validation import check_int, check_layers, check_real
 
 log = logging.getLogger(__name__)
@@ -106,7 +106,7 @@ class APPaperAgentConfig(AgentConfig):
             if not self.phis:
                 raise ValueError(f"{prefix}.phis must be null or a non-empty list of gains, got []")
             for j, phi in enumerate(self.phis):
-                check_action_gain(f"{prefix}.phis[{j}]", phi)
+                check_real(f"{prefix}.phis[{j}]", phi, low=0.0, high=ACTION_BOUND)
         return super().validate(prefix)
 
 

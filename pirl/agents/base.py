@@ -43,6 +43,7 @@ class Trained:
     actor: TensorDictModuleBase  #: the trained actor (one module, or the learners stacked)
     curve: LearningCurve  #: its learning curve (``curve.csv``)
     seconds: float  #: training seconds, over every session of a resumed run
+    final_phi: float | None = None  #: a tracking physicist's gain at the end (``baseline.track``)
 
 
 class Agent:
@@ -68,6 +69,8 @@ class Agent:
     loss_options_reason: ClassVar[str] = ""
     #: whether runs of it train (or evaluate) as a population (:mod:`pirl.agents.population`)
     joins_populations: ClassVar[bool] = False
+    #: whether its training moves the physicist's gain with its actor's (``baseline.track``)
+    tracks_physicist: ClassVar[bool] = False
 
     def __init__(self, cfg: DictConfig, flow: FlowConfig):
         self.cfg, self.flow = cfg, flow

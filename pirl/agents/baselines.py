@@ -16,8 +16,10 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import torch
 from omegaconf import DictConfig
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import Tensor
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import LossModule, ValueEstimators
 
 from pirl.envs.swimmer import resolve_dtype
@@ -25,7 +27,7 @@ from pirl.modules.baselines import mlp_critic, zero_value
 from pirl.modules.physicist import PhysicistValue
 from pirl.modules.population import member_critic
 from pirl.physics import theory
-from pirl.physics.config import FlowConfig, check_action_gain
+from pirl.physics.config import ACTION_BOUND, FlowConfig
 from pirl.validation import check_layers, check_option, check_real
 
 if TYPE_CHECKING:
@@ -75,6 +77,14 @@ class Baseline:
         """The agent's loss over ``value``, with GAE(γ, λ) (λ = 0 is TD(0))."""
         raise NotImplementedError
 
+    def gains(self, value: TensorDictModuleBase, members: int = 1) -> list[float]:
+        """The gain φ ``value`` holds now, one per member of a population (NaN: no physicist)."""
+        return [math.nan] * members
+
+    def after_update(self, value: TensorDictModuleBase, actor, data: TensorDictBase, members: int = 1) -> None:
+        """What the baseline does after each update of the actor on the collected batch
+        ``data`` (member-major over ``members``): nothing, unless it follows the actor."""
+
     def stack(self, values: list, rows: int, gamma: float, over_time: bool = True) -> TensorDictModuleBase:
         """The values ``values`` of a population's members (each :meth:`value`'s) as one
         module over a member-major batch of ``rows`` rows per member (``over_time``: of
@@ -98,28 +108,46 @@ def register_baseline(baseline: type[Baseline]) -> type[Baseline]:
 # ---------------------------------------------------------------- physicist
 @dataclass
 class PhysicistBaselineConfig(BaselineConfig):
-    """The BK closed form V_φ at a fixed φ (null: the flow's φ*). ``dtilde``: ``auto``
-    (default) is 2λ̄₁(1 + 2/d) from the flow's own finite-time Lyapunov exponent
-    (cached in the run directory; 0.29 on bk_colored, 0.45 on abc), null the flow's
-    D(d+2)(d−1) (the paper's choice: 0.4 and 1.0), a number is taken as given."""
+    """The BK closed form V_φ at a fixed φ (null: the flow's φ*), or following the actor's
+    gain (``track``). ``dtilde``: ``auto`` (default) is 2λ̄₁(1 + 2/d) from the flow's own
+    finite-time Lyapunov exponent (cached in the run directory; 0.29 on bk_colored, 0.45
+    on abc), null the flow's D(d+2)(d−1) (the paper's choice: 0.4 and 1.0), a number is
+    taken as given."""
 
     name: str = "physicist"
-    #: the prescribed gain φ the physicist values (null: the flow's φ*)
+    #: the prescribed gain φ ≥ 0 the physicist values (null: the flow's φ*); with
+    #: ``track``, where the physicist and the actor start
     phi: float | None = None
     #: D̃: auto (the flow's Lyapunov estimate), null (D(d+2)(d−1)) or a number
     dtilde: Any = "auto"
     #: where ``dtilde=auto`` caches its estimate (null: the run directory); a sweep
     #: that shares one directory estimates D̃ once per flow and seed
     cache_dir: str | None = None
+    #: the self-consistent physicist: after each update its φ moves to the actor's mean
+    #: deterministic gain over the batch's states (the critic of the current policy)
+    track: bool = False
+    #: with ``track``, the share of the way to the actor's mean gain moved per update (1: all)
+    track_rate: float = 1.0
+    #: with ``track``, the tracked φ stays this far above the bound of a value that stays
+    #: bounded as T grows, 2φ + ν > D̃ (ν the physicist's discount rate), and at most 5
+    track_margin: float = 0.05
 
     def validate(self, prefix: str = "baseline") -> PhysicistBaselineConfig:
         if self.phi is not None:
-            check_action_gain(f"{prefix}.phi", self.phi)
+            check_real(f"{prefix}.phi", self.phi, low=0.0, high=ACTION_BOUND)
         if self.dtilde is not None and self.dtilde != "auto":
             allowed = "'auto', null or a real number in (0, 100]"
             if isinstance(self.dtilde, bool) or not isinstance(self.dtilde, (int, float)):
                 raise ValueError(f"{prefix}.dtilde must be {allowed}, got {self.dtilde!r}")
             check_real(f"{prefix}.dtilde", self.dtilde, low=0.0, high=100.0, low_open=True)
+        if not isinstance(self.track, bool):
+            raise ValueError(f"{prefix}.track must be true or false, got {self.track!r}")
+        check_real(f"{prefix}.track_rate", self.track_rate, low=0.0, high=1.0, low_open=True)
+        check_real(f"{prefix}.track_margin", self.track_margin, low=0.0, high=ACTION_BOUND)
+        if not self.track:
+            for key in ("track_rate", "track_margin"):
+                if getattr(self, key) != getattr(PhysicistBaselineConfig, key):
+                    raise ValueError(f"{prefix}.{key} is read with {prefix}.track=true only, got {getattr(self, key)}")
         return super().validate(prefix)
 
 
@@ -152,10 +180,32 @@ class PhysicistBaseline(Baseline):
             return estimate_dtilde(self.flow, seed=int(self.cfg.seed), cache_dir=cache)
         return float(value)
 
-    def check(self, learns: bool) -> None:
-        # with dtilde=auto the bound is known after the Lyapunov estimate only
-        if learns and self.cfg.baseline.dtilde != "auto":
-            theory.check_gain(self.phi, self.dtilde(), name="baseline.phi")
+    def gains(self, value, members=1):
+        phi = torch.as_tensor(value.phi, dtype=torch.float64).reshape(members, -1)
+        return phi[:, 0].tolist()
+
+    @torch.no_grad()
+    def after_update(self, value, actor, data, members=1):
+        """``baseline.track``: each member's φ ← φ + rate·(ḡ − φ), ḡ the mean over its
+        frames of ``data`` of its actor's deterministic gain (the actor just updated),
+        clipped to [max(0, (D̃ − ν)/2 + margin), 5]: policy iteration with the analytic
+        critic of the current policy, the closed form rebuilt at the new gain."""
+        baseline = self.cfg.baseline
+        if not baseline.track:
+            return
+        states = data.reshape(-1).select(*actor.in_keys)
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            gain = actor(states)["action"].double().reshape(members, -1).mean(1)
+        current = torch.as_tensor(value.phi, dtype=torch.float64)
+        rows = current.numel() // members
+
+        def per_member(x) -> Tensor:
+            return torch.as_tensor(x, dtype=torch.float64).expand(current.shape).reshape(members, rows)[:, 0]
+
+        phi, dtilde = per_member(current), per_member(value.dtilde)
+        low = ((dtilde - float(value.module.nu)) / 2 + float(baseline.track_margin)).clamp_min(0.0)
+        new = torch.maximum(phi + float(baseline.track_rate) * (gain - phi), low).clamp_max(ACTION_BOUND)
+        value.phi = new.item() if current.ndim == 0 else new.repeat_interleave(rows).reshape(current.shape)
 
     def value(self, gamma: float, cache_dir: Path | None = None, phi: Any = None) -> PhysicistValue:
         """V_φ at the estimator's discount rate ν = −ln(γ)/Δ, so that it values the return

@@ -249,7 +249,6 @@ class Population:
         lmbda = float(first.cfg.loss.lmbda)
         self.loss = first.agent.baseline.loss(first.agent, self.actor, self.value, self.gamma, lmbda, **kwargs)
         self.optim = MemberAdam(self.loss.parameters(), [float(m.cfg.optim.lr) for m in members])
-        self.physicist_phis = [math.nan if m.agent.baseline.phi is None else m.agent.baseline.phi for m in members]
 
     # ---------------------------------------------------------------- training
     def _optimise(self, data: TensorDictBase, iteration: int) -> None:
@@ -346,6 +345,7 @@ class Population:
         for iteration, data in enumerate(collector, start=resumed_at + 1):
             done = whole_episodes(data, flow)
             rewards = data["next", "episode_reward"].squeeze(-1)
+            physicist_phis = self.agent.baseline.gains(self.value, self.size)
             for i in range(self.size):
                 rows = slice(i * num_envs, (i + 1) * num_envs)
                 member_done = done[rows]
@@ -357,10 +357,11 @@ class Population:
                     episodes=episodes[i],
                     mean_return=returns.mean().item() if returns.numel() else math.nan,
                     mean_gain=data["action"][rows].mean().item() if gain_mode else math.nan,
-                    physicist_phi=self.physicist_phis[i],
+                    physicist_phi=physicist_phis[i],
                 )
                 logs[i].update(curves[i])
             self._optimise(data, iteration)
+            self.agent.baseline.after_update(self.value, self.actor, data, self.size)
             collector.update_policy_weights_()
             bar.update(min(iteration * frames_per_member // flow.n_steps, cfg.train.episodes) - bar.n)
             if iteration % cfg.train.checkpoint_every == 0:
@@ -388,6 +389,12 @@ class Population:
     def _load_modules(self, state: dict) -> None:
         self.actor.load_state_dict(state["actor"])
         self.value.load_state_dict(state["value"])
+
+    def final_phis(self) -> list[float | None]:
+        """Each member's physicist gain now, with ``baseline.track`` (None without)."""
+        if not self.cfg.baseline.get("track"):
+            return [None] * self.size
+        return self.agent.baseline.gains(self.value, self.size)
 
     def member_actor(self, i: int):
         """Member ``i``'s actor alone, as its run's (without the log-probability)."""
@@ -437,9 +444,14 @@ def train_population(members: Sequence[Member], progress: bool = True) -> list[d
     results = _member_results(members, population.policy(rows), progress)
     return [
         m.agent.write_evaluation(
-            result, m.out_dir, train_seconds=seconds, population=len(members), **({"reference": r} if r else {})
+            result,
+            m.out_dir,
+            train_seconds=seconds,
+            population=len(members),
+            **({"reference": r} if r else {}),
+            **({"final_phi": phi} if phi is not None else {}),
         )
-        for m, result, r in zip(members, results, references, strict=True)
+        for m, result, r, phi in zip(members, results, references, population.final_phis(), strict=True)
     ]
 
 
