@@ -7,10 +7,13 @@ from pirl.curve import LearningCurve
 from pirl.io import write_json
 
 
-def write_eval(job: Path, paper: float, *, discounted: float | None = None, terminated: int = 0, sem: float = 0.01):
-    """An ``eval.json`` with the per-seed means ``paper`` (``return_paper``) and
-    ``discounted`` (``return_discounted``, default ``paper``) over 500 episodes."""
+def write_eval(
+    job: Path, paper: float, *, discounted: float | None = None, terminated: int = 0, sem: float = 0.01, seed: int = 0
+):
+    """An ``eval.json`` of seed ``seed`` with the per-seed means ``paper`` (``return_paper``)
+    and ``discounted`` (``return_discounted``, default ``paper``) over 500 episodes."""
     result = {
+        "seed": seed,
         "return_paper": {"mean": paper, "sem": sem, "median": paper},
         "return_discounted": {"mean": paper if discounted is None else discounted, "sem": sem, "median": paper},
         "episodes": 500,

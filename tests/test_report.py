@@ -19,7 +19,7 @@ import pirl.report
 from pirl.curve import CURVE_FILE
 from pirl.report.plan import Job, Plan
 from pirl.report.results import load_results, results
-from pirl.report.tables import divergence, references, table2
+from pirl.report.tables import divergence, references, regret, table2
 from pirl.report.validate import validate
 from pirl.schema import compose_config
 
@@ -52,7 +52,8 @@ def _without_runs(text: str) -> str:
 def test_quick_report_has_every_number_and_figure_and_reruns_nothing(tmp_path):
     """The first run in-process (its jobs through subprocesses), the second through the CLI."""
     done = pirl.report.write_report(compose_config("report", QUICK), tmp_path, progress=False)
-    assert done["jobs_run"] == 4 and done["jobs_reused"] == 0  # PC and AP on two flows, one seed
+    # PC and AP on two flows, the optimum and PC at φ* on white BK in d = 2 and 3; one seed
+    assert done["jobs_run"] == 8 and done["jobs_reused"] == 0
     assert done["figures"] == FIGURES
     text = (tmp_path / "REPORT.md").read_text()
     rows = _table2(text)
@@ -62,6 +63,11 @@ def test_quick_report_has_every_number_and_figure_and_reruns_nothing(tmp_path):
         assert len(row) == 8  # flow, φ, paper PC and AP, PC, AP, AP − PC, paper AP − PC
         for cell in row[2:]:
             assert number.match(cell), (row, cell)
+    regret_rows = re.findall(
+        r"^\| (bk|bk_d3) \| (optimal|PC at φ\*) \| (-\d\.\d{4}) \| (-?\d+\.\d\d) % \|$", text, re.M
+    )
+    assert [r[:2] for r in regret_rows] == [(f, m) for f in ("bk", "bk_d3") for m in ("optimal", "PC at φ*")]
+    assert [float(r[3]) for r in regret_rows][::2] == [0.0, 0.0]  # the optimum against itself
     assert re.findall(r"!\[[^]]*\]\(([^)]+\.png)\)", text) == FIGURES
     for name in FIGURES:
         data = (tmp_path / name).read_bytes()
@@ -82,13 +88,13 @@ def test_quick_report_has_every_number_and_figure_and_reruns_nothing(tmp_path):
     pngs = {name: (tmp_path / name).read_bytes() for name in FIGURES}
 
     stdout = _report_cli(tmp_path)
-    assert re.search(r": 0 jobs run, 4 reused, 7 figures", stdout), stdout
+    assert re.search(r": 0 jobs run, 8 reused, 7 figures", stdout), stdout
     assert results_files() == cached  # nothing recomputed, nothing rewritten
     again = (tmp_path / "REPORT.md").read_text()
     assert _without_runs(again) == _without_runs(text)  # the same numbers and captions
     assert {name: (tmp_path / name).read_bytes() for name in FIGURES} == pngs  # the same figures
     runs = json.loads((tmp_path / "runs.json").read_text())
-    assert len(runs) == 2 and runs[0]["jobs_run"] == 4 and runs[1]["jobs_run"] == 0
+    assert len(runs) == 2 and runs[0]["jobs_run"] == 8 and runs[1]["jobs_run"] == 0
     assert again.count("jobs run") == 2
 
 
@@ -105,6 +111,16 @@ FIXTURE_RUNS = {
 }
 
 
+#: White BK's regret methods, (method, flow) → return_discounted of seeds 0, 1, …; the
+#: optimum's seed 1 on bk_d3 did not finish.
+REGRET_RUNS = {
+    ("optimal", "bk"): [-0.05, -0.06],
+    ("r_pc", "bk"): [-0.09, -0.10],
+    ("optimal", "bk_d3"): [-0.12],
+    ("r_pc", "bk_d3"): [-0.15, -0.20],
+}
+
+
 @pytest.fixture
 def fixture_plan(tmp_path):
     """The small experiment at its full sizes (3 seeds, the references' gains) over :data:`FIXTURE_RUNS`;
@@ -116,7 +132,23 @@ def fixture_plan(tmp_path):
             write_eval(
                 Job(method, flow, phi, seed).path(plan.jobs_dir), paper, discounted=discounted, terminated=terminated
             )
+    for (method, flow), returns in REGRET_RUNS.items():
+        for seed, discounted in enumerate(returns):
+            write_eval(Job(method, flow, None, seed).path(plan.jobs_dir), -1.0, discounted=discounted, seed=seed)
     return plan
+
+
+def test_regret_is_paired_by_seed_against_the_optimum(fixture_plan):
+    """Each agent's regret is the mean ± SE over seeds of (J* − J)/|J*| on the same seed:
+    PC's bk seeds 0.8 and 2/3; on bk_d3 only seed 0 has both (a single value, no SE)."""
+    assert regret(fixture_plan, load_results(fixture_plan)).splitlines() == [
+        "| flow | agent | return_discounted | regret (J* − J)/\\|J*\\| |",
+        "|---|---|---|---|",
+        "| bk | optimal | -0.0550 ± 0.0050 | 0.00 ± 0.00 % |",
+        "| bk | PC at φ* | -0.0950 ± 0.0050 | 73.33 ± 6.67 % |",
+        "| bk_d3 | optimal | -0.1200 | 0.00 % |",
+        "| bk_d3 | PC at φ* | -0.1750 ± 0.0250 | 25.00 % |",
+    ]
 
 
 def test_the_figures_name_the_actor_physicist_jobs_that_did_not_finish(fixture_plan, tmp_path):
@@ -176,6 +208,11 @@ def test_divergence_counts_the_seeds_with_terminated_episodes(fixture_plan):
         ("experiment.full.eval_episodes=-1", "experiment.full.eval_episodes must be"),
         ("experiment.methods.hybrid.checkpoint_from=nope", "experiment.methods.hybrid.checkpoint_from must be one of"),
         ("experiment.methods.pc.entry=fit", "experiment.methods.pc.entry must be one of"),
+        ("experiment.methods.pc.table=column", "experiment.methods.pc.table must be one of"),
+        (
+            "experiment.regret_against=pc",
+            "experiment.regret_against must be one of the regret methods ['optimal', ",
+        ),
         ("report.parallel=0", "report.parallel must be"),
         ("report.launcher=nope", "report.launcher must be one of ['basic', 'population', 'local'"),
         ("threads=0", "threads must be"),

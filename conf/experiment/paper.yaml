@@ -17,23 +17,55 @@ rows:
   - {flow: abc, phi: 2.1, paper_pc: -0.49141, paper_ap: -0.34564}
 # One Table II column per method, in this order: a Hydra multirun of pirl.<entry>
 # over flow x phi x seed; `phi_key` is the key the row's phi sets, `extra_phis` more
-# gains per flow (PC: a sweep for the best constant gain, and white BK at its phi*
-# beside the optimum). `checkpoint_from` evaluates that method's trained actors
-# (agent.checkpoint of the same flow, phi and seed). `column: false`: a reference.
+# gains per flow (PC: a sweep for the best constant gain). `checkpoint_from` evaluates
+# that method's trained actors (agent.checkpoint of the same flow, phi and seed).
+# `table`: table2 (a column, the default), references, or regret (the regret table:
+# white BK under the discounted objective, against `regret_against`).
 methods:
   pc:
     label: PC
     entry: evaluate
     overrides: [agent=pc]
     phi_key: agent.phi
-    extra_phis: {bk_colored: [0.4, 0.45, 0.5, 0.55, 0.65], abc: [0.8, 0.9, 1.0, 1.2, 1.4], bk: [0.574]}
+    extra_phis: {bk_colored: [0.4, 0.45, 0.5, 0.55, 0.65], abc: [0.8, 0.9, 1.0, 1.2, 1.4]}
   ap: {label: actor-physicist, entry: train, overrides: [agent=a2c, baseline=physicist], phi_key: baseline.phi}
+  ap_track:
+    label: actor-physicist (tracking)
+    entry: train
+    overrides: [agent=a2c, baseline=physicist, baseline.track=true, loss.lmbda=0.0]
+    phi_key: baseline.phi
   ap_paper: {label: ap_paper, entry: train, overrides: [agent=ap_paper, baseline=physicist], learners: true}
   a2c: {label: A2C (critic), entry: train, overrides: [agent=a2c, baseline=critic], phi_key: agent.actor.init_gain}
   ppo: {label: PPO (critic), entry: train, overrides: [agent=ppo, baseline=critic], phi_key: agent.actor.init_gain}
   ppo_physicist: {label: PPO-physicist, entry: train, overrides: [agent=ppo, baseline=physicist], phi_key: baseline.phi}
   hybrid: {label: hybrid, entry: evaluate, overrides: [agent=hybrid], phi_key: baseline.phi, checkpoint_from: ap}
-  optimal: {label: "optimal a = P(t)s (Riccati)", entry: evaluate, overrides: [agent=optimal], flows: [bk], column: false}
+  # the regret table: white BK (d = 2, 3) trained and scored under the discounted objective
+  optimal: {label: "optimal a = P(t)s (Riccati)", entry: evaluate, overrides: [agent=optimal], flows: [bk, bk_d3], table: regret}
+  r_pc: {label: "PC at φ*", entry: evaluate, overrides: [agent=pc], flows: [bk, bk_d3], table: regret}
+  r_ap:
+    label: actor-physicist
+    entry: train
+    overrides: [agent=a2c, baseline=physicist, baseline.dtilde=null, loss.gamma=null]
+    flows: [bk, bk_d3]
+    table: regret
+  r_ap_track:
+    label: actor-physicist (tracking)
+    entry: train
+    overrides: [agent=a2c, baseline=physicist, baseline.dtilde=null, baseline.track=true, loss.gamma=null, loss.lmbda=0.0]
+    flows: [bk, bk_d3]
+    table: regret
+  r_a2c: {label: A2C (critic), entry: train, overrides: [agent=a2c, baseline=critic, loss.gamma=null], flows: [bk, bk_d3], table: regret}
+  r_ppo: {label: PPO (critic), entry: train, overrides: [agent=ppo, baseline=critic, loss.gamma=null], flows: [bk, bk_d3], table: regret}
+  r_ppo_physicist:
+    label: PPO-physicist
+    entry: train
+    overrides: [agent=ppo, baseline=physicist, baseline.dtilde=null, loss.gamma=null]
+    flows: [bk, bk_d3]
+    table: regret
+regret_against: optimal
+# flows beyond the named ones: white BK in d = 3
+flow_variants:
+  bk_d3: {name: bk, dim: 3}
 # Sizes: `full` is the paper's protocol, `quick` (report.quick=true) shrinks everything, the
 # jobs' episode length T (horizon; null: the flow's) included.
 full: {seeds: 5, eval_episodes: 1000, train_episodes: 250, ap_paper_episodes: 250}
@@ -43,4 +75,4 @@ quick: {seeds: 1, eval_episodes: 32, train_episodes: 4, ap_paper_episodes: 1, ex
 figures:
   flow: abc
   phi: {bk_colored: 0.574, abc: 1.1}
-  sep_methods: [ap, a2c, ppo]
+  sep_methods: [ap, ap_track, a2c, ppo]

@@ -29,6 +29,7 @@ from omegaconf import DictConfig
 
 from pirl.io import atomic_write_bytes
 from pirl.report.figures.abc import make_abc
+from pirl.report.figures.ap_paper_gains import make_ap_paper_gains
 from pirl.report.figures.common import Figure
 from pirl.report.figures.pen_n_sep import make_pen_n_sep
 from pirl.report.figures.return_val import make_return_val
@@ -41,7 +42,7 @@ from pirl.report.plan import Job, Plan
 from pirl.report.render import record_run, render
 from pirl.report.results import load_results, results
 from pirl.report.schema import register_configs
-from pirl.report.tables import divergence, references, table2
+from pirl.report.tables import divergence, references, regret, table2
 from pirl.report.validate import validate
 
 register_configs()  # the schemas conf/report.yaml builds on, before anything composes it
@@ -75,6 +76,13 @@ def make_figures(plan: Plan, out_dir: Path) -> list[Figure]:
             f"(their multirun's log is under {plan.jobs_dir / 'logs'}): table2.csv is written; run the report "
             "again to retry them"
         )
+    learners = {
+        flow: path
+        for m in methods
+        if methods[m].learners
+        for flow in plan.method_flows(m)
+        if finished(path := Job(m, flow, None, 0).path(plan.jobs_dir))
+    }
     return [
         make_s_dist(out_dir, quick=quick),
         make_return_val(out_dir, quick=quick),
@@ -83,6 +91,7 @@ def make_figures(plan: Plan, out_dir: Path) -> list[Figure]:
         make_short(out_dir, quick=quick, jobs={p: ap_job(cfg.flow, p) for p in plan.row_phis(cfg.flow)}),
         make_pen_n_sep(out_dir, quick=quick, job=ap_job(cfg.flow, phi), phi=phi),
         make_abc(out_dir, quick=quick),
+        *([make_ap_paper_gains(out_dir, jobs=learners)] if learners else []),
     ]
 
 
@@ -103,6 +112,7 @@ def write_report(cfg: DictConfig, out_dir: Path, progress: bool = True) -> dict[
     seconds = time.perf_counter() - start
     runs = record_run(out_dir, {**counts, "seconds": round(seconds, 1)})
     refs = references(plan, res, results(loaded, "return_discounted"))
-    text = render(cfg, plan, table_md + "\n" + divergence(plan, res) + "\n", refs, figures, runs)
+    table_md += "\n" + divergence(plan, res) + "\n"
+    text = render(cfg, plan, table_md, refs, figures, runs, regret(plan, loaded))
     atomic_write_bytes(out_dir / "REPORT.md", text.encode())
     return {**counts, "seconds": seconds, "figures": [f.path.name for f in figures]}

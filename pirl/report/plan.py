@@ -40,6 +40,15 @@ def method_flows(experiment: DictConfig, method: str, extra_phis: bool) -> list[
     return list(dict.fromkeys([*rows, *(spec.extra_phis if extra_phis else ())]))
 
 
+def flow_overrides(experiment: DictConfig, flow: str) -> list[str]:
+    """The overrides that make the flow ``flow`` of a job: ``flow=<flow>``, or the
+    variant's name and keys (``experiment.flow_variants``)."""
+    variant = experiment.flow_variants.get(flow)
+    if variant is None:
+        return [f"flow={flow}"]
+    return [f"flow={variant.name}", *(f"flow.{key}={value}" for key, value in variant.items() if key != "name")]
+
+
 @dataclass
 class Plan:
     """The jobs a report needs, and how to launch each method's sweep."""
@@ -112,7 +121,8 @@ class Plan:
         seeds), into its directory :meth:`Job.path` under the sweep directory ``jobs_dir``."""
         spec = self.cfg.experiment.methods[job.method]
         subdir = job.path(self.jobs_dir).relative_to(self.jobs_dir)
-        out = [*spec.overrides, *self.common_overrides(spec), f"flow={job.flow}", f"hydra.sweep.subdir={subdir}"]
+        out = [*flow_overrides(self.cfg.experiment, job.flow), *spec.overrides, *self.common_overrides(spec)]
+        out.append(f"hydra.sweep.subdir={subdir}")
         if spec.learners:
             phi_list = ",".join(phi_str(p) for p in self.row_phis(job.flow))
             return [*out, f"agent.learners={self.sizes.seeds}", f"agent.phis=[{phi_list}]"]

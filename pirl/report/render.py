@@ -46,9 +46,16 @@ def record_run(out_dir: Path, entry: dict) -> list[dict]:
 
 
 def render(
-    cfg: DictConfig, plan: Plan, table_md: str, refs_md: str, figures: Sequence[Figure], runs: list[dict]
+    cfg: DictConfig,
+    plan: Plan,
+    table_md: str,
+    refs_md: str,
+    figures: Sequence[Figure],
+    runs: list[dict],
+    regret_md: str = "",
 ) -> str:
-    """``REPORT.md``: the runs, Table II with its protocol, the references, then each figure with its caption."""
+    """``REPORT.md``: the runs, Table II with its protocol, the references, the regret
+    table (where the experiment has one), then each figure with its caption."""
     sizes = plan.sizes
     episode_length = "" if sizes.horizon is None else f" of T = {sizes.horizon:g}, not the flow's own"
     command = (
@@ -73,19 +80,36 @@ def render(
         f"evaluation of the deterministic policy; learning agents trained for {sizes.train_episodes} "
         f"episodes (`ap_paper`: {sizes.ap_paper_episodes}). Columns: the paper's PC and AP, then ours: "
         "PC (prescribed control at φ), the actor-physicist (A2C with the physicist at φ as the "
-        "baseline), `ap_paper` (the authors' algorithm), A2C and PPO with learned critics "
+        "baseline), the actor-physicist (tracking) (`baseline.track=true`: the physicist's φ "
+        "follows the actor's mean gain after each update, starting at φ), `ap_paper` (the "
+        "authors' algorithm; mean ± SE over its learners, then their median and how many "
+        "diverged), A2C and PPO with learned critics "
         "(actors started at the gain φ), PPO with the physicist, and the hybrid (the "
         "actor-physicist's actor with the fixed-φ fallback). AP − PC compares gains over PC "
         "measured in one simulator, the comparison DESIGN.md asks for.",
         "",
         table_md,
-        "References, mean ± SE over seeds: the best constant gain of each flow, and white BK's "
-        "prescribed control at φ* beside its known optimum. The Riccati control maximises the "
-        "discounted return (`return_discounted`, Σ γ^k r_k with γ = e^{−νΔ}), the objective it "
-        "solves; `return_paper` is the undiscounted sum, for which neither is optimal.",
+        "References, mean ± SE over seeds: the best constant gain of each flow over PC's gains, "
+        "in both metrics (`return_discounted` is Σ γ^k r_k with γ = e^{−νΔ}), and the cells "
+        "outside Table II.",
         "",
         refs_md,
     ]
+    if regret_md:
+        against = cfg.experiment.methods[cfg.experiment.regret_against].label
+        parts += [
+            "## Regret against the known optimum",
+            "",
+            "White BK (`flow=bk`, d = 2, and `bk_d3`, d = 3), where the optimal control is known, "
+            "under the discounted objective it solves: learners trained with `loss.gamma=null` "
+            "(γ = e^{−νΔ}; a physicist at the flow's ν and its exact D̃ = D(d+2)(d−1)), each "
+            f"agent's `return_discounted` J against J* of {against} on the same evaluation "
+            f"episodes (the same seed); mean ± SE over {sizes.seeds} seeds of J and of the "
+            "seeds' regrets. The learners' actors start at the gain φ*, the flow's stationary "
+            "optimum of the undiscounted cost.",
+            "",
+            regret_md,
+        ]
     for fig in figures:
         parts += [f"## Fig. {fig.name}", "", f"![{fig.name}]({fig.path.name})", "", fig.caption, ""]
     return "\n".join(parts)

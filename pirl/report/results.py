@@ -1,5 +1,5 @@
 """The finished jobs' results: their ``eval.json`` files (the layout of ``pirl.evaluate``),
-and each Table II cell, the mean ± SE over seeds (:func:`pirl.stats.mean_se`) of the
+and each Table II cell, the mean ± SE over seeds (:func:`pirl.stats.summary`) of the
 seeds' own means.
 """
 
@@ -10,7 +10,7 @@ from collections import defaultdict
 from pathlib import Path
 
 from pirl.report.plan import Plan
-from pirl.stats import mean_se
+from pirl.stats import summary
 
 #: One cell's seeds: (flow, φ) → their ``eval.json`` (φ None for a method without a gain).
 Loaded = dict[str, dict[tuple[str, float | None], list[dict]]]
@@ -24,12 +24,18 @@ def _load(path: Path) -> dict | None:
 
 
 def cell(values: list[float], diverged: int = 0) -> dict[str, float] | None:
-    """Mean ± SE over seeds (None where no seed finished); ``diverged``: the seeds with
-    episodes terminated at ``max_separation``."""
+    """Mean ± SE and median over seeds (None where no seed finished); ``diverged``: the
+    seeds with episodes terminated at ``max_separation``."""
     if not values:
         return None
-    mean, se = mean_se(values)
-    return {"mean": mean, "se": se, "n": len(values), "diverged": diverged}
+    stats = summary(values)
+    return {
+        "mean": stats["mean"],
+        "se": stats["sem"],
+        "median": stats["median"],
+        "n": len(values),
+        "diverged": diverged,
+    }
 
 
 def load_results(plan: Plan) -> Loaded:

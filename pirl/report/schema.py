@@ -7,6 +7,7 @@ Hydra checks every key and type of a report's config against these dataclasses;
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
@@ -28,7 +29,9 @@ class MethodConfig:
     flows and gains (plus ``extra_phis``), φ set through ``phi_key`` (null: no gain,
     one job per flow and seed). ``learners`` trains all seeds and gains of a flow in
     one ``ap_paper`` job; ``checkpoint_from`` evaluates another method's actors;
-    ``column: false`` lists the method among the references instead of in Table II."""
+    ``table`` is where its cells appear: a column of Table II (``table2``), the
+    references (``references``) or the regret table (``regret``: each cell's
+    return_discounted against the method ``regret_against`` of the experiment, seed by seed)."""
 
     label: str = MISSING
     entry: str = MISSING
@@ -37,7 +40,7 @@ class MethodConfig:
     extra_phis: dict[str, list[float]] = field(default_factory=dict)
     learners: bool = False
     checkpoint_from: str | None = None
-    column: bool = True
+    table: str = "table2"
     #: the flows (null: the rows' flows and those of ``extra_phis``)
     flows: list[str] | None = None
 
@@ -77,6 +80,11 @@ class ExperimentConfig:
     full: SizeConfig = field(default_factory=SizeConfig)
     quick: SizeConfig = field(default_factory=SizeConfig)
     figures: FiguresConfig = field(default_factory=FiguresConfig)
+    #: flows a job may run beyond the named ones: label → the flow's ``name`` and the
+    #: ``flow.<key>`` values that make it (e.g. ``bk_d3: {name: bk, dim: 3}``)
+    flow_variants: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: the method the regret table measures the others of ``table: regret`` against
+    regret_against: str | None = None
 
 
 @dataclass

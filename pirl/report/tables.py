@@ -10,7 +10,8 @@ import io
 import math
 
 from pirl.report.plan import Plan
-from pirl.report.results import Results
+from pirl.report.results import Loaded, Results, cell
+from pirl.stats import mean_se
 
 
 def divergence(plan: Plan, res: Results) -> str:
@@ -37,10 +38,19 @@ def _fmt(cell: dict | None, signed: bool = False) -> str:
     return f"{cell['mean']:{'+' if signed else ''}.4f}{se}"
 
 
+def _learners_fmt(cell: dict | None) -> str:
+    """A ``learners`` method's cell (``ap_paper``, many independent learners whose
+    divergences dominate the mean): :func:`_fmt`, then the median and the diverged share."""
+    if cell is None:
+        return _fmt(cell)
+    return f"{_fmt(cell)} (median {cell['median']:.4f}; {cell['diverged']} of {cell['n']} diverged)"
+
+
 def table2(plan: Plan, res: Results) -> tuple[str, str]:
     """Table II extended, as markdown and as CSV. AP − PC is the difference of the two
-    cells' means with the SE √(se_AP² + se_PC²) (independent seeds)."""
-    methods = {name: spec for name, spec in plan.cfg.experiment.methods.items() if spec.column}
+    cells' means with the SE √(se_AP² + se_PC²) (independent seeds); a ``learners``
+    method's cell also gives its median and its share of diverged learners."""
+    methods = {name: spec for name, spec in plan.cfg.experiment.methods.items() if spec.table == "table2"}
     header = ["flow", "φ", "paper PC", "paper AP", *(m.label for m in methods.values()), "AP − PC", "paper AP − PC"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     buffer = io.StringIO()
@@ -51,7 +61,8 @@ def table2(plan: Plan, res: Results) -> tuple[str, str]:
         cells = [res[m].get(key) for m in methods]
         pc, ap = res["pc"].get(key), res["ap"].get(key)
         gain = {"mean": ap["mean"] - pc["mean"], "se": (ap["se"] ** 2 + pc["se"] ** 2) ** 0.5} if pc and ap else None
-        out = [row.flow, f"{row.phi:g}", f"{row.paper_pc:.5f}", f"{row.paper_ap:.5f}", *map(_fmt, cells)]
+        shown = [(_learners_fmt if spec.learners else _fmt)(c) for spec, c in zip(methods.values(), cells, strict=True)]
+        out = [row.flow, f"{row.phi:g}", f"{row.paper_pc:.5f}", f"{row.paper_ap:.5f}", *shown]
         out += [_fmt(gain, signed=True), f"{row.paper_ap - row.paper_pc:+.4f}"]
         lines.append("| " + " | ".join(out) + " |")
         flat = [v for c in cells for v in ((c["mean"], c["se"]) if c else ("", ""))]
@@ -61,7 +72,8 @@ def table2(plan: Plan, res: Results) -> tuple[str, str]:
 
 def references(plan: Plan, res: Results, discounted: Results) -> str:
     """The best constant gain of each row flow (over PC's gains), then every cell
-    outside Table II (other flows, methods with ``column: false``), in both metrics."""
+    outside Table II (other flows, methods with ``table: references``) but the regret
+    table's, in both metrics."""
     lines = [
         "| flow | controller | φ | return_paper | return_discounted |",
         "|---|---|---|---|---|",
@@ -76,9 +88,42 @@ def references(plan: Plan, res: Results, discounted: Results) -> str:
                 f"{_fmt(discounted['pc'][(flow, best)])} |"
             )
     for method, spec in plan.cfg.experiment.methods.items():
-        for key, cell in sorted(res[method].items(), key=lambda kv: (kv[0][0], kv[0][1] or 0.0)):
+        if spec.table == "regret":
+            continue
+        for key, found in sorted(res[method].items(), key=lambda kv: (kv[0][0], kv[0][1] or 0.0)):
             flow, phi = key
-            if not spec.column or flow not in plan.flows:
+            if spec.table == "references" or flow not in plan.flows:
                 gain = "—" if phi is None else f"{phi:.4g}"
-                lines.append(f"| {flow} | {spec.label} | {gain} | {_fmt(cell)} | {_fmt(discounted[method][key])} |")
+                lines.append(f"| {flow} | {spec.label} | {gain} | {_fmt(found)} | {_fmt(discounted[method][key])} |")
+    return "\n".join(lines) + "\n"
+
+
+def _percent(values: list[float]) -> str:
+    """``mean ± se`` of fractions, in percent to 2 decimals (no SE for one value)."""
+    mean, se = mean_se([100 * v for v in values])
+    return f"{mean:.2f}" + ("" if math.isnan(se) else f" ± {se:.2f}") + " %"
+
+
+def regret(plan: Plan, loaded: Loaded) -> str:
+    """The regret table: per flow of the ``table: regret`` methods, each one's
+    return_discounted J (mean ± SE over seeds) and its regret (J* − J)/|J*| against
+    ``experiment.regret_against``'s J* on the same seed (the same evaluation episodes),
+    mean ± SE over the seeds both finished. Empty without regret methods."""
+    experiment = plan.cfg.experiment
+    methods = {m: spec for m, spec in experiment.methods.items() if spec.table == "regret"}
+    if not methods:
+        return ""
+    lines = ["| flow | agent | return_discounted | regret (J* − J)/\\|J*\\| |", "|---|---|---|---|"]
+    flows = dict.fromkeys(f for m in methods for f in plan.method_flows(m))
+    for flow in flows:
+        optimum = {r["seed"]: r["return_discounted"]["mean"] for r in loaded[experiment.regret_against][(flow, None)]}
+        for method, spec in methods.items():
+            runs = loaded[method].get((flow, None), [])
+            J = cell([r["return_discounted"]["mean"] for r in runs])
+            paired = [
+                (optimum[r["seed"]] - r["return_discounted"]["mean"]) / abs(optimum[r["seed"]])
+                for r in runs
+                if r["seed"] in optimum
+            ]
+            lines.append(f"| {flow} | {spec.label} | {_fmt(J)} | {_percent(paired) if paired else 'failed'} |")
     return "\n".join(lines) + "\n"

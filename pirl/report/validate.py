@@ -50,8 +50,9 @@ def _check_sizes(experiment: DictConfig, name: str) -> None:
     if sizes.horizon is not None:
         flows = {flow for m in experiment.methods for flow in method_flows(experiment, m, sizes.extra_phis)}
         for flow in sorted(flows):
+            variant = dict(experiment.flow_variants.get(flow) or {"name": flow})
             try:
-                flow_config(flow, horizon=sizes.horizon)
+                flow_config(variant.pop("name"), horizon=sizes.horizon, **variant)
             except ValueError as err:
                 raise ValueError(f"experiment.{name}.horizon: {err}") from None
 
@@ -65,6 +66,12 @@ def _check_methods(experiment: DictConfig) -> None:
                 f"experiment.methods.{method}.checkpoint_from must be one of {list(experiment.methods)}, "
                 f"got {spec.checkpoint_from!r}"
             )
+        check_choice(f"experiment.methods.{method}.table", spec.table, ("table2", "references", "regret"))
+    regret = [m for m, spec in experiment.methods.items() if spec.table == "regret"]
+    if regret and experiment.regret_against not in regret:
+        raise ValueError(
+            f"experiment.regret_against must be one of the regret methods {regret}, got {experiment.regret_against!r}"
+        )
     for required in ("pc", "ap"):
         if required not in experiment.methods:
             raise ValueError(f"experiment.methods must include {required!r} (Table II's PC and AP columns)")

@@ -21,6 +21,11 @@ methods:
     entry: train
     overrides: [agent=a2c, baseline=physicist, baseline.dtilde=null]
     phi_key: baseline.phi
+  optimal: {label: optimal, entry: evaluate, overrides: [agent=optimal], flows: [bk, bk_d3], table: regret}
+  r_pc: {label: "PC at φ*", entry: evaluate, overrides: [agent=pc], flows: [bk, bk_d3], table: regret}
+regret_against: optimal
+flow_variants:
+  bk_d3: {name: bk, dim: 3}
 full: {seeds: 3, eval_episodes: 1000, train_episodes: 250, ap_paper_episodes: 250}
 quick: {seeds: 1, eval_episodes: 32, train_episodes: 4, ap_paper_episodes: 1, extra_phis: false, horizon: 2.0}
 figures:
