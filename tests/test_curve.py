@@ -36,7 +36,9 @@ def test_training_writes_its_curve_and_the_reference_it_is_drawn_against(tmp_pat
     curve = read_curve(tmp_path)
     assert curve.iteration == list(range(1, len(curve) + 1)) and curve.env_steps[-1] == len(curve) * 1280 == 3840
     assert curve.episodes == sorted(curve.episodes) and curve.episodes[-1] > 0
-    assert all(0 < g < 5 for g in curve.mean_gain) and set(curve.physicist_phi) == {result["phi"]}
+    assert all(0 < g < 5 for g in curve.mean_gain)
+    # the gain the float32 physicist holds: the run's φ to float32 rounding
+    assert len(set(curve.physicist_phi)) == 1 and curve.physicist_phi[0] == pytest.approx(result["phi"], rel=6e-8)
     reference = result["reference"]
     assert reference["phi"] == result["phi"] and reference["return_paper"]["mean"] < 0
     assert (tmp_path / "learning_curve.png").read_bytes()[:8] == PNG_SIGNATURE
