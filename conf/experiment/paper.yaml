@@ -29,10 +29,17 @@ methods:
     phi_key: agent.phi
     extra_phis: {bk_colored: [0.4, 0.45, 0.5, 0.55, 0.65], abc: [0.8, 0.9, 1.0, 1.2, 1.4]}
   ap: {label: actor-physicist, entry: train, overrides: [agent=a2c, baseline=physicist], phi_key: baseline.phi}
+  # the self-consistent physicist: with the TD(0) advantage (all critic; at a smaller lr,
+  # whose update noise sets the final gain's spread), and with the a2c default lambda = 1
   ap_track:
-    label: actor-physicist (tracking)
+    label: actor-physicist (tracking, TD(0))
     entry: train
-    overrides: [agent=a2c, baseline=physicist, baseline.track=true, loss.lmbda=0.0]
+    overrides: [agent=a2c, baseline=physicist, baseline.track=true, loss.lmbda=0.0, optim.lr=0.001]
+    phi_key: baseline.phi
+  ap_track_mc:
+    label: actor-physicist (tracking, λ = 1)
+    entry: train
+    overrides: [agent=a2c, baseline=physicist, baseline.track=true]
     phi_key: baseline.phi
   ap_paper: {label: ap_paper, entry: train, overrides: [agent=ap_paper, baseline=physicist], learners: true}
   a2c: {label: A2C (critic), entry: train, overrides: [agent=a2c, baseline=critic], phi_key: agent.actor.init_gain}
@@ -49,9 +56,9 @@ methods:
     flows: [bk, bk_d3]
     table: regret
   r_ap_track:
-    label: actor-physicist (tracking)
+    label: actor-physicist (tracking, TD(0))
     entry: train
-    overrides: [agent=a2c, baseline=physicist, baseline.dtilde=null, baseline.track=true, loss.gamma=null, loss.lmbda=0.0]
+    overrides: [agent=a2c, baseline=physicist, baseline.dtilde=null, baseline.track=true, loss.gamma=null, loss.lmbda=0.0, optim.lr=0.001]
     flows: [bk, bk_d3]
     table: regret
   r_a2c: {label: A2C (critic), entry: train, overrides: [agent=a2c, baseline=critic, loss.gamma=null], flows: [bk, bk_d3], table: regret}

@@ -80,8 +80,9 @@ def render(
         f"evaluation of the deterministic policy; learning agents trained for {sizes.train_episodes} "
         f"episodes (`ap_paper`: {sizes.ap_paper_episodes}). Columns: the paper's PC and AP, then ours: "
         "PC (prescribed control at φ), the actor-physicist (A2C with the physicist at φ as the "
-        "baseline), the actor-physicist (tracking) (`baseline.track=true`: the physicist's φ "
-        "follows the actor's mean gain after each update, starting at φ), `ap_paper` (the "
+        "baseline), the actor-physicist with the self-consistent physicist (`baseline.track=true`: "
+        "the physicist's φ follows the actor's mean gain after each update, starting at φ), with the "
+        "TD(0) advantage (`loss.lmbda=0`, `optim.lr=0.001`) and with A2C's λ = 1, `ap_paper` (the "
         "authors' algorithm; mean ± SE over its learners, then their median and how many "
         "diverged), A2C and PPO with learned critics "
         "(actors started at the gain φ), PPO with the physicist, and the hybrid (the "
@@ -106,7 +107,8 @@ def render(
             f"agent's `return_discounted` J against J* of {against} on the same evaluation "
             f"episodes (the same seed); mean ± SE over {sizes.seeds} seeds of J and of the "
             "seeds' regrets. The learners' actors start at the gain φ*, the flow's stationary "
-            "optimum of the undiscounted cost.",
+            "optimum of the undiscounted cost; each method's overrides are in "
+            f"`conf/experiment/{cfg.experiment.name}.yaml`.",
             "",
             regret_md,
         ]
