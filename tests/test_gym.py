@@ -165,6 +165,59 @@ def test_single_env_episode_equals_swimmer_env(env_id):
     np.testing.assert_array_equal(np.array(rewards), ref_rewards[:, 0])
 
 
+def _steer(obs, mode, outward, jitter):
+    """A gain or force from the separation (the observation's first d entries): toward the
+    passive particle, or away from it (``outward``) so that the episode terminates."""
+    if mode == "gain":
+        return np.array([-5.0 if outward else 2.0 + jitter], np.float32)
+    s = obs[: obs.shape[0] // 2]
+    return np.clip(s * (-20.0 if outward else 3.0 + jitter), -5.0, 5.0).astype(np.float32)
+
+
+@pytest.mark.parametrize("flow", FLOWS)
+@pytest.mark.parametrize("mode", ["gain", "vector"])
+def test_single_env_equals_swimmer_env_through_a_termination_a_truncation_and_resets(flow, mode):
+    """The gymnasium env steps its SwimmerEnv through ``advance``, not TorchRL's ``step``:
+    episode after episode (truncated at T, terminated past max_separation, then reset) its
+    observations, rewards, flags and info equal SwimmerEnv(num_envs=1)'s, bit for bit."""
+    seed, jitter = 13, np.random.default_rng(13).uniform(0.0, 1.0, 3 * 20)
+    kwargs = {"action_mode": mode, "horizon": 1.0, "max_separation": 1.0}
+    kwargs["observe"] = ["separation", "relative_velocity"]
+    env = SwimmerGymEnv(flow, **kwargs)
+    ref = SwimmerEnv(flow, num_envs=1, seed=seed, **kwargs)
+    ends, k = [], 0
+    for episode, outward in enumerate((False, True, False)):
+        obs, info = env.reset(seed=seed if episode == 0 else None)
+        td = ref.reset()
+        np.testing.assert_array_equal(obs, td["observation"][0].numpy())
+        assert info["time"] == 0.0
+        np.testing.assert_array_equal(info["separation"], ref.flow.separation(ref._state)[0].numpy())
+        done = False
+        while not done:
+            action = _steer(obs, mode, outward, jitter[k])
+            obs, reward, terminated, truncated, info = env.step(action)
+            td = ref.step(td.set("action", torch.from_numpy(action)[None]))["next"]
+            np.testing.assert_array_equal(obs, td["observation"][0].numpy())
+            assert reward == float(td["reward"]) and isinstance(reward, float)
+            assert (terminated, truncated) == (bool(td["terminated"]), bool(td["truncated"]))
+            assert info["time"] == float(td["time"])
+            np.testing.assert_array_equal(info["separation"], ref.flow.separation(ref._state)[0].numpy())
+            done, k = terminated or truncated, k + 1
+        ends.append("terminated" if terminated else "truncated")
+    assert ends == ["truncated", "terminated", "truncated"]
+
+
+def test_gym_envs_pass_compile_flow_to_the_swimmer_env():
+    """``compile_flow=True`` (opt-in: equal to the eager flow to float rounding, see
+    test_env.test_compiled_substeps_match_eager) compiles the flow the gymnasium env steps."""
+    for env in (
+        gymnasium.make("pirl/ABC-v0", compile_flow=True),
+        gymnasium.make_vec("pirl/ABC-v0", 2, compile_flow=True),
+    ):
+        assert hasattr(env.unwrapped.swimmer.flow._advance, "_torchdynamo_orig_callable")
+    assert not hasattr(SwimmerGymEnv("abc").swimmer.flow._advance, "_torchdynamo_orig_callable")
+
+
 def test_vector_env_equals_swimmer_env_over_consecutive_episodes():
     """Seed s: the batch is SwimmerEnv(num_envs=n, seed=s); the call after the horizon is its reset."""
     n, seed = 8, 3

@@ -5,7 +5,9 @@ Both classes below drive one :class:`SwimmerEnv` (and so the one flow stepper of
 torch inside.
 
 - :class:`SwimmerGymEnv` is one ``gymnasium.Env``: a ``SwimmerEnv`` with
-  ``num_envs=1``.
+  ``num_envs=1``, stepped through :meth:`SwimmerEnv.advance` (the same checks and
+  the same flow step as ``SwimmerEnv.step``, without TorchRL's per-step tensordicts,
+  which would cost one env more than its physics).
 - :class:`SwimmerVectorEnv` is a ``gymnasium.vector.VectorEnv`` natively batched: a
   ``SwimmerEnv`` with ``num_envs=n``, stepped in one call, with gymnasium's
   next-step autoreset.
@@ -15,7 +17,7 @@ Importing :mod:`pirl` registers every flow's id, ``pirl/BK-v0``, ``pirl/BKColore
 works in a fresh interpreter and ``gymnasium.make_vec(id, num_envs=n)`` builds the
 native vector env. Constructor keyword arguments are the fields of the flow's
 :class:`~pirl.physics.config.FlowConfig`, validated by it (errors name ``flow.<field>``),
-plus ``observe_time``, ``dtype`` and ``device``.
+plus ``observe_time``, ``dtype``, ``device`` and ``compile_flow``.
 
 Seeding: ``reset(seed=s)`` seeds the ``torch.Generator`` of the underlying
 ``SwimmerEnv`` with ``s``, so the single env's episode is that of
@@ -73,7 +75,7 @@ def _flow_config(owner: str, flow: str | FlowConfig, overrides: dict[str, Any]) 
     if unknown:
         raise TypeError(
             f"{owner}.__init__() got an unexpected keyword argument {unknown[0]!r}; "
-            f"the {base.name!r} flow takes {fields}, besides observe_time, dtype and device"
+            f"the {base.name!r} flow takes {fields}, besides observe_time, dtype, device and compile_flow"
         )
     return base.replace(**overrides)
 
@@ -110,12 +112,14 @@ class _Batch:
         observe_time: bool,
         dtype: str | torch.dtype,
         device: torch.device | str | None,
+        compile_flow: bool,
         overrides: dict[str, Any],
     ):
         if not isinstance(observe_time, bool):
             raise ValueError(f"observe_time must be True or False, got {observe_time!r}")
         self.observe_time = observe_time
-        self.env = SwimmerEnv(_flow_config(owner, flow, overrides), num_envs=num_envs, device=device, dtype=dtype)
+        config = _flow_config(owner, flow, overrides)
+        self.env = SwimmerEnv(config, num_envs=num_envs, device=device, dtype=dtype, compile_flow=compile_flow)
         self._action = TensorDict(batch_size=self.env.batch_size, device=self.env.device)
         self._last: TensorDictBase | None = None
         cfg = self.env.config
@@ -127,13 +131,12 @@ class _Batch:
         self.observation_space = spaces.Box(low, high, dtype=np_dtype)
         self.action_space = spaces.Box(-ACTION_BOUND, ACTION_BOUND, (self.env.flow.action_dim,), dtype=np_dtype)
 
-    def _outputs(self, td: TensorDictBase) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        obs, t = td["observation"], td["time"]
+    def _outputs(self, observation: torch.Tensor, time: torch.Tensor) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         if self.observe_time:
-            obs = torch.cat((obs, t), -1)
+            observation = torch.cat((observation, time), -1)
         separation = self.env.flow.separation(self.env._state)
-        info = {"time": t.squeeze(-1).numpy(force=True), "separation": separation.numpy(force=True).copy()}
-        return obs.numpy(force=True), info
+        info = {"time": time.squeeze(-1).numpy(force=True), "separation": separation.numpy(force=True).copy()}
+        return observation.numpy(force=True), info
 
     def reset(self, seed: int | None = None, mask: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
         """Reseed (if ``seed`` is given) and reset every environment, or those where ``mask``
@@ -146,19 +149,30 @@ class _Batch:
             td = self._last.clone()
             td["_reset"] = torch.as_tensor(mask, device=self.env.device).unsqueeze(-1)
             self._last = self.env.reset(td)
-        return self._outputs(self._last)
+        return self._outputs(self._last["observation"], self._last["time"])
 
     def step(self, action: torch.Tensor) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
-        """Step every environment under ``action`` [N, 1] or [N, d]."""
+        """Step every environment under ``action`` [N, 1] or [N, d] through ``SwimmerEnv.step``
+        (whose output a later partial reset reads)."""
         if self._last is None:
             raise gymnasium.error.ResetNeeded("call reset() before step()")
         self._action["action"] = action.to(self.env.device)
         td = self._last = self.env.step(self._action)["next"]
-        obs, info = self._outputs(td)
+        obs, info = self._outputs(td["observation"], td["time"])
         reward = td["reward"].squeeze(-1).numpy(force=True).astype(np.float64)
         terminated = td["terminated"].squeeze(-1).numpy(force=True)
         truncated = td["truncated"].squeeze(-1).numpy(force=True)
         return obs, reward, terminated, truncated, info
+
+    def advance(self, action: torch.Tensor) -> tuple[np.ndarray, float, bool, bool, dict]:
+        """Step the one environment under ``action`` [1, ·] through ``SwimmerEnv.advance``:
+        the same step as :meth:`step` without TorchRL's per-step tensordicts and checks,
+        which cost a single env more than its physics."""
+        if self._last is None:
+            raise gymnasium.error.ResetNeeded("call reset() before step()")
+        step = self.env.advance(action.to(self.env.device))
+        obs, info = self._outputs(step.observation, step.time)
+        return obs, float(step.reward), bool(step.terminated), bool(step.truncated), info
 
 
 class SwimmerGymEnv(gymnasium.Env[np.ndarray, np.ndarray]):
@@ -177,6 +191,10 @@ class SwimmerGymEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         observe_time: append the time to the observation.
         dtype: ``float32`` (default) or ``float64``, of the physics and of the spaces.
         device: where the physics runs (observations are copied to numpy each step).
+        compile_flow: ``torch.compile`` the flow's substep loop (off by default): several
+            times the steps per second of one env once compiled (the first step pays
+            the compile, seconds), its trajectories equal to the default's to float
+            rounding, not bit for bit.
         **overrides: flow parameters, the fields of :class:`FlowConfig` (``kappa=0.0``,
             ``action_mode="vector"``, …), validated as the Hydra ``flow`` config is.
 
@@ -198,9 +216,10 @@ class SwimmerGymEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         observe_time: bool = False,
         dtype: str | torch.dtype = "float32",
         device: torch.device | str | None = None,
+        compile_flow: bool = False,
         **overrides: Any,
     ):
-        self._batch = _Batch(type(self).__name__, flow, 1, observe_time, dtype, device, overrides)
+        self._batch = _Batch(type(self).__name__, flow, 1, observe_time, dtype, device, compile_flow, overrides)
         self.swimmer = self._batch.env
         self.observation_space = self._batch.observation_space
         self.action_space = self._batch.action_space
@@ -216,8 +235,8 @@ class SwimmerGymEnv(gymnasium.Env[np.ndarray, np.ndarray]):
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Advance one step Δ under ``action`` (shape ``action_space.shape``, within [-5, 5])."""
-        obs, reward, terminated, truncated, info = self._batch.step(_check_action(action, self.action_space)[None])
-        return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), self._info(info)
+        obs, reward, terminated, truncated, info = self._batch.advance(_check_action(action, self.action_space)[None])
+        return obs[0], reward, terminated, truncated, self._info(info)
 
     @staticmethod
     def _info(info: dict[str, np.ndarray]) -> dict[str, Any]:
@@ -237,7 +256,7 @@ class SwimmerVectorEnv(VectorEnv):
     ``SwimmerEnv(num_envs=n, seed=s)`` reset after each one.
 
     Args:
-        flow, observe_time, dtype, device, **overrides: as :class:`SwimmerGymEnv`.
+        flow, observe_time, dtype, device, compile_flow, **overrides: as :class:`SwimmerGymEnv`.
         num_envs: the batch size n.
 
     Attributes:
@@ -259,10 +278,11 @@ class SwimmerVectorEnv(VectorEnv):
         observe_time: bool = False,
         dtype: str | torch.dtype = "float32",
         device: torch.device | str | None = None,
+        compile_flow: bool = False,
         **overrides: Any,
     ):
         check_int("num_envs", num_envs, low=1)
-        self._batch = _Batch(type(self).__name__, flow, num_envs, observe_time, dtype, device, overrides)
+        self._batch = _Batch(type(self).__name__, flow, num_envs, observe_time, dtype, device, compile_flow, overrides)
         self.swimmer = self._batch.env
         self.num_envs = num_envs
         self.single_observation_space = self._batch.observation_space

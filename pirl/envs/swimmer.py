@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -25,6 +26,16 @@ def resolve_dtype(dtype: str | torch.dtype) -> torch.dtype:
     if dtype not in _DTYPES.values():
         raise ValueError(f"dtype must be torch.float32 or torch.float64, got {dtype!r}")
     return dtype
+
+
+class Transition(NamedTuple):
+    """One step of :meth:`SwimmerEnv.advance`: the keys of its ``step`` output but ``done``, [N, ·] each."""
+
+    observation: torch.Tensor
+    time: torch.Tensor
+    reward: torch.Tensor
+    terminated: torch.Tensor
+    truncated: torch.Tensor
 
 
 class SwimmerEnv(EnvBase):
@@ -182,21 +193,22 @@ class SwimmerEnv(EnvBase):
             g.set_state(rng)
 
     # ------------------------------------------------------------------ dynamics
-    def _observe(self, done_shape: torch.Size) -> TensorDict:
+    def _observation(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The ``observation`` [N, d·len(observe)] and ``time`` [N, 1] of the current state."""
         parts = {
             "separation": self.flow.separation,
             "relative_velocity": self.flow.relative_velocity,
         }
         # the parts are transposed views of the flow's component-first [d, N] state: their
         # columns are contiguous rows, which one stack copies faster than a transposed
-        # .contiguous() or cat does (44 µs against 130 µs at 16384 envs of d = 3, 2 threads)
+        # .contiguous() or cat does
         columns = [column for name in self.config.observe for column in parts[name](self._state).unbind(-1)]
         time = self._steps.unsqueeze(-1).to(self._float) * self.config.delta  # k Δ in the env's dtype
-        return TensorDict(
-            {"observation": torch.stack(columns, -1), "time": time},
-            batch_size=self.batch_size,
-            device=self.device,
-        )
+        return torch.stack(columns, -1), time
+
+    def _observe(self) -> TensorDict:
+        observation, time = self._observation()
+        return TensorDict({"observation": observation, "time": time}, batch_size=self.batch_size, device=self.device)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None if tensordict is None else tensordict.get("_reset", None)
@@ -217,13 +229,15 @@ class SwimmerEnv(EnvBase):
                     value[..., rows] = torch.where(block_mask, fresh[key], value[..., rows])
         self._steps = torch.where(mask, 0, self._steps)
         self._limits = torch.where(mask, self.config.n_steps, self._limits)
-        out = self._observe(self.batch_size)
+        out = self._observe()
         flag = torch.zeros((self.num_envs, 1), dtype=torch.bool, device=self.device)
         out.update({"done": flag, "terminated": flag.clone(), "truncated": flag.clone()})
         return out
 
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get("action")
+    def advance(self, action: torch.Tensor) -> Transition:
+        """One step Δ of every env under ``action`` [N, action_dim], checked as :meth:`step`
+        checks it, without TorchRL's step machinery (no tensordict, no spec checks): what a
+        single-env loop (the gymnasium env) needs, the same step as :meth:`step`'s."""
         expected = (self.num_envs, self.flow.action_dim)
         if action.shape != expected:
             raise ValueError(f"action must have shape {tuple(expected)}, got {tuple(action.shape)}")
@@ -232,16 +246,14 @@ class SwimmerEnv(EnvBase):
             raise ValueError(f"action must be finite and within [-{ACTION_BOUND:g}, {ACTION_BOUND:g}]")
         self._state, cost = self.flow.step(self._state, action, self.rng)
         self._steps = self._steps + 1
-        out = self._observe(self.batch_size)
+        observation, time = self._observation()
         separation = self.flow.separation(self._state)
         terminated = separation.square().sum(-1, keepdim=True) > self.config.max_separation**2
         truncated = (self._steps >= self._limits).unsqueeze(-1)
-        out.update(
-            {
-                "reward": (-cost).unsqueeze(-1),
-                "terminated": terminated,
-                "truncated": truncated,
-                "done": terminated | truncated,
-            }
+        return Transition(observation, time, (-cost).unsqueeze(-1), terminated, truncated)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        step = self.advance(tensordict.get("action"))
+        return TensorDict(
+            {**step._asdict(), "done": step.terminated | step.truncated}, batch_size=self.batch_size, device=self.device
         )
-        return out
