@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from abc import abstractmethod
 from collections.abc import Iterator
+from operator import mul
 
 import numpy as np
 import torch
@@ -107,24 +108,19 @@ class AdvectedPair(Flow):
             x = x + self.velocity(x, scale=cfg.dt) + noise_scale * float64_normals(x.shape, generator, device)
 
     def numpy_stepper(self, state: dict[str, np.ndarray]) -> NumpyStepper:
-        cfg, d = self.config, self.dim
-        weights, dt, velocity = self.cost_weights, cfg.dt, self.numpy_velocity
+        d, weights, dt, velocity = self.dim, self.cost_weights, self.config.dt, self.numpy_velocity
+        components = range(d)
         own = {key: np.asarray(state[key]).tolist() for key in ("separation", "passive")}
-        gain_mode = self.gain_mode
-        step_cost = self.numpy_cost
 
         def step(action: np.ndarray, noise: np.ndarray) -> float:
-            s, xp = own["separation"], own["passive"]
-            action, cost = [float(x) for x in action], 0.0
-            for j, row in enumerate(noise.tolist()):
-                force = [action[0] * x for x in s] if gain_mode else action
-                vp = velocity(xp)
-                va = velocity([xp[i] - s[i] for i in range(d)])
-                xp = [xp[i] + vp[i] * dt + row[i] for i in range(d)]
-                s = [s[i] + (vp[i] - va[i]) * dt - force[i] * dt + row[i] - row[d + i] for i in range(d)]
-                cost += weights[j] * step_cost(s, action)
+            (shrink, push), s, xp, weighted_s2 = self.numpy_control(action), own["separation"], own["passive"], 0.0
+            for row, weight in zip(noise.tolist(), weights, strict=True):
+                vp, va = velocity(xp), velocity([xp[i] - s[i] for i in components])
+                s = [shrink * s[i] + (vp[i] - va[i]) * dt + push[i] + row[i] - row[d + i] for i in components]
+                xp = [xp[i] + vp[i] * dt + row[i] for i in components]
+                weighted_s2 += weight * sum(map(mul, s, s))
             own["separation"], own["passive"] = s, [(x + math.pi) % (2 * math.pi) - math.pi for x in xp]
-            return cost
+            return self.numpy_cost(weighted_s2, action)
 
         step.state = own
         return step

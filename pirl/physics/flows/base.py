@@ -150,21 +150,28 @@ class Flow(ABC):
         )
 
     def numpy_stepper(self, state: dict[str, np.ndarray]) -> NumpyStepper | None:
-        """One environment of this flow as a plain-Python loop (scalar math per substep, the
-        step's normals drawn by the caller), started from ``state`` (one env's state: the
-        flow state's arrays without their batch axis). An independent implementation of
-        the dynamics: the bench's single-env baseline and the tests' reference. None where
-        a flow has none."""
+        """One environment of this flow as a plain-Python loop (float64 scalar math per
+        substep, the step's normals drawn by the caller in one call), started from ``state``
+        (one env's state: the flow state's arrays without their batch axis). An independent
+        implementation of the dynamics, written to be as fast as one env in Python gets: the
+        bench's single-env baseline and the tests' reference. None where a flow has none."""
         return None
 
-    def numpy_cost(self, separation: list[float], action: list[float]) -> float:
-        """The integrand |a|² + β|s|² of the step cost at a substep's right end, for the
-        numpy steppers: s the new separation; in gain mode a = φ s there (φ = ``action[0]``),
-        as :meth:`step` weighs it, else the force ``action`` held over the step."""
-        s2 = sum(x * x for x in separation)
+    def numpy_control(self, action: np.ndarray) -> tuple[float, list[float]]:
+        """An action as the numpy steppers apply it, s ← shrink·s + push + …: in gain mode
+        shrink = 1 − φ dt and no push, else shrink = 1 and push = −a dt per component."""
+        dt = self.config.dt
         if self.gain_mode:
-            return (action[0] * action[0] + self.config.beta) * s2
-        return self.config.beta * s2 + sum(a * a for a in action)
+            return 1.0 - float(action[0]) * dt, [0.0] * self.dim
+        return 1.0, [-float(a) * dt for a in action]
+
+    def numpy_cost(self, weighted_s2: float, action: np.ndarray) -> float:
+        """The step cost Σ_j w_j (|a_j|² + β|s_j|²) from ``weighted_s2`` = Σ_j w_j |s_j|², as
+        :meth:`step` weighs it: (φ² + β) times it in gain mode (a = φ s), else β times it
+        plus Σ_j w_j |a|² for the force ``action`` held over the step."""
+        if self.gain_mode:
+            return (float(action[0]) ** 2 + self.config.beta) * weighted_s2
+        return self.config.beta * weighted_s2 + sum(self.cost_weights) * sum(float(a) ** 2 for a in action)
 
     def separation(self, state: State) -> Tensor:
         """The separation s = x_passive − x_active, shape [N, d]."""

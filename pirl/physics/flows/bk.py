@@ -10,8 +10,9 @@ Itô and Stratonovich agree for this gradient, and
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from operator import mul
 
 import numpy as np
 import torch
@@ -85,6 +86,22 @@ class BKFlow(Flow):
         thermal = noise[:, d * d :] * math.sqrt(self.config.kappa)
         return gradient_increments(G, self.config.D, self.gradient_scale), thermal
 
+    def numpy_gradient_increment(self) -> Callable[[list[float]], list[float]]:
+        """The numpy steppers' :func:`gradient_increments`: a substep's row of normals (G
+        row-major first) to dΣ times ``gradient_scale``, a flat row-major list."""
+        d = self.dim
+        a, b, c = gradient_coefficients(self.config.D, d, self.gradient_scale)
+        transposed, diagonal = [k * d + i for i in range(d) for k in range(d)], range(0, d * d, d + 1)
+
+        def increment(row: list[float]) -> list[float]:
+            trace = c * sum(row[i] for i in diagonal)
+            out = [a * g + b * row[t] for g, t in zip(row, transposed, strict=False)]
+            for i in diagonal:
+                out[i] -= trace
+            return out
+
+        return increment
+
     def tangent_increments(self, n: int, generator: torch.Generator, device=None) -> Iterator[Tensor]:
         """The gradient increments the flow's own substeps use (dΣ, or σ dt on the
         colored flow), along paths started from the flow's start."""
@@ -120,31 +137,21 @@ class WhiteBK(BKFlow):
         return dict(state, separation=(s + moved).add_(control).add_(thermal)), moved
 
     def numpy_stepper(self, state: dict[str, np.ndarray]) -> NumpyStepper:
-        cfg, d = self.config, self.dim
-        a, b, c = gradient_coefficients(cfg.D, d)
-        weights, dt, thermal = self.cost_weights, cfg.dt, math.sqrt(cfg.kappa)
+        d, weights, thermal = self.dim, self.cost_weights, math.sqrt(self.config.kappa)
+        increment, rows = self.numpy_gradient_increment(), [slice(i * d, (i + 1) * d) for i in range(d)]
         own = {"separation": np.asarray(state["separation"]).tolist()}
-        gain_mode = self.gain_mode
-        step_cost = self.numpy_cost
 
         def step(action: np.ndarray, noise: np.ndarray) -> float:
-            s = own["separation"]
-            action, cost = [float(x) for x in action], 0.0
-            for j, row in enumerate(noise.tolist()):
-                G = [row[i * d : (i + 1) * d] for i in range(d)]
-                trace = sum(G[i][i] for i in range(d))
-                force = [action[0] * x for x in s] if gain_mode else action
+            (shrink, push), s, weighted_s2 = self.numpy_control(action), own["separation"], 0.0
+            for row, weight in zip(noise.tolist(), weights, strict=True):
+                dsigma = increment(row)
                 s = [
-                    s[i]
-                    + sum((a * G[i][k] + b * G[k][i]) * s[k] for k in range(d))
-                    - c * trace * s[i]
-                    - force[i] * dt
-                    + thermal * row[d * d + i]
-                    for i in range(d)
+                    shrink * x + sum(map(mul, dsigma[r], s)) + p + thermal * t
+                    for r, x, p, t in zip(rows, s, push, row[d * d :], strict=True)
                 ]
-                cost += weights[j] * step_cost(s, action)
+                weighted_s2 += weight * sum(map(mul, s, s))
             own["separation"] = s
-            return cost
+            return self.numpy_cost(weighted_s2, action)
 
         step.state = own
         return step

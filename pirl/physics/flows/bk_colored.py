@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from operator import mul
 
 import numpy as np
 import torch
 from torch import Tensor
 
 from pirl.physics.flows.base import NumpyStepper, State
-from pirl.physics.flows.bk import BKConfig, BKFlow, gradient_coefficients, gradient_increments, matvec
+from pirl.physics.flows.bk import BKConfig, BKFlow, gradient_increments, matvec
 from pirl.physics.flows.registry import register_flow
 from pirl.validation import check_real
 
@@ -81,34 +82,23 @@ class ColoredBK(BKFlow):
         return matvec(state["gradient"], state["separation"]).T
 
     def numpy_stepper(self, state: dict[str, np.ndarray]) -> NumpyStepper:
-        cfg, d = self.config, self.dim
-        a, b, c = gradient_coefficients(cfg.D, d, self.gradient_scale)
-        weights, dt, thermal, keep = self.cost_weights, cfg.dt, math.sqrt(cfg.kappa), 1 - cfg.dt / cfg.tau
-        own = {
-            "separation": np.asarray(state["separation"]).tolist(),
-            "gradient": np.asarray(state["gradient"]).tolist(),
-        }
-        gain_mode = self.gain_mode
-        step_cost = self.numpy_cost
+        cfg, d, weights = self.config, self.dim, self.cost_weights
+        dt, thermal, keep = cfg.dt, math.sqrt(cfg.kappa), 1 - cfg.dt / cfg.tau
+        increment, rows = self.numpy_gradient_increment(), [slice(i * d, (i + 1) * d) for i in range(d)]
+        own = {key: np.asarray(state[key]).tolist() for key in ("separation", "gradient")}
 
         def step(action: np.ndarray, noise: np.ndarray) -> float:
-            s, sigma = own["separation"], own["gradient"]
-            action, cost = [float(x) for x in action], 0.0
-            for j, row in enumerate(noise.tolist()):
-                G = [row[i * d : (i + 1) * d] for i in range(d)]
-                trace = sum(G[i][i] for i in range(d))
-                force = [action[0] * x for x in s] if gain_mode else action
+            (shrink, push), s, weighted_s2 = self.numpy_control(action), own["separation"], 0.0
+            sigma = [x for sigma_row in own["gradient"] for x in sigma_row]  # flat, row-major
+            for row, weight in zip(noise.tolist(), weights, strict=True):
                 s = [
-                    s[i] + sum(sigma[i][k] * s[k] for k in range(d)) * dt - force[i] * dt + thermal * row[d * d + i]
-                    for i in range(d)
+                    shrink * x + sum(map(mul, sigma[r], s)) * dt + p + thermal * t
+                    for r, x, p, t in zip(rows, s, push, row[d * d :], strict=True)
                 ]
-                sigma = [
-                    [a * G[i][k] + b * G[k][i] - (c * trace if i == k else 0.0) + keep * sigma[i][k] for k in range(d)]
-                    for i in range(d)
-                ]
-                cost += weights[j] * step_cost(s, action)
-            own["separation"], own["gradient"] = s, sigma
-            return cost
+                sigma = [g + keep * x for g, x in zip(increment(row), sigma, strict=True)]
+                weighted_s2 += weight * sum(map(mul, s, s))
+            own["separation"], own["gradient"] = s, [sigma[r] for r in rows]
+            return self.numpy_cost(weighted_s2, action)
 
         step.state = own
         return step
