@@ -1,13 +1,17 @@
-"""``python -m pirl.bench [--json]``: throughput of the environments, as ratios
+"""``python -m pirl.bench [--json] [--sb3]``: throughput of the environments, as ratios
 against baselines measured in the same run.
 
 For each flow: Euler–Maruyama substeps per second through ``SwimmerEnv.step`` at
 several batch sizes; the *randn floor* (``torch.randn`` float32 normals per second,
 drawn in the env's own call shape at the largest batch, divided by the normals the
-flow draws per substep); and a single-environment numpy loop of the same dynamics,
-stepped one env at a time as a gymnasium env would be. The largest batch, its
-compiled twin and the floor are measured in turn, best of three rounds, so that the
-ratio between them holds on a shared machine whose speed drifts between seconds.
+flow draws per substep); and, at small batches, env steps per second of
+``SwimmerEnv`` with 1 and 64 envs, of the gymnasium single env and of the *numpy
+single env* (the flow's float64 scalar loop, one normal draw per env step), the
+fair baseline of one env stepped at a time. The largest batch, its compiled twin and
+the floor are measured in turn, as are the small-batch rates, best of three rounds,
+so that the ratios between them hold on a shared machine whose speed drifts between
+seconds. ``--sb3`` adds stable-baselines3's PPO on the gymnasium env against PPO on
+an env that does nothing (its ceiling).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import gymnasium
 import numpy as np
@@ -29,6 +34,8 @@ from pirl.physics.flows import FLOWS, make_flow
 from pirl.validation import check_int, check_real
 
 BATCH_SIZES = (1, 1024, 16384)
+#: The batch sizes of the small-batch comparison against one env stepped at a time.
+SMALL_BATCHES = (1, 64)
 
 
 Workload = tuple[Callable[[], None], float]
@@ -92,22 +99,69 @@ def env_substeps_per_s(name: str, num_envs: int, min_time: float) -> float:
     return _rate(*env_workload(name, num_envs), min_time)
 
 
-def numpy_single_env_substeps_per_s(name: str, min_time: float) -> float:
-    """Substeps per second of one environment stepped by the flow's numpy stepper
-    (:meth:`~pirl.physics.flows.base.Flow.numpy_stepper`: scalar math per substep, the
-    step's normals drawn in one numpy call), at gain φ = 1."""
+def numpy_workload(name: str) -> Workload:
+    """20 steps of one environment stepped by the flow's numpy stepper
+    (:meth:`~pirl.physics.flows.base.Flow.numpy_stepper`: float64 scalar math per
+    substep, all the step's normals drawn in one numpy call, scaled in the draw) at gain
+    φ = 1, and their substeps: what one env written for speed in numpy and Python does."""
     flow = make_flow(name)
     config = flow.config
     state = flow.initial_state(1, torch.Generator().manual_seed(0), dtype=torch.float64)
     step = flow.numpy_stepper({key: value[..., 0].numpy() for key, value in state.items()})
     rng, shape, action = np.random.default_rng(0), (config.n_substeps, flow.normals_per_substep), np.ones(1)
-    steps = 20
+    steps, normal, std = 20, rng.normal, flow.noise_std
 
     def run() -> None:
         for _ in range(steps):
-            step(action, rng.standard_normal(shape) * flow.noise_std)
+            step(action, normal(0.0, std, shape))
 
-    return _rate(run, steps * config.n_substeps, min_time)
+    return run, steps * config.n_substeps
+
+
+def gym_single_env_workload(env_id: str, gain: float = 1.0, **kwargs: Any) -> Workload:
+    """One step of ``gymnasium.make(env_id, **kwargs)`` at a constant gain, resetting as
+    the vector env's next-step autoreset does: the call after an episode's end is a
+    reset, and counts as a step."""
+    env = gymnasium.make(env_id, **kwargs)  # pirl's ids are registered on import
+    action = np.full(env.action_space.shape, gain, dtype=env.action_space.dtype)
+    env.reset(seed=0)
+    ended = [False]
+
+    def single_step() -> None:
+        if ended[0]:
+            env.reset()
+            ended[0] = False
+        else:
+            _, _, terminated, truncated, _ = env.step(action)
+            ended[0] = terminated or truncated
+
+    return single_step, 1
+
+
+def bench_small_batches(name: str, min_time: float, compiled: bool = True) -> dict:
+    """Env steps per second at small batches, measured in turn: ``SwimmerEnv.step`` with 1
+    and 64 envs, the gymnasium single env (and, with ``compiled``, its ``compile_flow=True``
+    twin, the compile paid in the warm-up) and the flow's numpy single env; the ratios of
+    the gymnasium and 1-env rates to the numpy one."""
+    n_substeps = make_flow(name).config.n_substeps
+    gym_id = FLOWS[name].gym_id
+    workloads = {f"env_{n}": env_workload(name, n) for n in SMALL_BATCHES}
+    workloads["gym"] = gym_single_env_workload(gym_id)
+    if compiled:
+        workloads["gym_compiled"] = gym_single_env_workload(gym_id, compile_flow=True)
+    workloads["numpy"] = numpy_workload(name)
+    rates = _rates(workloads, min_time)
+    per_env_step = {"numpy": n_substeps} | {f"env_{n}": n_substeps for n in SMALL_BATCHES}
+    steps = {key: rate / per_env_step.get(key, 1) for key, rate in rates.items()}
+    result = {
+        "env_steps_per_s": {str(n): steps[f"env_{n}"] for n in SMALL_BATCHES},
+        "gym_single_env_steps_per_s": steps["gym"],
+        "numpy_single_env_steps_per_s": steps["numpy"],
+        "gym_over_numpy": steps["gym"] / steps["numpy"],
+    }
+    if compiled:
+        result["gym_single_env_steps_per_s_compiled"] = steps["gym_compiled"]
+    return result
 
 
 def training_steps_per_s(overrides: list[str], episodes: int) -> float:
@@ -155,28 +209,60 @@ def bench_gym(
     check_int("num_envs", num_envs, low=1)
     check_int("repeats", repeats, low=1)
     check_real("min_time", min_time, low=0.0, low_open=True, high=600.0)
-    env = gymnasium.make(env_id)  # pirl's ids are registered on import
     envs = gymnasium.make_vec(env_id, num_envs=num_envs)
-    action = np.full(env.action_space.shape, gain, dtype=env.action_space.dtype)
     actions = np.full(envs.action_space.shape, gain, dtype=envs.action_space.dtype)
-    env.reset(seed=0)
     envs.reset(seed=0)
-
-    ended = [False]
-
-    def single_step() -> None:
-        if ended[0]:
-            env.reset()
-            ended[0] = False
-        else:
-            _, _, terminated, truncated, _ = env.step(action)
-            ended[0] = terminated or truncated
-
-    rates = _rates({"single": (single_step, 1), "vector": (lambda: envs.step(actions), num_envs)}, min_time, repeats)
-    env.close()
+    workloads = {"single": gym_single_env_workload(env_id, gain), "vector": (lambda: envs.step(actions), num_envs)}
+    rates = _rates(workloads, min_time, repeats)
     envs.close()
     single, vector = rates["single"], rates["vector"]
     return {"single_env_steps_per_s": single, f"vector_{num_envs}_steps_per_s": vector, "speedup": vector / single}
+
+
+class _NullEnv(gymnasium.Env):
+    """An env that does nothing, with the spaces of ``like`` and its episode length:
+    what stable-baselines3 costs on its own."""
+
+    def __init__(self, like: gymnasium.Env, episode_steps: int):
+        self.observation_space, self.action_space = like.observation_space, like.action_space
+        self._obs = np.zeros(self.observation_space.shape, self.observation_space.dtype)
+        self._episode_steps, self._k = episode_steps, 0
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        self._k = 0
+        return self._obs, {}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        self._k += 1
+        return self._obs, 0.0, False, self._k >= self._episode_steps, {}
+
+
+def bench_sb3(env_id: str = "pirl/BKColored-v0", timesteps: int = 4096) -> dict[str, float]:
+    """Env steps per second of stable-baselines3's PPO (its defaults, CPU, ``timesteps``
+    steps of ``learn``; rollouts of ``timesteps`` where that is below its 2,048) on
+    ``gymnasium.make(env_id)`` and on an env that does nothing with the same spaces and
+    episodes (the ceiling SB3 itself sets), in one run; their ratio
+    ``fraction_of_ceiling``. Empty where stable-baselines3 is not importable."""
+    try:
+        from stable_baselines3 import PPO
+    except ImportError:
+        return {}
+    check_int("timesteps", timesteps, low=1)
+    env = gymnasium.make(env_id)
+    envs = {"pirl": env, "null": _NullEnv(env, env.unwrapped.swimmer.config.n_steps)}
+    rates = {}
+    for key, target in envs.items():
+        rollout = min(timesteps, 2048)
+        model = PPO("MlpPolicy", target, n_steps=rollout, batch_size=min(rollout, 64), seed=0, device="cpu")
+        start = time.perf_counter()
+        model.learn(total_timesteps=timesteps)
+        rates[key] = model.num_timesteps / (time.perf_counter() - start)
+    return {
+        "ppo_steps_per_s": rates["pirl"],
+        "ppo_null_env_steps_per_s": rates["null"],
+        "fraction_of_ceiling": rates["pirl"] / rates["null"],
+    }
 
 
 #: The paper's actor-physicist sweep (Table II's AP column on bk_colored), default budget.
@@ -267,10 +353,11 @@ def run_benchmarks(
     gym: bool = True,
     compiled: bool = True,
     sweep: bool = False,
+    sb3: bool = False,
 ) -> dict:
     """All measurements, as the JSON object ``python -m pirl.bench --json`` prints, for
     ``flows`` (names; default: every registered flow); ``sweep``: :func:`bench_sweep`'s
-    AP sweep too (minutes)."""
+    AP sweep too (minutes); ``sb3``: :func:`bench_sb3` too (tens of seconds)."""
     result = {"threads": torch.get_num_threads(), "torch_version": torch.__version__, "flows": {}}
     top = max(batch_sizes)
     for name in FLOWS if flows is None else flows:
@@ -280,11 +367,17 @@ def run_benchmarks(
         if compiled:
             workloads["compiled"] = env_workload(name, top, compile_flow=True)
         rates = _rates(workloads, min_time)
+        small = bench_small_batches(name, min_time, compiled)
+        n_substeps = make_flow(name).config.n_substeps
+        measured = {n: rate * n_substeps for n, rate in small["env_steps_per_s"].items()}
         result["flows"][name] = {
-            "substeps_per_s": {str(n): env_substeps_per_s(name, n, min_time) for n in batch_sizes if n != top}
+            "substeps_per_s": {
+                str(n): measured.get(str(n)) or env_substeps_per_s(name, n, min_time) for n in batch_sizes
+            }
             | {str(top): rates["env"]},
             "randn_floor_substeps_per_s": rates["floor"],
-            "numpy_single_env_substeps_per_s": numpy_single_env_substeps_per_s(name, min_time),
+            "numpy_single_env_substeps_per_s": small["numpy_single_env_steps_per_s"] * n_substeps,
+            **small,
         }
         if compiled:
             result["flows"][name]["substeps_per_s_compiled"] = {str(top): rates["compiled"]}
@@ -294,11 +387,15 @@ def run_benchmarks(
         result["train"] = bench_training(training_episodes, max(1, training_episodes // 50))
     if sweep:
         result["sweep"] = bench_sweep()
+    if sb3:
+        result["sb3"] = bench_sb3()
     return result
 
 
 def format_table(result: dict) -> str:
-    """A markdown table of the env throughput and its ratios to the two baselines."""
+    """Markdown tables of the env throughput and its ratios to the baselines: the batches
+    against the randn floor and one numpy env, the small batches and the gymnasium env
+    against the numpy env."""
     sizes = list(next(iter(result["flows"].values()))["substeps_per_s"])
     top = sizes[-1]
     lines = [
@@ -313,6 +410,19 @@ def format_table(result: dict) -> str:
         cells += [f"{floor:.3g}", f"{rates[top] / floor:.2f}", f"{numpy_rate:.3g}", f"{rates[top] / numpy_rate:.0f}×"]
         compiled = r.get("substeps_per_s_compiled", {}).get(top)
         cells += [f"{compiled:.3g} ({compiled / floor:.2f})" if compiled else "—"]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    small = [f"{n} envs" for n in SMALL_BATCHES]
+    lines += [
+        "",
+        "| flow | " + " | ".join(f"SwimmerEnv {n} steps/s" for n in small) + " | numpy 1-env | gymnasium 1-env "
+        "| gymnasium / numpy | gymnasium compiled |",
+        "|---" * (len(small) + 5) + "|",
+    ]
+    for name, r in result["flows"].items():
+        cells = [f"{r['env_steps_per_s'][str(n)]:.3g}" for n in SMALL_BATCHES]
+        cells += [f"{r['numpy_single_env_steps_per_s']:.3g}", f"{r['gym_single_env_steps_per_s']:.3g}"]
+        compiled = r.get("gym_single_env_steps_per_s_compiled")
+        cells += [f"{r['gym_over_numpy']:.2f}", f"{compiled:.3g}" if compiled else "—"]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     if "gym" in result:
         g = result["gym"]
@@ -335,6 +445,12 @@ def format_table(result: dict) -> str:
             z = max(abs(v) for v in sweep[f"z_against_{name}"].values())
             line += f"; {name}: {other['wall_s']:.1f} s ({sweep[f'speedup_over_{name}']:.1f}×), largest |Δ|/SE {z:.2f}"
         lines.append(line)
+    if result.get("sb3"):
+        sb3 = result["sb3"]
+        lines.append(
+            f"stable-baselines3 PPO on pirl/BKColored-v0: {sb3['ppo_steps_per_s']:.3g} env steps/s, on a "
+            f"do-nothing env {sb3['ppo_null_env_steps_per_s']:.3g}: {sb3['fraction_of_ceiling']:.2f} of its ceiling"
+        )
     return "\n".join(lines)
 
 
@@ -346,8 +462,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--sweep", action="store_true", help="the AP sweep through the population and joblib launchers too (minutes)"
     )
+    parser.add_argument(
+        "--sb3", action="store_true", help="stable-baselines3's PPO on the gymnasium env and on a do-nothing env too"
+    )
     args = parser.parse_args(argv)
-    result = run_benchmarks(min_time=args.min_time, training_episodes=args.training_episodes, sweep=args.sweep)
+    result = run_benchmarks(
+        min_time=args.min_time, training_episodes=args.training_episodes, sweep=args.sweep, sb3=args.sb3
+    )
     sys.stdout.write((json.dumps(result, indent=2) if args.json else format_table(result)) + "\n")
 
 

@@ -23,8 +23,19 @@ def test_bench_json_layout(capsys):
         assert set(r["substeps_per_s"]) == {"1", "8"}
         baselines = [r["randn_floor_substeps_per_s"], r["numpy_single_env_substeps_per_s"]]
         assert all(value > 0 for value in [*r["substeps_per_s"].values(), *baselines])
+        assert set(r["env_steps_per_s"]) == {"1", "64"}
+        assert r["gym_over_numpy"] == pytest.approx(r["gym_single_env_steps_per_s"] / r["numpy_single_env_steps_per_s"])
+        assert "gym_single_env_steps_per_s_compiled" not in r
     assert "| abc |" in bench.format_table(result) and "training" in bench.format_table(result)
     json.dumps(result)
+
+
+def test_bench_sb3_reports_ppo_against_its_ceiling():
+    result = bench.bench_sb3(timesteps=64)
+    assert set(result) == {"ppo_steps_per_s", "ppo_null_env_steps_per_s", "fraction_of_ceiling"}
+    assert result["fraction_of_ceiling"] == pytest.approx(
+        result["ppo_steps_per_s"] / result["ppo_null_env_steps_per_s"]
+    )
 
 
 def test_sweep_results_pool_the_seeds_and_count_a_population_s_steps(tmp_path):
