@@ -9,7 +9,7 @@ from torchrl.envs.utils import check_env_specs
 from pirl import SwimmerEnv
 from pirl.modules.actor import gain_actor
 from pirl.modules.policies import prescribed_control
-from pirl.physics.flows import FLOWS
+from pirl.physics.flows import FLOWS, advected
 from pirl.physics.flows.advected import AdvectedPair
 
 ADVECTED = [name for name, flow in FLOWS.items() if issubclass(flow, AdvectedPair)]
@@ -164,19 +164,23 @@ def test_relative_velocity_of_colored_bk_is_sigma_s():
 
 
 @pytest.mark.parametrize("flow", ADVECTED)
-def test_pair_velocity_is_the_same_in_both_of_its_forms(monkeypatch, flow):
-    """An eager advected pair writes (x_p, x_a) and the velocity in place; under
-    torch.compile it stacks them (the compiler fuses that): the same numbers, bit for bit."""
+def test_pair_velocity_is_the_same_in_all_of_its_forms(monkeypatch, flow):
+    """A large eager batch of advected pairs writes (x_p, x_a) and the velocity in place;
+    a small batch (up to STACKED_BATCH envs) and torch.compile stack them: the same
+    numbers, bit for bit."""
 
     def rollout():
         env = SwimmerEnv(flow, num_envs=7, seed=2, observe=["separation", "relative_velocity"])
         return env.rollout(20, prescribed_control(env.config, 1.1))
 
+    stacked = rollout()
+    monkeypatch.setattr(advected, "STACKED_BATCH", 0)
     in_place = rollout()
     monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)
-    stacked = rollout()
+    compiling = rollout()
     for key in ("observation", "reward"):
         assert torch.equal(in_place["next", key], stacked["next", key])
+        assert torch.equal(in_place["next", key], compiling["next", key])
 
 
 def test_compiled_substeps_match_eager():

@@ -55,6 +55,7 @@ class ABCFlow(AdvectedPair):
     def __init__(self, config: ABCConfig):
         super().__init__(config)
         self._amplitudes = (config.A, config.B, config.C)
+        self._weights: dict[tuple, Tensor] = {}
 
     def velocity(self, x: Tensor, scale: float = 1.0, out: Tensor | None = None) -> Tensor:
         """``scale`` times the ABC velocity at component-first positions ``x`` [3, ...];
@@ -65,7 +66,7 @@ class ABCFlow(AdvectedPair):
         # each coordinate's sine and cosine share one amplitude w = (B, C, A): one pass
         # scales the three sines
         weights = (B, C, A)
-        sin = x.sin().mul_(x.new_tensor(weights).view(3, *(1,) * (x.ndim - 1))).unbind(0)
+        sin = x.sin().mul_(self._weights_tensor(weights, x)).unbind(0)
         cos = x.cos().unbind(0)
         rows = [(sin[(k + 2) % 3], cos[(k + 1) % 3], weights[(k + 1) % 3]) for k in range(3)]
         if out is None:
@@ -73,6 +74,21 @@ class ABCFlow(AdvectedPair):
         for out_k, (sin_i, cos_j, w) in zip(out.unbind(0), rows, strict=True):
             torch.add(sin_i, cos_j, alpha=w, out=out_k)
         return out
+
+    def _weights_tensor(self, weights: tuple[float, float, float], x: Tensor) -> Tensor:
+        """``weights`` as a tensor [3, 1, …] that broadcasts against ``x``, kept per weights,
+        shape, dtype and device (a new one per substep would be a sizeable part of a small
+        batch's step); made afresh under ``torch.compile``, to which it is a constant."""
+
+        def make() -> Tensor:
+            return x.new_tensor(weights).view(3, *(1,) * (x.ndim - 1))
+
+        if torch.compiler.is_compiling():
+            return make()
+        key = (weights, x.ndim, x.dtype, x.device)
+        if key not in self._weights:
+            self._weights[key] = make()
+        return self._weights[key]
 
     def velocity_gradient(self, x: Tensor, scale: float = 1.0) -> Tensor:
         r"""``scale`` times :math:`∂v_i/∂x_j` at component-first positions ``x`` [3, ...],

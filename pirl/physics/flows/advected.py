@@ -20,6 +20,10 @@ from torch import Tensor
 from pirl.physics.config import FlowConfig
 from pirl.physics.flows.base import Flow, NumpyStepper, float64_normals
 
+#: The largest batch whose pair velocity is evaluated on stacked positions: a few ops
+#: fewer than writing them in place, which wins once the copies outweigh the ops.
+STACKED_BATCH = 64
+
 
 class AdvectedPair(Flow):
     r"""Both particles advected by :meth:`velocity`, each with its own noise √κ dW.
@@ -55,9 +59,11 @@ class AdvectedPair(Flow):
     def _pair_velocity(self, state, scale: float = 1.0) -> tuple[Tensor, Tensor]:
         """``scale`` times v(x_p) − v(x_a) and v(x_p), component-first [d, N] each."""
         xp = state["passive"]
-        if torch.compiler.is_compiling():  # the compiler fuses the stacks away; out= would hinder it
+        # the compiler fuses the stacks away (out= would hinder it), and at a small batch the
+        # stacks' copies cost less than the extra ops of writing in place: the same numbers
+        if torch.compiler.is_compiling() or xp.shape[-1] <= STACKED_BATCH:
             v = self.velocity(torch.stack((xp, xp - state["separation"]), dim=1), scale)
-        else:  # eager: (x_p, x_a) and the velocity written in place, without the stacks' copies
+        else:  # a large eager batch: (x_p, x_a) and the velocity written in place, without the stacks' copies
             x = xp.new_empty((self.dim, 2, *xp.shape[1:]))
             x_passive, x_active = x.unbind(1)
             x_passive.copy_(xp)

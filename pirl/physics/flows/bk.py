@@ -60,8 +60,9 @@ def gradient_increments(G: Tensor, D: float, scale: float = 1.0) -> Tensor:
 
 
 def matvec(M: Tensor, s: Tensor) -> Tensor:
-    """Batched M s for component-first matrices [d, d, N] and vectors [d, N]."""
-    return (M * s.unsqueeze(0)).sum(1)
+    """Batched M s for component-first matrices [d, d, N] and vectors [d, N] (s broadcast
+    over M's rows: no op of its own to unsqueeze it)."""
+    return (M * s).sum(1)
 
 
 class BKFlow(Flow):
