@@ -361,6 +361,11 @@ def run_benchmarks(
     result = {"threads": torch.get_num_threads(), "torch_version": torch.__version__, "flows": {}}
     top = max(batch_sizes)
     for name in FLOWS if flows is None else flows:
+        if compiled:
+            # every flow's compiled step is one code object (Flow._advance) to torch.compile,
+            # whose recompile limit the flows and batch sizes of a run would exhaust (the
+            # steps past it run eager): each flow starts from an empty cache
+            torch._dynamo.reset()
         # the largest batch, its compiled twin and the randn floor in turn: their ratios
         # are the figures to read, so they share each round's load
         workloads = {"env": env_workload(name, top), "floor": randn_floor_workload(name, top)}
