@@ -94,7 +94,7 @@ def _check_action(action: Any, space: spaces.Box) -> torch.Tensor:
     array = np.asarray(action, dtype=space.dtype)
     if array.shape != space.shape:
         raise ValueError(f"action must have shape {space.shape}, got {array.shape}")
-    return torch.tensor(array)
+    return torch.from_numpy(array.copy())  # a tensor of its own, without torch.tensor's slower path
 
 
 class _Batch:
