@@ -416,18 +416,17 @@ def format_table(result: dict) -> str:
         compiled = r.get("substeps_per_s_compiled", {}).get(top)
         cells += [f"{compiled:.3g} ({compiled / floor:.2f})" if compiled else "—"]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    small = [f"{n} envs" for n in SMALL_BATCHES]
     lines += [
         "",
-        "| flow | " + " | ".join(f"SwimmerEnv {n} steps/s" for n in small) + " | numpy 1-env | gymnasium 1-env "
-        "| gymnasium / numpy | gymnasium compiled |",
-        "|---" * (len(small) + 5) + "|",
+        "| flow | " + " | ".join(f"SwimmerEnv @{n} env steps/s" for n in SMALL_BATCHES) + " | numpy 1-env "
+        "| gymnasium 1-env | gymnasium / numpy | gymnasium compiled |",
+        "|---" * (len(SMALL_BATCHES) + 5) + "|",
     ]
     for name, r in result["flows"].items():
         cells = [f"{r['env_steps_per_s'][str(n)]:.3g}" for n in SMALL_BATCHES]
         cells += [f"{r['numpy_single_env_steps_per_s']:.3g}", f"{r['gym_single_env_steps_per_s']:.3g}"]
         compiled = r.get("gym_single_env_steps_per_s_compiled")
-        cells += [f"{r['gym_over_numpy']:.2f}", f"{compiled:.3g}" if compiled else "—"]
+        cells += [f"{r['gym_over_numpy']:.3g}", f"{compiled:.3g}" if compiled else "—"]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     if "gym" in result:
         g = result["gym"]
