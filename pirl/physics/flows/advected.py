@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from abc import abstractmethod
 from collections.abc import Iterator
+from operator import mul
 
 import numpy as np
 import torch
@@ -18,6 +19,10 @@ from torch import Tensor
 
 from pirl.physics.config import FlowConfig
 from pirl.physics.flows.base import Flow, NumpyStepper, float64_normals
+
+#: The largest batch whose pair velocity is evaluated on stacked positions: a few ops
+#: fewer than writing them in place, which wins once the copies outweigh the ops.
+STACKED_BATCH = 64
 
 
 class AdvectedPair(Flow):
@@ -54,9 +59,11 @@ class AdvectedPair(Flow):
     def _pair_velocity(self, state, scale: float = 1.0) -> tuple[Tensor, Tensor]:
         """``scale`` times v(x_p) − v(x_a) and v(x_p), component-first [d, N] each."""
         xp = state["passive"]
-        if torch.compiler.is_compiling():  # the compiler fuses the stacks away; out= would hinder it
+        # the compiler fuses the stacks away (out= would hinder it), and at a small batch the
+        # stacks' copies cost less than the extra ops of writing in place: the same numbers
+        if torch.compiler.is_compiling() or xp.shape[-1] <= STACKED_BATCH:
             v = self.velocity(torch.stack((xp, xp - state["separation"]), dim=1), scale)
-        else:  # eager: (x_p, x_a) and the velocity written in place, without the stacks' copies
+        else:  # a large eager batch: (x_p, x_a) and the velocity written in place, without the stacks' copies
             x = xp.new_empty((self.dim, 2, *xp.shape[1:]))
             x_passive, x_active = x.unbind(1)
             x_passive.copy_(xp)
@@ -107,24 +114,19 @@ class AdvectedPair(Flow):
             x = x + self.velocity(x, scale=cfg.dt) + noise_scale * float64_normals(x.shape, generator, device)
 
     def numpy_stepper(self, state: dict[str, np.ndarray]) -> NumpyStepper:
-        cfg, d = self.config, self.dim
-        weights, dt, velocity = self.cost_weights, cfg.dt, self.numpy_velocity
+        d, weights, dt, velocity = self.dim, self.cost_weights, self.config.dt, self.numpy_velocity
+        components = range(d)
         own = {key: np.asarray(state[key]).tolist() for key in ("separation", "passive")}
-        gain_mode = self.gain_mode
-        step_cost = self.numpy_cost
 
         def step(action: np.ndarray, noise: np.ndarray) -> float:
-            s, xp = own["separation"], own["passive"]
-            action, cost = [float(x) for x in action], 0.0
-            for j, row in enumerate(noise.tolist()):
-                force = [action[0] * x for x in s] if gain_mode else action
-                vp = velocity(xp)
-                va = velocity([xp[i] - s[i] for i in range(d)])
-                xp = [xp[i] + vp[i] * dt + row[i] for i in range(d)]
-                s = [s[i] + (vp[i] - va[i]) * dt - force[i] * dt + row[i] - row[d + i] for i in range(d)]
-                cost += weights[j] * step_cost(s, action)
+            (shrink, push), s, xp, weighted_s2 = self.numpy_control(action), own["separation"], own["passive"], 0.0
+            for row, weight in zip(noise.tolist(), weights, strict=True):
+                vp, va = velocity(xp), velocity([xp[i] - s[i] for i in components])
+                s = [shrink * s[i] + (vp[i] - va[i]) * dt + push[i] + row[i] - row[d + i] for i in components]
+                xp = [xp[i] + vp[i] * dt + row[i] for i in components]
+                weighted_s2 += weight * sum(map(mul, s, s))
             own["separation"], own["passive"] = s, [(x + math.pi) % (2 * math.pi) - math.pi for x in xp]
-            return cost
+            return self.numpy_cost(weighted_s2, action)
 
         step.state = own
         return step
