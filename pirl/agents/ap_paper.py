@@ -184,13 +184,19 @@ class APPaper(Agent):
 
     def build_actor(self, learners: int | None = None, return_log_prob: bool = False):
         """The paper's actor (3 hidden layers of 32, ReLU, on the raw observation, no time);
-        ``learners=L`` makes L independent ones in one module."""
+        ``learners=L`` makes L independent ones in one module.
+
+        Its exploration scale is fixed (a gain std of 0.5): learned, the loss over the
+        episode so far drove the TanhNormal's scale to its floor (1e-4) and its loc into
+        the tanh's saturation (a gain of ±5, where no sample carries a signal back) or to
+        negative gains, in about half of the learners (docs/ap_paper.md)."""
         return gain_actor(
             self.flow,
             hidden=self.cfg.agent.hidden,
             activation="relu",
             observe_time=False,
             raw_inputs=True,
+            learn_scale=False,
             learners=learners,
             return_log_prob=return_log_prob,
         ).to(resolve_dtype(self.cfg.dtype))
