@@ -13,6 +13,11 @@ alone, in a plain Python loop, with its own env, network and Adam::
     python docs/ap_paper_port.py --phis 0.574 --td-gamma --out ...   # r + γV(s') − V(s)
     python docs/ap_paper_port.py --self-check   # the stacked update is their update
 
+and, to find which departure of ``agent=ap_paper`` from their loop changes its outcome,
+the same loop with one of ours in place of theirs: ``--actor ours`` (our TanhNormal
+actor's heads, with ``--num-layers 2`` our depth), ``--terminate`` (our restart at
+max_separation), ``--diagonal`` (the paper's loss), ``--stationary-sigma`` (our σ).
+
 What their code does, point by point (their file in brackets):
 
 - Policy [``PolicyNet``, ``RL_phi_agent(state_size=2)``]: ``Linear(2, 32)``, ReLU, then
@@ -81,8 +86,10 @@ Where their code differs from the paper (its Algorithm) or from DESIGN.md:
    rounding of ≤ 5e−9 relative, far below the thermal noise √(κ dt) = 2e−3 per substep;
    their Julia solver (``LambaEM`` at fixed dt, i.e. Euler–Maruyama) and pirl's flow
    are the same scheme with different random numbers.
-10. Their env's numpy seed is fixed (1) and the Julia noise unseeded; here learner i's
-    network, its sampling and its env are seeded with ``seed + i``.
+10. Their env's numpy seed is fixed (1) and the Julia noise unseeded; here learner j
+    of a gain's group has its network seeded with ``seed + j`` (the same starts in every
+    row), and the actions' samples and the envs' noise of all learners are drawn at once
+    from generators seeded with ``seed``.
 
 The evaluation here is pirl's protocol, not theirs (they run none in this loop): the
 deterministic policy (the mean, ``sample_deterministic_action``) over ``--eval-episodes``
@@ -94,7 +101,8 @@ Output (``--out``, a .npz): per learner and episode the mean sampled gain ``gain
 mean policy mean ``mu``, the mean exploration std ``std``, the share of sampled
 |φ| > 5 ``over5``, the episode's return ``ret`` (sum of rewards) and its final |s|
 ``end_dist``; per learner the episode it crashed at (−1: none), the evaluation's
-mean return ``eval_return``, median, share terminated and mean deterministic gain;
+mean return ``eval_return``, median, share terminated and mean deterministic gain,
+and its count of episodes ended at max_separation in training (``--terminate``);
 and the run's arguments and wall time (a .json beside it).
 """
 
@@ -122,8 +130,9 @@ class PolicyNet(nn.Module):
     """Their policy: input layer and ``num_layers`` hidden 32→32 layers, each with ReLU,
     then a linear map to (mean, log-std), each squashed to ``bound·tanh(·/bound)``."""
 
-    def __init__(self, inputs: int = 2, outputs: int = 2, num_layers: int = 3, hidden: int = 32):
+    def __init__(self, inputs: int = 2, outputs: int = 2, num_layers: int = 3, hidden: int = 32, squash: bool = True):
         super().__init__()
+        self.squash = squash  # False: the raw outputs (--actor ours)
         self.first = nn.Linear(inputs, hidden)
         self.hidden = nn.ModuleList(nn.Linear(hidden, hidden) for _ in range(num_layers))
         self.last = nn.Linear(hidden, outputs)
@@ -132,7 +141,8 @@ class PolicyNet(nn.Module):
         x = torch.relu(self.first(x))
         for layer in self.hidden:
             x = torch.relu(layer(x))
-        return torch.tanh(self.last(x) / BOUND) * BOUND
+        x = self.last(x)
+        return torch.tanh(x / BOUND) * BOUND if self.squash else x
 
 
 def physicist_value(phi, s2, tau: float, *, beta: float, kappa: float, nu: float, dtilde: float, d: int):
@@ -174,6 +184,12 @@ class TheirBatchelorEnv:
             self.state = self.flow.initial_state(self.n, self.rng, dtype=torch.float64)
         self.state["separation"] = self._start()
         self.time_step = 0
+
+    def restart(self, which: np.ndarray) -> None:
+        """Start the separation of the envs ``which`` afresh (``--terminate``)."""
+        if which.any():
+            fresh = self._start()
+            self.state["separation"] = torch.where(torch.from_numpy(which), fresh, self.state["separation"])
 
     def step(self, phi: np.ndarray) -> np.ndarray:
         """Advance every env by Δ under its gain ``phi`` [n] (any real); their rewards [n]."""
@@ -227,6 +243,7 @@ class StackedPolicy(nn.Module):
 
     def __init__(self, nets: list[PolicyNet]):
         super().__init__()
+        self.squash = nets[0].squash
         layers = [[net.first, *net.hidden, net.last] for net in nets]
         self.weights = nn.ParameterList(
             nn.Parameter(torch.stack([ls[j].weight.detach() for ls in layers])) for j in range(len(layers[0]))
@@ -241,46 +258,71 @@ class StackedPolicy(nn.Module):
             x = torch.baddbmm(b.unsqueeze(1), x, w.transpose(1, 2))
             if j < last:
                 x = torch.relu(x)
-        return torch.tanh(x / BOUND) * BOUND
+        return torch.tanh(x / BOUND) * BOUND if self.squash else x
 
     def net(self, i: int) -> PolicyNet:
         """Learner i as a :class:`PolicyNet`."""
-        net = PolicyNet(num_layers=len(self.weights) - 2)
+        net = PolicyNet(num_layers=len(self.weights) - 2, squash=self.squash)
         for layer, w, b in zip([net.first, *net.hidden, net.last], self.weights, self.biases, strict=True):
             layer.weight.data.copy_(w[i])
             layer.bias.data.copy_(b[i])
         return net
 
 
-def stacked_loss(outputs: torch.Tensor, actions: torch.Tensor, advantage: torch.Tensor, diagonal: bool):
-    r"""Each learner's loss of :func:`update`, shape [L], from ``outputs`` [L, k, 2] and
-    ``actions``, ``advantage`` [L, k]. Theirs, mean over i, j of
-    −log N(a_i; μ_j, σ_j) A_i, is computed in O(k) from
-    Σ_i A_i (a_i − μ_j)² = S₂ − 2μ_j S₁ + μ_j² S₀ (S_n = Σ_i A_i a_iⁿ, in float64): the
+def stacked_loss(mu, log_std, x, advantage, own, diagonal: bool) -> torch.Tensor:
+    r"""Each learner's loss of :func:`update`, shape [L], from the Normal's ``mu``,
+    ``log_std``, the samples ``x`` and the ``advantage``, all [L, k], over the steps
+    ``own`` [L, k] of each learner (all k in their loop; the mean is over those). Theirs,
+    the mean over i, j of −log N(x_i; μ_j, σ_j) A_i, is computed in O(k) from
+    Σ_i A_i (x_i − μ_j)² = S₂ − 2μ_j S₁ + μ_j² S₀ (S_n = Σ_i A_i x_iⁿ, in float64): the
     same number to rounding (``--self-check``), without the [L, k, k] tensor."""
-    mu, log_std = outputs[..., 0], outputs[..., 1]
     half_log_2pi = 0.5 * math.log(2 * math.pi)
+    count = own.sum(-1).clamp_min(1)
     if diagonal:
-        log_prob = -((actions - mu) ** 2) / (2 * torch.exp(2 * log_std)) - log_std - half_log_2pi
-        return -(log_prob * advantage).mean(-1)
-    k = mu.shape[-1]
-    A, a = advantage.double(), actions.double()
+        log_prob = -((x - mu) ** 2) / (2 * torch.exp(2 * log_std)) - log_std - half_log_2pi
+        return -torch.where(own, log_prob * advantage, 0.0).sum(-1) / count
+    A = torch.where(own, advantage, 0.0).double()
+    a = torch.where(own, x, 0.0).double()
     S0, S1, S2 = A.sum(-1, keepdim=True), (A * a).sum(-1, keepdim=True), (A * a * a).sum(-1, keepdim=True)
     mu64, log_std64 = mu.double(), log_std.double()
     quad = (S2 - 2 * mu64 * S1 + mu64**2 * S0) / (2 * torch.exp(2 * log_std64))
-    return ((quad + (log_std64 + half_log_2pi) * S0).sum(-1) / k**2).to(mu.dtype)
+    per_state = torch.where(own, quad + (log_std64 + half_log_2pi) * S0, 0.0)
+    return (per_state.sum(-1) / count.double() ** 2).to(mu.dtype)
+
+
+#: pirl's ``agent=ap_paper`` actor, for ``--actor ours``: a TanhNormal over [−5, 5] (the gain
+#: 5·tanh(x), x ~ N(loc, scale)), scale = softplus(raw + b) + 1e−4 with b giving 0.1 at
+#: raw = 0 (a gain std of 0.5 at loc = 0), the last layer zero-initialised.
+OURS_SCALE, OURS_MIN_SCALE, SAFE_EPS = 0.1, 1e-4, float(torch.finfo(torch.float32).resolution)
+
+
+def _inv_softplus(y: float) -> float:
+    return math.log(math.expm1(y))
+
+
+def heads(out: torch.Tensor, actor: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """The Normal's (mean, log-std) of the net's outputs [..., 2]: theirs, or ours (the
+    pre-tanh loc and the log of the softplus scale)."""
+    if actor == "theirs":
+        return out[..., 0], out[..., 1]
+    scale = nn.functional.softplus(out[..., 1] + _inv_softplus(OURS_SCALE - OURS_MIN_SCALE)) + OURS_MIN_SCALE
+    return out[..., 0], torch.log(scale)
 
 
 def train_learners(seeds: list[int], phis: np.ndarray, args) -> dict:
     """``len(seeds)`` learners, learner i its own net (``PolicyNet`` under
     ``torch.manual_seed(seeds[i])``), Adam, env and physicist at the gain ``phis[i]``, all
     in step: their loop for ``args.episodes`` episodes; the per-learner, per-episode
-    records."""
+    records. ``args.actor == "ours"`` and ``args.terminate`` are the diagnostic
+    departures towards ``agent=ap_paper`` (see ``--help``)."""
     L = len(seeds)
     nets = []
     for seed in seeds:
         torch.manual_seed(seed)
-        nets.append(PolicyNet(num_layers=args.num_layers))
+        nets.append(PolicyNet(num_layers=args.num_layers, squash=args.actor == "theirs"))
+        if args.actor == "ours":
+            nn.init.zeros_(nets[-1].last.weight)
+            nn.init.zeros_(nets[-1].last.bias)
     torch.manual_seed(args.seed)  # the actions' samples
     policy = StackedPolicy(nets)
     optim = torch.optim.Adam(policy.parameters(), lr=args.lr)
@@ -290,61 +332,85 @@ def train_learners(seeds: list[int], phis: np.ndarray, args) -> dict:
     td_gamma = math.exp(-cfg.nu * cfg.delta) if args.td_gamma else 1.0
     rec = {key: np.full((L, args.episodes), np.nan) for key in ("gain", "mu", "std", "over5", "ret", "end_dist")}
     crashed = np.full(L, -1)
+    terminations = np.zeros(L, dtype=np.int64)
     states = np.zeros((L, n, 2))
-    actions, rewards, values, next_values, mus, stds = (np.zeros((L, n)) for _ in range(6))
+    actions, samples, rewards, values, next_values, mus, stds = (np.zeros((L, n)) for _ in range(7))
     for ep in range(args.episodes):
         state = env.get_state()
         k = 0
+        steps = np.zeros(L, dtype=np.int64)  # each learner's steps in this episode
+        in_episode = np.ones(L, dtype=bool)  # not terminated (--terminate)
         while not env.is_over():
-            alive = crashed < 0
+            alive = (crashed < 0) & in_episode
             with torch.no_grad():
-                out = policy(torch.tensor(state, dtype=torch.float32).unsqueeze(1))[:, 0]
-            mean, std = out[:, 0], torch.exp(out[:, 1])
+                mean, log_std = heads(policy(torch.tensor(state, dtype=torch.float32).unsqueeze(1))[:, 0], args.actor)
+            std = torch.exp(log_std)
             # their torch.normal raises on a NaN std: a learner stops where its net is NaN
             bad = alive & ~torch.isfinite(std).numpy()
             crashed[bad] = ep
             alive &= ~bad
-            std = torch.where(torch.from_numpy(alive), std, 1.0)
-            mean = torch.where(torch.from_numpy(alive), mean, 0.0)
-            phi = torch.normal(mean=mean, std=std).numpy().astype(np.float64)  # float32 values
+            live = torch.from_numpy(alive)
+            x = torch.normal(mean=torch.where(live, mean, 0.0), std=torch.where(live, std, 1.0))  # float32
+            if args.actor == "theirs":
+                phi, sample = x, x
+            else:  # TorchRL's TanhNormal: a clamped tanh, and the loss's x recovered from the action
+                phi = BOUND * torch.tanh(x).clamp(-1 + SAFE_EPS, 1 - SAFE_EPS)
+                sample = (phi / BOUND).clamp(-1 + SAFE_EPS, 1 - SAFE_EPS).atanh()
+            phi = phi.numpy().astype(np.float64)
             phi[~alive] = 0.0
-            mus[:, k], stds[:, k] = mean.numpy(), std.numpy()
+            if args.actor == "theirs":
+                mus[:, k], stds[:, k] = mean.numpy(), std.numpy()
+            else:  # the gain's mode and (to first order) its std
+                squashed = np.tanh(mean.numpy())
+                mus[:, k], stds[:, k] = BOUND * squashed, BOUND * (1 - squashed**2) * std.numpy()
             values[:, k] = env.eval_step(phis, args.dtilde)
             rewards[:, k] = env.step(phi)
             next_values[:, k] = env.eval_step(phis, args.dtilde)
-            states[:, k], actions[:, k] = state, phi
+            states[:, k], actions[:, k], samples[:, k] = state, phi, sample.numpy()
             k += 1
+            steps += alive
+            ended = np.zeros(L, dtype=bool)
+            if args.terminate:  # ours: a learner's episode ends at |s| > max_separation, V(s') = 0
+                ended = alive & (env.dist() > cfg.max_separation)
+                next_values[ended, k - 1] = 0.0
+                terminations += ended
             advantage = torch.tensor(
                 rewards[:, :k] + td_gamma * next_values[:, :k] - values[:, :k], dtype=torch.float32
             )  # float32, as theirs: a huge reward overflows to inf here
-            bad = alive & ~torch.isfinite(advantage).all(-1).numpy()
+            # a learner's own steps only (--terminate: those before its termination)
+            own = torch.from_numpy(np.arange(k)[None, :] < steps[:, None])
+            bad = alive & ~torch.where(own, advantage, 0.0).isfinite().all(-1).numpy()
             crashed[bad] = ep
             alive &= ~bad
             mask = torch.from_numpy(alive)
-            advantage = torch.where(mask.unsqueeze(-1), advantage, 0.0)
+            advantage = torch.where(own & mask.unsqueeze(-1), advantage, 0.0)
             outputs = policy(torch.tensor(states[:, :k], dtype=torch.float32))
-            loss = torch.where(
-                mask,
-                stacked_loss(outputs, torch.tensor(actions[:, :k], dtype=torch.float32), advantage, args.diagonal),
-                0.0,
-            ).sum()
+            mu_k, log_std_k = heads(outputs, args.actor)
+            x_k = torch.tensor(samples[:, :k], dtype=torch.float32)
+            per_learner = stacked_loss(mu_k, log_std_k, x_k, advantage, own, args.diagonal)
+            loss = torch.where(mask, per_learner, 0.0).sum()
             optim.zero_grad()
             loss.backward()
             optim.step()
+            if args.terminate:
+                in_episode &= ~ended
+                env.restart(ended)  # ours: the env restarts, its later steps count nowhere
             state = env.get_state()
         done = crashed < 0
-        taken = actions[:, :k]
-        rec["gain"][done, ep] = taken.mean(-1)[done]
-        rec["mu"][done, ep] = mus[:, :k].mean(-1)[done]
-        rec["std"][done, ep] = stds[:, :k].mean(-1)[done]
-        rec["over5"][done, ep] = (np.abs(taken) > BOUND).mean(-1)[done]
-        rec["ret"][done, ep] = rewards[:, :k].sum(-1)[done]
+        own = np.arange(k)[None, :] < steps[:, None]
+        count = np.maximum(steps, 1)
+        rec["gain"][done, ep] = (np.where(own, actions[:, :k], 0).sum(-1) / count)[done]
+        rec["mu"][done, ep] = (np.where(own, mus[:, :k], 0).sum(-1) / count)[done]
+        rec["std"][done, ep] = (np.where(own, stds[:, :k], 0).sum(-1) / count)[done]
+        rec["over5"][done, ep] = (np.where(own, np.abs(actions[:, :k]) > BOUND, 0).sum(-1) / count)[done]
+        rec["ret"][done, ep] = np.where(own, rewards[:, :k], 0).sum(-1)[done]
         rec["end_dist"][done, ep] = env.dist()[done]
         if (ep + 1) % 10 == 0:
             for phi_b in np.unique(phis):
                 g, mine = rec["gain"][:, ep], phis == phi_b
                 log.info(
-                    "episode %d, physicist at %g: gains median %.3f [%.3f, %.3f], %d crashed, mean std %.3f",
+                    "episode %d, physicist at %g: gains median %.3f [%.3f, %.3f], %d crashed, mean std %.3f, "
+                    "%d terminations so far",
                     ep + 1,
                     phi_b,
                     np.nanmedian(g[mine]),
@@ -352,9 +418,10 @@ def train_learners(seeds: list[int], phis: np.ndarray, args) -> dict:
                     np.nanmax(g[mine]),
                     int((crashed[mine] >= 0).sum()),
                     np.nanmean(rec["std"][mine, ep]),
+                    int(terminations[mine].sum()),
                 )
         env.reset()
-    return {**rec, "crashed": crashed, "policy": policy}
+    return {**rec, "crashed": crashed, "terminations": terminations, "policy": policy}
 
 
 def self_check(learners: int = 3, steps: int = 30) -> None:
@@ -388,7 +455,9 @@ def self_check(learners: int = 3, steps: int = 30) -> None:
                 )
             advantage = torch.tensor((rewards + next_values - values)[:, :k, 0], dtype=torch.float32)
             outputs = policy(torch.tensor(states[:, :k], dtype=torch.float32))
-            loss = stacked_loss(outputs, torch.tensor(actions[:, :k, 0], dtype=torch.float32), advantage, diagonal)
+            x = torch.tensor(actions[:, :k, 0], dtype=torch.float32)
+            own = torch.ones_like(x, dtype=torch.bool)
+            loss = stacked_loss(outputs[..., 0], outputs[..., 1], x, advantage, own, diagonal)
             optim.zero_grad()
             loss.sum().backward()
             optim.step()
@@ -418,7 +487,8 @@ def evaluate(net: PolicyNet, seed: int, episodes: int) -> dict:
     terminated = torch.zeros(episodes, dtype=torch.bool)
     gain_sum, taken = 0.0, 0
     for _ in range(env.config.n_steps):
-        phi = net(td["observation"])[:, :1]
+        out = net(td["observation"])[:, :1]
+        phi = out if net.squash else BOUND * torch.tanh(out)  # ours: the TanhNormal's 5·tanh(loc)
         td["action"] = phi
         td = env.step(td)
         after = td["next"]
@@ -450,6 +520,15 @@ def main() -> None:
     parser.add_argument("--td-gamma", action="store_true", help="r + γV(s') − V(s), γ = e^{−νΔ}")
     parser.add_argument("--diagonal", action="store_true", help="the paper's loss, not their [k, k] broadcast")
     parser.add_argument("--stationary-sigma", action="store_true", help="σ from its stationary law each episode")
+    parser.add_argument(
+        "--actor",
+        choices=("theirs", "ours"),
+        default="theirs",
+        help="ours: agent=ap_paper's TanhNormal (gain 5·tanh(x)), softplus scale, zero last layer, gain std 0.5",
+    )
+    parser.add_argument(
+        "--terminate", action="store_true", help="as ours: a learner's episode ends at |s| > max_separation"
+    )
     parser.add_argument("--eval-episodes", type=int, default=1000)
     parser.add_argument("--eval-seed-offset", type=int, default=1_000_003)
     parser.add_argument("--self-check", action="store_true", help="check the stacked update against theirs, exit")
