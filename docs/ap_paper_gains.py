@@ -5,15 +5,16 @@ the distribution of the learners' final mean gains per row, and their gain traje
         --variant "port, r + γV(s') − V(s)=/tmp/port/port_gamma.npz" --out docs/ap_paper_gains.png
 
 ``--ours`` is the run directory of ``python -m pirl.train agent=ap_paper agent.learners=N
-agent.phis=[...]`` (its ``learners/<i>/curve.csv`` and ``eval.json``), ``--port`` (and each
-``--variant``, ``label=path``) a .npz of ``ap_paper_port.py``. Per row and method: the
-median and quartiles of the final gain (the mean gain the learner took over its last
-training episode), the share of learners that lost the target (an evaluation episode
-terminated at max_separation, or a crashed run), the share at a bound (|gain| ≥ 4.5),
-the median evaluation return; and, ours against each other method, the two-sample
-Mann–Whitney U and Kolmogorov–Smirnov tests of the final gains and Fisher's exact test of
-the diverged shares; each variant also against the port. Writes the table (markdown)
-to stdout, the numbers to ``--summary`` (json) and the figure to ``--out``.
+agent.phis=[...]`` (its ``learners/<i>/curve.csv`` and ``eval.json``), ``--port`` a .npz
+of ``ap_paper_port.py``, each ``--variant`` (``label=path``) another of either kind. Per
+row and method: the median and quartiles of the final gain (the mean gain the learner
+took over its last training episode), the share of learners that diverged (an
+evaluation episode terminated at max_separation, or a crashed run), the share at a
+bound (|gain| ≥ 4.5), the median evaluation return; and, each method against ours (and
+each variant against the port), the two-sample Mann–Whitney U and Kolmogorov–Smirnov
+tests of the final gains and Fisher's exact test of the diverged shares. Writes the
+table (markdown) to stdout, the numbers to ``--summary`` (json) and the figure (ours,
+the port and the variants named by ``--plot``) to ``--out``.
 """
 
 from __future__ import annotations
@@ -57,7 +58,7 @@ def load_port(path: Path) -> dict:
         return {key: data[key] for key in data.files}
 
 
-def lost(result: dict) -> np.ndarray:
+def diverged(result: dict) -> np.ndarray:
     """Per learner: it crashed, or an episode of its evaluation terminated at
     max_separation (a crashed learner has no evaluation: its share is NaN)."""
     return (result["crashed"] >= 0) | ~(result["eval_terminated"] == 0)
@@ -68,7 +69,7 @@ def row_summary(result: dict, phi: float) -> dict:
     (quantiles over the learners that did not crash)."""
     mine = np.isclose(result["phi"], phi)
     final = result["gain"][mine, -1]
-    lost_target = lost(result)[mine]
+    lost_target = diverged(result)[mine]
     finite = final[np.isfinite(final)]
     q1, med, q3 = np.percentile(finite, [25, 50, 75]) if finite.size else (np.nan,) * 3
     return {
@@ -119,14 +120,14 @@ def plot(methods: dict[str, dict], phis: list[float]) -> Figure:
             if mine.size == 0:
                 ax.set_axis_off()
                 continue
-            lost_target = lost(result)
+            lost_target = diverged(result)
             for i in mine:
                 g = result["gain"][i]
                 color = "tab:red" if lost_target[i] else "tab:blue"
                 ax.plot(np.arange(1, g.size + 1), g, lw=0.7, color=color, alpha=0.8)
             ax.axhline(phi, color="k", ls="--", lw=0.8)
             ax.axhline(0.0, color="0.6", lw=0.6)
-            ax.set_title(f"{label}: φ = {phi:g} ({lost_target[mine].sum()}/{mine.size} lost)", fontsize=9)
+            ax.set_title(f"{label}: φ = {phi:g} ({lost_target[mine].sum()}/{mine.size} diverged)", fontsize=9)
             ax.set_ylim(-6, 6)
             if c == 0:
                 ax.set_ylabel("mean gain of the episode")
@@ -139,14 +140,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--ours", type=Path, required=True)
     parser.add_argument("--port", type=Path, required=True)
-    parser.add_argument("--variant", action="append", default=[], help="label=path of another port .npz")
+    parser.add_argument("--variant", action="append", default=[], help="label=path: another port .npz or ap_paper run")
+    parser.add_argument(
+        "--plot", action="append", default=[], help="a variant's label: its column in the figure too (default: none)"
+    )
     parser.add_argument("--out", type=Path, default=Path(__file__).with_name("ap_paper_gains.png"))
     parser.add_argument("--summary", type=Path, default=Path("/tmp/port/summary.json"))
     args = parser.parse_args()
     methods = {"ours (agent=ap_paper)": load_ours(args.ours), "port": load_port(args.port)}
     for spec in args.variant:
         label, path = spec.split("=", 1)
-        methods[label] = load_port(Path(path))
+        methods[label] = load_ours(Path(path)) if Path(path).is_dir() else load_port(Path(path))
     ours, port = list(methods)[:2]
     phis = sorted({float(p) for p in methods[ours]["phi"]})
     summary = {}
@@ -177,7 +181,7 @@ def main() -> None:
         summary[str(phi)] = rows
     args.summary.parent.mkdir(parents=True, exist_ok=True)
     args.summary.write_text(json.dumps(summary, indent=1))
-    fig = plot(methods, phis)
+    fig = plot({label: methods[label] for label in [ours, port, *args.plot]}, phis)
     fig.savefig(args.out, dpi=110)
     print(f"wrote {args.out} and {args.summary}")
 
