@@ -1,4 +1,4 @@
-r"""Fig. ap_paper_gains: the gain trajectories of the authors' algorithm (``agent=ap_paper``),
+r"""Fig. ap_paper_gains: the gain trajectories of the authors' loop (``agent=ap_paper``),
 each learner's mean gain per training episode, one panel per Table II row.
 
 What the ``ap_paper`` cells of Table II average: learners whose gain wanders away from
@@ -67,7 +67,7 @@ def make_ap_paper_gains(out_dir: Path, *, jobs: Mapping[str, Path]) -> Figure:
         ax.set_ylabel("mean gain taken in the episode")
     png = save_png(fig, out_dir / "ap_paper_gains.png")
     caption = (
-        "The authors' algorithm as published (`agent=ap_paper`): each learner's mean gain per training "
+        "The authors' loop (`agent=ap_paper`, its exploration scale fixed): each learner's mean gain per training "
         "episode (blue; red: a learner whose evaluation lost the target, an episode terminated at "
         "`max_separation`), the physicist's fixed φ dashed. " + "; ".join(parts) + ". These are "
         "the learners the `ap_paper` cells of Table II average (their median and diverged share "
