@@ -195,9 +195,11 @@ def test_references_pick_the_best_pc_by_return_paper(fixture_plan):
 
 
 def test_divergence_counts_the_seeds_with_terminated_episodes(fixture_plan):
+    """A regret-table method is named as such (its label may be a Table II column's)."""
+    write_eval(Job("r_pc", "bk", None, 2).path(fixture_plan.jobs_dir), -1.0, discounted=-0.3, terminated=1, seed=2)
     assert divergence(fixture_plan, results(load_results(fixture_plan))) == (
         "Seeds whose evaluation had episodes terminated at `max_separation` (a policy that lost "
-        "its target, whose cost then dominates the mean): actor-physicist 1 of 3."
+        "its target, whose cost then dominates the mean): actor-physicist 1 of 3, PC at φ* (regret table) 1 of 5."
     )
 
 

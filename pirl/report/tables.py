@@ -15,13 +15,15 @@ from pirl.stats import mean_se
 
 
 def divergence(plan: Plan, res: Results) -> str:
-    """Which methods lost the target in some seeds (episodes terminated at max_separation)."""
+    """Which methods lost the target in some seeds (episodes terminated at max_separation),
+    a method of the regret table named as such (its labels repeat Table II's)."""
     counts = []
     for method, spec in plan.cfg.experiment.methods.items():
         cells = [c for c in res[method].values() if c]
         diverged, seeds = sum(c["diverged"] for c in cells), sum(c["n"] for c in cells)
         if diverged:
-            counts.append(f"{spec.label} {diverged} of {seeds}")
+            where = " (regret table)" if spec.table == "regret" else ""
+            counts.append(f"{spec.label}{where} {diverged} of {seeds}")
     if not counts:
         return "No evaluation episode of any seed was terminated at `max_separation`."
     return (
