@@ -307,7 +307,7 @@ class ActorCriticAgent(Agent):
             log.info("%s is of a finished run: evaluating its actor without training", path)
             actor.load_state_dict(state["actor"])
             loss_module.load_state_dict(state["loss"])  # a tracking physicist's final gain
-            return Trained(actor, restored_curve(state), state["train_seconds"], self.tracked_phi(value))
+            return Trained(actor, restored_curve(state), state["train_seconds"], self.baseline.final_gains(value)[0])
         frames_per_batch = cfg.collector.num_envs * cfg.collector.rollout_steps
         collector = Collector(
             env,
@@ -396,8 +396,4 @@ class ActorCriticAgent(Agent):
         run_log.update(curve, final=True)
         checkpoint(finished=True)
         collector.shutdown()
-        return Trained(actor, curve, seconds(), self.tracked_phi(value))
-
-    def tracked_phi(self, value) -> float | None:
-        """The physicist's gain at the end of training with ``baseline.track`` (None without)."""
-        return self.baseline.gains(value)[0] if self.cfg.baseline.get("track") else None
+        return Trained(actor, curve, seconds(), self.baseline.final_gains(value)[0])

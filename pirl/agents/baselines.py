@@ -81,6 +81,11 @@ class Baseline:
         """The gain φ ``value`` holds now, one per member of a population (NaN: no physicist)."""
         return [math.nan] * members
 
+    def final_gains(self, value: TensorDictModuleBase, members: int = 1) -> list[float | None]:
+        """The gains ``eval.json`` reports as ``final_phi``, one per member: a tracking
+        physicist's at the end of training, None otherwise."""
+        return [None] * members
+
     def after_update(self, value: TensorDictModuleBase, actor, data: TensorDictBase, members: int = 1) -> None:
         """What the baseline does after each update of the actor on the collected batch
         ``data`` (member-major over ``members``): nothing, unless it follows the actor."""
@@ -183,6 +188,9 @@ class PhysicistBaseline(Baseline):
     def gains(self, value, members=1):
         phi = torch.as_tensor(value.phi, dtype=torch.float64).reshape(members, -1)
         return phi[:, 0].tolist()
+
+    def final_gains(self, value, members=1):
+        return self.gains(value, members) if self.cfg.baseline.track else super().final_gains(value, members)
 
     @torch.no_grad()
     def after_update(self, value, actor, data, members=1):

@@ -390,12 +390,6 @@ class Population:
         self.actor.load_state_dict(state["actor"])
         self.value.load_state_dict(state["value"])
 
-    def final_phis(self) -> list[float | None]:
-        """Each member's physicist gain now, with ``baseline.track`` (None without)."""
-        if not self.cfg.baseline.get("track"):
-            return [None] * self.size
-        return self.agent.baseline.gains(self.value, self.size)
-
     def member_actor(self, i: int):
         """Member ``i``'s actor alone, as its run's (without the log-probability)."""
         return load_member_actor(self.actor, i, self.members[i].agent.build_actor(return_log_prob=False))
@@ -442,6 +436,7 @@ def train_population(members: Sequence[Member], progress: bool = True) -> list[d
         title = f"{m.cfg.agent.name} + {m.cfg.baseline.name} on {m.flow.name}"
         plot_learning_curve(curve, m.out_dir / "learning_curve.png", title, reference)
     results = _member_results(members, population.policy(rows), progress)
+    final_phis = population.agent.baseline.final_gains(population.value, population.size)
     return [
         m.agent.write_evaluation(
             result,
@@ -451,7 +446,7 @@ def train_population(members: Sequence[Member], progress: bool = True) -> list[d
             **({"reference": r} if r else {}),
             **({"final_phi": phi} if phi is not None else {}),
         )
-        for m, result, r, phi in zip(members, results, references, population.final_phis(), strict=True)
+        for m, result, r, phi in zip(members, results, references, final_phis, strict=True)
     ]
 
 
