@@ -40,13 +40,16 @@ def method_flows(experiment: DictConfig, method: str, extra_phis: bool) -> list[
     return list(dict.fromkeys([*rows, *(spec.extra_phis if extra_phis else ())]))
 
 
+def flow_variant(experiment: DictConfig, flow: str) -> dict:
+    """The flow ``flow`` of a job as its name and its keys: ``experiment.flow_variants``'
+    entry, or the flow of that name as it is."""
+    return dict(experiment.flow_variants.get(flow) or {"name": flow})
+
+
 def flow_overrides(experiment: DictConfig, flow: str) -> list[str]:
-    """The overrides that make the flow ``flow`` of a job: ``flow=<flow>``, or the
-    variant's name and keys (``experiment.flow_variants``)."""
-    variant = experiment.flow_variants.get(flow)
-    if variant is None:
-        return [f"flow={flow}"]
-    return [f"flow={variant.name}", *(f"flow.{key}={value}" for key, value in variant.items() if key != "name")]
+    """The overrides that make the flow ``flow`` of a job (:func:`flow_variant`)."""
+    variant = flow_variant(experiment, flow)
+    return [f"flow={variant.pop('name')}", *(f"flow.{key}={value}" for key, value in variant.items())]
 
 
 @dataclass

@@ -10,7 +10,7 @@ import importlib.util
 from omegaconf import DictConfig
 
 from pirl.physics.flows import flow_config
-from pirl.report.plan import method_flows
+from pirl.report.plan import flow_variant, method_flows
 from pirl.validation import check_choice, check_int
 
 #: The Hydra plugin (module under ``hydra_plugins``) each launcher config needs.
@@ -50,7 +50,7 @@ def _check_sizes(experiment: DictConfig, name: str) -> None:
     if sizes.horizon is not None:
         flows = {flow for m in experiment.methods for flow in method_flows(experiment, m, sizes.extra_phis)}
         for flow in sorted(flows):
-            variant = dict(experiment.flow_variants.get(flow) or {"name": flow})
+            variant = flow_variant(experiment, flow)
             try:
                 flow_config(variant.pop("name"), horizon=sizes.horizon, **variant)
             except ValueError as err:
