@@ -86,6 +86,12 @@ class Plan:
         """:func:`method_flows` at these sizes."""
         return method_flows(self.cfg.experiment, method, extra_phis=self.sizes.extra_phis)
 
+    @property
+    def regret_flows(self) -> list[str]:
+        """The flows of the regret table's methods (``table: regret``), in order."""
+        methods = self.cfg.experiment.methods
+        return list(dict.fromkeys(f for m in methods if methods[m].table == "regret" for f in self.method_flows(m)))
+
     def phis(self, method: str, flow: str) -> list[float | None]:
         """The gains of a method on a flow (``[None]`` for a method without ``phi_key``)."""
         if self.cfg.experiment.methods[method].phi_key is None:

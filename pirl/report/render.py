@@ -17,7 +17,7 @@ from omegaconf import DictConfig
 
 from pirl.io import write_json
 from pirl.report.figures.common import Figure
-from pirl.report.plan import Plan
+from pirl.report.plan import Plan, flow_overrides
 
 
 def _commit() -> str:
@@ -100,18 +100,19 @@ def render(
         refs_md,
     ]
     if regret_md:
-        against = cfg.experiment.methods[cfg.experiment.regret_against].label
+        experiment = cfg.experiment
+        against = experiment.methods[experiment.regret_against].label
+        described = ", ".join(f"`{f}` ({' '.join(flow_overrides(experiment, f))})" for f in plan.regret_flows)
         parts += [
             "## Regret against the known optimum",
             "",
-            "White BK (`flow=bk`, d = 2, and `bk_d3`, d = 3), where the optimal control is known, "
-            "under the discounted objective it solves: learners trained with `loss.gamma=null` "
-            "(γ = e^{−νΔ}; a physicist at the flow's ν and its exact D̃ = D(d+2)(d−1)), each "
-            f"agent's `return_discounted` J against J* of {against} on the same evaluation "
-            f"episodes (the same seed); mean ± SE over {sizes.seeds} seeds of J and of the "
-            "seeds' regrets. The learners' actors start at the gain φ*, the flow's stationary "
-            "optimum of the undiscounted cost; each method's overrides are in "
-            f"`conf/experiment/{cfg.experiment.name}.yaml`.",
+            f"On {described}, where the optimal control is known, under the discounted objective it "
+            f"solves: each agent's `return_discounted` J against J* of {against} on the same "
+            f"evaluation episodes (the same seed); mean ± SE over {sizes.seeds} seeds of J and of the "
+            "seeds' regrets. The learners are trained for that objective with `loss.gamma=null` "
+            "(γ = e^{−νΔ}, a physicist at the flow's ν), their actors starting at the gain φ*, the "
+            "flow's stationary optimum of the undiscounted cost, where their overrides leave them; "
+            f"each method's overrides are in `conf/experiment/{experiment.name}.yaml`.",
             "",
             regret_md,
         ]

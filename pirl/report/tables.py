@@ -116,8 +116,7 @@ def regret(plan: Plan, loaded: Loaded) -> str:
     if not methods:
         return ""
     lines = ["| flow | agent | return_discounted | regret (J* − J)/\\|J*\\| |", "|---|---|---|---|"]
-    flows = dict.fromkeys(f for m in methods for f in plan.method_flows(m))
-    for flow in flows:
+    for flow in plan.regret_flows:
         optimum = {r["seed"]: r["return_discounted"]["mean"] for r in loaded[experiment.regret_against][(flow, None)]}
         for method, spec in methods.items():
             runs = loaded[method].get((flow, None), [])
