@@ -6,7 +6,9 @@ the distribution of the learners' final mean gains per row, and their gain traje
 
 ``--ours`` is the run directory of ``python -m pirl.train agent=ap_paper agent.learners=N
 agent.phis=[...]`` (its ``learners/<i>/curve.csv`` and ``eval.json``), ``--port`` a .npz
-of ``ap_paper_port.py``, each ``--variant`` (``label=path``) another of either kind. Per
+of ``ap_paper_port.py`` or a ``--summary`` json of an earlier run of this script (its
+``port`` rows: the final gains and diverged counts, without the trajectories the figure
+draws), each ``--variant`` (``label=path``) another of either kind. Per
 row and method: the median and quartiles of the final gain (the mean gain the learner
 took over its last training episode), the share of learners that diverged (an
 evaluation episode terminated at max_separation, or a crashed run), the share at a
@@ -147,11 +149,14 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path(__file__).with_name("ap_paper_gains.png"))
     parser.add_argument("--summary", type=Path, default=Path("/tmp/port/summary.json"))
     args = parser.parse_args()
-    methods = {"ours (agent=ap_paper)": load_ours(args.ours), "port": load_port(args.port)}
+    earlier = json.loads(args.port.read_text()) if args.port.suffix == ".json" else None
+    methods = {"ours (agent=ap_paper)": load_ours(args.ours)}
+    if earlier is None:
+        methods["port"] = load_port(args.port)
     for spec in args.variant:
         label, path = spec.split("=", 1)
         methods[label] = load_ours(Path(path)) if Path(path).is_dir() else load_port(Path(path))
-    ours, port = list(methods)[:2]
+    ours, port = "ours (agent=ap_paper)", "port"
     phis = sorted({float(p) for p in methods[ours]["phi"]})
     summary = {}
     print(
@@ -161,6 +166,9 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|---|---|")
     for phi in phis:
         rows = {label: row_summary(res, phi) for label, res in methods.items() if np.isclose(res["phi"], phi).any()}
+        if earlier is not None:
+            saved = earlier[str(phi)][port]
+            rows = {ours: rows.pop(ours), port: {k: v for k, v in saved.items() if not k.startswith("vs ")}, **rows}
         for label, row in rows.items():
             tests = []
             for against in (ours, port):
@@ -181,7 +189,7 @@ def main() -> None:
         summary[str(phi)] = rows
     args.summary.parent.mkdir(parents=True, exist_ok=True)
     args.summary.write_text(json.dumps(summary, indent=1))
-    fig = plot({label: methods[label] for label in [ours, port, *args.plot]}, phis)
+    fig = plot({label: methods[label] for label in [ours, port, *args.plot] if label in methods}, phis)
     fig.savefig(args.out, dpi=110)
     print(f"wrote {args.out} and {args.summary}")
 

@@ -3,23 +3,24 @@ learner's update is the single-learner one, and the per-learner outputs are what
 ``pirl.evaluate`` reproduces."""
 
 import json
+import math
 
 import pytest
 import torch
 from hydra import compose, initialize_config_module
 from tensordict import TensorDict
+from torch import nn
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from pirl import PhysicistValue, flow_config
 from pirl.agents import make_agent
-from pirl.agents.ap_paper import _learner_means
+from pirl.agents.ap_paper import PaperUpdate
 from pirl.evaluate import run as evaluate
-from pirl.modules.actor import LearnerPool, StackedMLP, gain_actor, learner_actor
-from pirl.objectives import ActorPhysicistLoss
+from pirl.modules.actor import LearnerPool, StackedMLP, learner_actor
+from pirl.modules.paper_actor import ClippedNormal, paper_actor
 from pirl.train import run as train
 
 FLOW = flow_config("bk_colored")
-PAPER_ACTOR = dict(hidden=[32, 32, 32], activation="relu", observe_time=False, raw_inputs=True)
 TINY = ["agent=ap_paper", "baseline.dtilde=null", "flow.horizon=1.0", "eval.episodes=16", "logger=none"]
 
 
@@ -28,100 +29,159 @@ def _compose(*overrides, config="train"):
         return compose(config_name=config, overrides=[*TINY, *overrides])
 
 
+class TheirPolicyNet(nn.Module):
+    """The authors' ``PolicyNet`` as published: Linear(2, 32), ReLU, ``num_layers`` ×
+    (Linear(32, 32), ReLU), Linear(32, 2), both outputs through 5·tanh(·/5)."""
+
+    def __init__(self, num_layers: int = 3):
+        super().__init__()
+        self.first = nn.Linear(2, 32)
+        self.hidden = nn.ModuleList(nn.Linear(32, 32) for _ in range(num_layers))
+        self.last = nn.Linear(32, 2)
+
+    def forward(self, x):
+        x = torch.relu(self.first(x))
+        for layer in self.hidden:
+            x = torch.relu(layer(x))
+        return 5 * torch.tanh(self.last(x) / 5)
+
+
+def their_update(net, optim, states, actions, advantages, diagonal=False):
+    """Their ``RL_phi_agent.train`` on the episode so far: ``log_prob`` of the [k, 1]
+    actions under the batch of k Normals (a [k, k] broadcast), the mean over all entries."""
+    outputs = net(states)
+    dist = torch.distributions.Normal(outputs[:, 0], torch.exp(outputs[:, 1]))
+    if diagonal:
+        loss = torch.mean(-dist.log_prob(actions[:, 0]) * advantages[:, 0])
+    else:
+        loss = torch.mean(-dist.log_prob(actions) * advantages)
+    optim.zero_grad()
+    loss.backward()
+    optim.step()
+
+
+def _their_nets(seeds):
+    nets = []
+    for seed in seeds:
+        torch.manual_seed(seed)
+        nets.append(TheirPolicyNet().double())
+    return nets
+
+
 def _episode(steps: int, learners: int, seed: int = 1) -> TensorDict:
-    """An episode so far of ``learners`` envs: what the loss reads of each step."""
+    """States and times of an episode so far of ``learners`` envs."""
     g = torch.Generator().manual_seed(seed)
     return TensorDict(
         {
             "observation": torch.randn(steps, learners, 2, generator=g, dtype=torch.float64),
             "time": (torch.arange(steps, dtype=torch.float64) * 0.05).expand(learners, steps).T.unsqueeze(-1),
-            "action": 4.9 * (2 * torch.rand(steps, learners, 1, generator=g, dtype=torch.float64) - 1),
-            "advantage": torch.randn(steps, learners, 1, generator=g, dtype=torch.float64),
         },
         batch_size=[steps, learners],
     )
 
 
-# ---------------------------------------------------------------- the stacked actor
-def test_stacked_actor_starts_as_successive_single_actors_and_acts_as_them():
-    torch.manual_seed(3)
-    singles = [gain_actor(FLOW, **PAPER_ACTOR) for _ in range(3)]
-    after_singles = torch.rand(4)
-    torch.manual_seed(3)
-    stacked = gain_actor(FLOW, learners=3, **PAPER_ACTOR)
-    assert torch.equal(torch.rand(4), after_singles)  # the same draws from torch's generator
-    assert isinstance(stacked.module[0].module.mlp, StackedMLP)
-    with torch.no_grad():  # leave the zero-initialised last layer: the outputs then vary by state
-        for p in stacked.parameters():
-            p.add_(0.1 * torch.randn_like(p))
-    td = TensorDict({"observation": torch.randn(7, 3, 2), "time": torch.zeros(7, 3, 1)}, [7, 3])
+# ---------------------------------------------------------------- the actor
+def test_paper_actor_starts_as_their_net_and_its_learners_act_as_singles():
+    seeds = [3, 4, 5]
+    stacked = paper_actor(FLOW, learners=3, seeds=seeds)
+    mlp = stacked.module[0].module.mlp
+    assert isinstance(mlp, StackedMLP)
+    for i, net in enumerate(_their_nets(seeds)):  # the same initial weights, layer by layer
+        theirs = [net.first, *net.hidden, net.last]
+        ours = [layer for layer in mlp if hasattr(layer, "weight")]
+        for layer, their_layer in zip(ours, theirs, strict=True):
+            assert torch.equal(layer.weight[i].double(), their_layer.weight)
+            assert torch.equal(layer.bias[i].double(), their_layer.bias)
+    td = TensorDict({"observation": 3 * torch.randn(7, 3, 2)}, [7, 3])
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         out = stacked(td.clone())
-        for i, single in enumerate(singles):
-            before = {k: v.clone() for k, v in single.state_dict().items()}
-            learner_actor(stacked, i, single)
-            assert before.keys() == single.state_dict().keys()
-            first = "module.0.module.mlp.0.weight"
-            assert not torch.equal(before[first], single.state_dict()[first])
-            # batched matmul against one matmul per learner: equal to float32 rounding
-            torch.testing.assert_close(single(td[:, i].clone())["loc"], out["loc"][:, i], rtol=1e-5, atol=1e-6)
+        net = _their_nets([4])[0].float()
+        torch.testing.assert_close(out["loc"][:, 1, 0], net(td["observation"][:, 1])[:, 0], rtol=1e-5, atol=1e-6)
+        assert out["action"].abs().le(5).all() and torch.equal(out["action"], out["loc"].clamp(-5, 5))
+        single = learner_actor(stacked, 2, paper_actor(FLOW))
+        torch.testing.assert_close(single(td[:, 2].clone())["loc"], out["loc"][:, 2], rtol=1e-5, atol=1e-6)
         pooled = LearnerPool(stacked)(td.reshape(21).clone())
         torch.testing.assert_close(pooled["loc"], out["loc"].reshape(21, 1), rtol=0, atol=0)
+    # the Normal's sample, clipped to the bound: P(|x| > 5) = 0.2113 at σ = 4, 10,000 draws (SE 0.0041)
+    action = ClippedNormal(torch.zeros(10_000), torch.full((10_000,), 4.0)).sample()
+    assert action.abs().max() == 5 and abs((action.abs() == 5).double().mean() - 0.2113) < 4 * 0.0041
     with pytest.raises(ValueError, match="multiple of 3 envs"):
         LearnerPool(stacked)(td.reshape(21)[:20])
     with pytest.raises(ValueError, match=r"learner must be an integer in \[0, 2\]"):
-        learner_actor(stacked, 3, singles[0])
+        learner_actor(stacked, 3, paper_actor(FLOW))
+    with pytest.raises(ValueError, match=r"flow\.action_mode must be 'gain'"):
+        paper_actor(flow_config("bk_colored", action_mode="vector"))
 
 
 # ---------------------------------------------------------------- the update
-@pytest.mark.parametrize("alive", [[True, True, True], [True, False, True]])
-def test_each_learner_update_is_its_single_learner_update(alive):
-    """Two successive stacked updates (one Adam over the stacked parameters) against
-    the single-learner algorithm (TorchRL's A2CLoss, mean over the episode so far, one
-    Adam per learner) on the same initial weights and episodes, in float64: gradients
-    and weights agree to float64 rounding, not bit for bit (the batched matmul sums in
-    another order than one learner's). A learner whose env terminated (alive False)
-    gets a zero gradient."""
-    torch.manual_seed(0)
-    gains = [0.574, 0.9, 1.2]
-    stacked = gain_actor(FLOW, learners=3, **PAPER_ACTOR).double()
-    with torch.no_grad():  # away from the zero-initialised last layer
-        for p in stacked.parameters():
-            p.add_(0.3 * torch.randn_like(p))
-    singles = [learner_actor(stacked, i, gain_actor(FLOW, **PAPER_ACTOR).double()) for i in range(3)]
-    physicists = PhysicistValue.from_config(FLOW, gains, dtype=torch.float64)
-    loss = make_agent(_compose(), FLOW).build_loss(stacked, physicists)
-    optim = torch.optim.Adam(loss.parameters(), lr=1e-2, fused=True)
-    episodes = [_episode(4, 3, seed=1), _episode(6, 3, seed=2)]
-    for data in episodes:
-        optim.zero_grad()
-        _learner_means(loss(data), torch.tensor(alive), data.shape[0]).backward()
-        optim.step()
-    grads = [p.grad for p in loss.parameters()]
-    for i, (single, phi) in enumerate(zip(singles, gains, strict=True)):
-        if not alive[i]:
-            assert all((g[i] == 0).all() for g in grads)
-            continue
-        physicist = PhysicistValue.from_config(FLOW, phi, dtype=torch.float64)
-        reference = ActorPhysicistLoss(single, physicist, functional=False)
-        reference_optim = torch.optim.Adam(reference.parameters(), lr=1e-2)
-        for data in episodes:
-            reference_optim.zero_grad()
-            reference(data[:, i])["loss_objective"].backward()
-            reference_optim.step()
-        for g, p in zip(grads, reference.parameters(), strict=True):
-            torch.testing.assert_close(g[i], p.grad, rtol=1e-10, atol=1e-13)
-        updated = stacked.module[0].module.mlp.learner_state_dict(i)
-        for key, value in single.module[0].module.mlp.state_dict().items():
-            torch.testing.assert_close(updated[key], value, rtol=1e-10, atol=1e-13)
+@pytest.mark.parametrize("cross_terms", [True, False])
+def test_each_learner_update_is_their_update(cross_terms):
+    """The stacked update (the running sums of the cross-term loss, one fused Adam over
+    the learners) against their literal ``train`` (the [k, k] broadcast, one Adam per
+    learner) on the same initial weights and episode, five successive steps, in float64:
+    the weights agree to float64 rounding. A learner past its episode's end (alive False
+    from step 3) is not updated from then on, but by its Adam's momentum."""
+    seeds, steps = [0, 1, 2], 5
+    g = torch.Generator().manual_seed(1)
+    states = torch.randn(3, steps, 2, generator=g, dtype=torch.float64)
+    samples = 4 * torch.randn(3, steps, generator=g, dtype=torch.float64)  # beyond ±5 too: the score is the sample's
+    advantages = torch.randn(3, steps, generator=g, dtype=torch.float64)
+    actor = paper_actor(FLOW, learners=3, seeds=seeds).double()
+    mlp = actor.module[0].module.mlp
+    update = PaperUpdate(mlp, 1e-2, cross_terms, steps, 2, "cpu", torch.float64)
+    update.start_episode()
+    nets = _their_nets(seeds)
+    optims = [torch.optim.Adam(net.parameters(), lr=1e-2) for net in nets]
+    frozen = None
+    for k in range(steps):
+        alive = torch.tensor([True, k < 3, True])
+        update.record(k, states[:, k], samples[:, k], advantages[:, k], alive)
+        update.step(k + 1, alive, episode=1)
+        for i in (0, 2):
+            their_update(
+                nets[i],
+                optims[i],
+                states[i, : k + 1],
+                samples[i, : k + 1, None],
+                advantages[i, : k + 1, None],
+                diagonal=not cross_terms,
+            )
+        if k == 2:
+            frozen = [p[1].clone() for p in mlp.parameters()]
+        if k >= 3:
+            assert all(p.grad[1].abs().max() == 0 for p in mlp.parameters())
+    for i in (0, 2):
+        theirs = [nets[i].first, *nets[i].hidden, nets[i].last]
+        ours = [layer for layer in mlp if hasattr(layer, "weight")]
+        for layer, their_layer in zip(ours, theirs, strict=True):
+            torch.testing.assert_close(layer.weight[i], their_layer.weight, rtol=1e-10, atol=1e-12)
+            torch.testing.assert_close(layer.bias[i], their_layer.bias, rtol=1e-10, atol=1e-12)
+    assert frozen is not None and any(not torch.equal(f, p[1]) for f, p in zip(frozen, mlp.parameters(), strict=True))
+
+
+def test_the_actions_are_the_normal_sample_clipped():
+    actor = paper_actor(FLOW, learners=4, seeds=[0, 1, 2, 3])
+    mlp = actor.module[0].module.mlp
+    update = PaperUpdate(mlp, 1e-5, True, 3, 2, "cpu", torch.float32)
+    observation = 50 * torch.randn(4, 2)
+    sample, gain = update.act(observation, torch.Generator().manual_seed(7))
+    with torch.no_grad():
+        out = actor.module[0](TensorDict({"observation": observation}, [4]))
+    noise = torch.randn(4, 1, generator=torch.Generator().manual_seed(7))
+    torch.testing.assert_close(sample, (out["loc"] + out["scale"] * noise).flatten(), rtol=1e-5, atol=1e-6)
+    assert torch.equal(gain, sample.clamp(-5, 5))
 
 
 def test_a_non_finite_loss_names_the_learner():
-    losses = TensorDict({"loss_objective": torch.tensor([[1.0, float("nan")], [2.0, 3.0]])}, [])
-    with pytest.raises(FloatingPointError, match=r"loss_objective of learners \[1\] is not finite"):
-        _learner_means(losses, torch.tensor([True, True]), 2)
-    # a masked learner's loss does not count, finite or not
-    assert _learner_means(losses, torch.tensor([True, False]), 2).item() == pytest.approx(1.5)
+    actor = paper_actor(FLOW, learners=2, seeds=[0, 1])
+    update = PaperUpdate(actor.module[0].module.mlp, 1e-5, True, 2, 2, "cpu", torch.float32)
+    update.start_episode()
+    alive = torch.tensor([True, True])
+    update.record(0, torch.randn(2, 2), torch.tensor([0.5, 0.5]), torch.tensor([1.0, math.inf]), alive)
+    before = [p.clone() for p in actor.parameters()]
+    with pytest.raises(FloatingPointError, match=r"episode 4, step 1: the loss of learners \[1\] is not finite"):
+        update.step(1, alive, episode=4)
+    assert all(torch.equal(p, q) for p, q in zip(before, actor.parameters(), strict=True))  # Adam never saw it
 
 
 # ---------------------------------------------------------------- config and physicist

@@ -15,10 +15,9 @@ a batch); the physicist is at the start's gain, φ = 2.0 (the hybrid's fallback 
 that only its actor can improve it). Measured over the seeds 0–7 (PPO with 256 envs;
 with 128, over the seeds 0–3, paired z ≥ 200), every case improves (smallest paired
 z ≈ 70) and lowers its gain; at 256 envs A2C with a learned critic did not lower it for
-every seed. ``ap_paper`` starts where the authors'
-actor does, at gain 0 (its last layer is zero): on T = 3 gain 0 costs −0.15 against
-≈ −0.12 near φ*, and 4 learners at the authors' lr 1e-5 for 4 episodes (240 Adam
-steps each) raise the gain and the pooled return (z ≥ 9.7 over the seeds 0–7).
+every seed. ``ap_paper`` is not here: it is the authors' update as published, which
+random-walks rather than improves (docs/ap_paper.md); ``tests/test_ap_paper.py`` holds
+it to their code step for step instead.
 """
 
 import math
@@ -52,11 +51,6 @@ CASES = {
     "ppo-critic": (["agent=ppo", "baseline=critic", *PPO], 2.0, -1),
     "ppo-none": (["agent=ppo", "baseline=none", *PPO], 2.0, -1),
     "hybrid": (["agent=hybrid", *PHYSICIST, *A2C], 2.0, -1),
-    "ap_paper": (
-        ["agent=ap_paper", "baseline.dtilde=null", "flow.horizon=3.0", "agent.learners=4", "train.episodes=4"],
-        0.0,
-        +1,
-    ),
 }
 
 
@@ -80,8 +74,7 @@ def test_training_improves_the_deterministic_policy(tmp_path, case):
     trained = agent.policy(agent.train(tmp_path, progress=False).actor)
     # built after training (the draws of its initial weights leave training's alone); the
     # last layer starts at zero, so the untrained policy is the constant gain `start`
-    learners = {"learners": len(agent.gains())} if case == "ap_paper" else {}
-    untrained = agent.policy(agent.build_actor(**learners))
+    untrained = agent.policy(agent.build_actor())
 
     before, gain_before = _evaluate(cfg, flow, untrained)
     after, gain_after = _evaluate(cfg, flow, trained)

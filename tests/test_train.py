@@ -66,7 +66,8 @@ def test_every_valid_combination_trains_and_evaluates(tmp_path, flow, agent, bas
     if agent in ("a2c", "ppo", "hybrid", "ap_paper"):
         assert (tmp_path / "learning_curve.png").stat().st_size > 1000
         state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
-        assert {"actor", "optim", "iteration", "torch_rng"} <= set(state)
+        rng = "generator" if agent == "ap_paper" else "torch_rng"  # ap_paper draws its actions from its own
+        assert {"actor", "optim", "iteration", rng} <= set(state)
 
 
 def test_the_learning_curve_leaves_out_the_desynchronized_first_episodes():
@@ -121,7 +122,7 @@ def test_the_learning_curve_leaves_out_the_desynchronized_first_episodes():
         (["baseline=none", "loss.lmbda=0.8"], r"loss.lmbda is not read with baseline=none \(baseline=none learns"),
         (
             ["agent=ap_paper", "loss.lmbda=0.8"],
-            r"loss.lmbda is not read by agent=ap_paper \(its advantage is the authors' .*\), got 0.8",
+            r"loss.lmbda is not read by agent=ap_paper \(its loss and advantage are the authors' .*\), got 0.8",
         ),
         (["agent=ap_paper", "loss.gamma=null"], r"loss.gamma is not read by agent=ap_paper .*, got None"),
         (["agent=pc", "loss.gamma=0.9"], r"loss.gamma is not read by agent=pc \(it learns nothing\), got 0.9"),

@@ -1,46 +1,56 @@
-r"""The authors' actor-physicist (``agent=ap_paper``), many independent learners at once.
+r"""The authors' actor-physicist (``agent=ap_paper``), their published update, many
+independent learners at once.
 
-Per learner, the algorithm of the paper's code: one env; after every env step, one
-Adam update of the actor on the episode so far, the loss being the mean over the
-episode's steps of :math:`−\log π(a_k|s_k)\,A_k` with the TD(0) advantage
-:math:`A_k = r_k + V_φ(s_{k+1}) − V_φ(s_k)` (no γ in the TD error; the physicist
-discounted at the flow's ν) of the physicist at a fixed φ.
+Per learner, the loop of the authors' code (``RL_phi_agent``, ``train_batchelor_AP.py``):
+one env; their actor (:func:`~pirl.modules.paper_actor.paper_actor`: 4 hidden ReLU layers
+of 32 on the raw observation, mean and log-std each ``5·tanh(·/5)``, an unsquashed Normal
+sample clipped to the ±5 action bound); after every env step one Adam step (lr 1e-5) on
+the episode so far, with the TD(0) advantage :math:`A_k = r_k + V_φ(s_{k+1}) − V_φ(s_k)`
+(no γ in the TD error, as theirs; the physicist at a fixed φ, discounted at the flow's
+ν) and their loss, the mean over the k² pairs (i, j) of :math:`−\log N(a_i; μ_j, σ_j)
+A_i` (their ``log_prob`` of [k, 1] actions under a batch of k Normals broadcasts to
+[k, k]), computed from three running sums (:mod:`pirl.objectives.paper`); or, with
+``agent.cross_terms=false``, the paper's Algorithm, the diagonal i = j alone. The
+score is that of the unclipped sample, as theirs (their env took any gain).
 
 Here ``L = len(agent.phis) × agent.learners`` such learners train in one process:
-learner i acts on env i of one ``SwimmerEnv(num_envs=L)``, with its own actor (one
-``gain_actor(..., learners=L)``, a :class:`~pirl.modules.actor.StackedMLP` inside) and
-the physicist at its own gain (one :class:`~pirl.modules.PhysicistValue` with a φ per
-env). Learner i has the gain ``phis[i // learners]`` and the seed index
-``i % learners``. The loss of a step is the sum over the learners of each one's own
-mean over its episode so far, so learner i's gradient is that of its own loss, and
-one Adam over the stacked parameters (Adam is elementwise) is L independent Adams.
-The advantage is computed once per step, from the physicist's value of the new state
-(the value of the old one is the previous step's): the physicist is fixed, so each
-step's advantage is final. All envs share the horizon: the episodes run in step.
+learner i acts on env i of one ``SwimmerEnv(num_envs=L)``, with its own MLP (one
+:class:`~pirl.modules.actor.StackedMLP`; learner i initialised under the seed
+``seed + i mod learners``, so its net starts as their ``PolicyNet`` of that seed) and the
+physicist at its own gain. Learner i has the gain ``phis[i // learners]`` and the seed
+index ``i % learners``. The update is one fixed-form step over the learners' stacked
+data, kept learner-major: the MLP over the [L, k] states so far, the loss per learner,
+their sum's gradient (learner i's is its own loss's), one fused Adam over the stacked
+parameters (Adam is elementwise: L independent Adams). The advantage is computed once
+per step from the physicist's value of the new state (the old one's is the previous
+step's): the physicist is fixed, so each step's advantage and the running sums are final.
+All envs share the horizon: the episodes run in step.
 
-Early termination (|s| > ``flow.max_separation``). A learner alone ends its episode
-there and starts the next. Here the others go on, so a learner whose env terminated
-is masked out for the rest of the episode: its loss (hence its gradient) is zero and
-its env's later steps (the env restarts) count neither in its data nor in its return.
-Its Adam still applies its momentum on those steps (the stacked parameters share one
-step counter), which a learner alone would not do; terminations are rare at the
-default ``max_separation``.
+Early termination (|s| > ``flow.max_separation``; the authors' env has none). A learner
+alone ends its episode there and starts the next. Here the others go on, so a learner
+whose env terminated is masked out for the rest of the episode: its loss (hence its
+gradient) is zero, its env restarts and its later steps count neither in its data nor
+in its return. Its Adam still applies its momentum on those steps (the stacked
+parameters share one step counter), which a learner alone would not do; terminations
+are rare at the default ``max_separation``.
+
+The actions' normals are drawn from a generator of the run's own, seeded
+``seed + ACTION_SEED_OFFSET`` (apart from the env's noise and the evaluation's).
 
 Outputs, in the run directory: ``checkpoint.pt`` (all learners: their stacked actor,
-the loss, the optimiser, the curves, ``learners`` = L and ``phis``, each learner's
+the optimiser, the generators, the curves, ``learners`` = L and ``phis``, each learner's
 gain) and ``curve.csv`` (the learners' mean return and mean gain, each episode); per
 learner ``learners/<i>/checkpoint.pt`` (learner i as the single actor that
 ``pirl.evaluate agent=ap_paper agent.checkpoint=<it>`` loads),
 ``learners/<i>/curve.csv`` (its own return and mean gain, each episode) and
 ``learners/<i>/eval.json`` (:func:`pirl.agents.evaluation.evaluate_policy` of its deterministic
-policy, with ``phi`` its gain, ``seed`` its index in its gain's group, ``learner`` = i
-and ``learner_seed`` = ``seed + i``: learner i is evaluated on its own noise, as
+policy, the clipped mean, with ``phi`` its gain, ``seed`` its index in its gain's group,
+``learner`` = i and ``learner_seed`` = ``seed + i``: learner i is evaluated on its own noise, as
 ``pirl.evaluate seed=<learner_seed>`` evaluates it); and ``eval.json``, the same
 contract over the pooled episodes of all learners (``eval.episodes`` per learner,
 env j of the pooled evaluation acting with learner j mod L), with ``phi`` the list
 of the gains when there are several and ``learners`` = L. With one learner, that is
-the single-learner run of before (and its ``checkpoint.pt`` still loads in
-``pirl.evaluate``).
+the single-learner run (and its ``checkpoint.pt`` still loads in ``pirl.evaluate``).
 """
 
 from __future__ import annotations
@@ -54,9 +64,6 @@ from pathlib import Path
 import torch
 from omegaconf import OmegaConf
 from tensordict import TensorDict
-from torchrl.envs.utils import ExplorationType, set_exploration_type
-from torchrl.objectives import ValueEstimators
-from torchrl.objectives.value.functional import td0_advantage_estimate
 from tqdm.auto import tqdm
 
 from pirl.agents.base import Agent, AgentConfig, Trained, register_agent
@@ -66,31 +73,35 @@ from pirl.checkpoint import resume_checkpoint, trained_checkpoint, training_conf
 from pirl.curve import LearningCurve
 from pirl.envs.swimmer import SwimmerEnv, resolve_dtype
 from pirl.io import save_checkpoint
-from pirl.modules.actor import LearnerPool, gain_actor, learner_actor
-from pirl.objectives import ActorPhysicistLoss
+from pirl.modules.actor import LearnerPool, StackedMLP, learner_actor
+from pirl.modules.paper_actor import PaperNet, paper_actor
+from pirl.objectives.paper import cross_score_loss, diagonal_score_loss, score_sums
 from pirl.physics.config import ACTION_BOUND
 from pirl.validation import check_int, check_layers, check_real
 
 log = logging.getLogger(__name__)
 
-#: What the loss reads of each step (with the advantage).
-_STEP_KEYS = ("observation", "time", "action")
+#: Offset of the seed of the actions' normals from the run's seed (the env draws from ``seed``).
+ACTION_SEED_OFFSET = 2_000_029
 
 
 @dataclass
 class APPaperAgentConfig(AgentConfig):
-    """The authors' actor-physicist: one env per learner, actor 3×32 ReLU on the raw
-    observation, Adam at ``lr``, one update per env step over the episode so far,
+    """The authors' actor-physicist: one env per learner, their actor (4 hidden ReLU
+    layers of 32 on the raw observation, an unsquashed Normal clipped to ±5), Adam at
+    ``lr``, one update per env step over the episode so far with their cross-term loss,
     advantage r + V(s') − V(s) with the physicist at a fixed φ.
 
     ``learners`` independent learners (the seeds) train per physicist gain of
     ``phis`` (null: ``[baseline.phi]``), all in one process."""
 
     name: str = "ap_paper"
-    #: the actor's hidden layers (ReLU)
-    hidden: list[int] = field(default_factory=lambda: [32, 32, 32])
+    #: the actor's hidden layers (ReLU); theirs: 4 of 32 (their num_layers = 3 counts those after the first)
+    hidden: list[int] = field(default_factory=lambda: [32, 32, 32, 32])
     #: Adam's learning rate
     lr: float = 1e-5
+    #: true: their code's loss (every action scored under every state's Normal); false: the paper's diagonal
+    cross_terms: bool = True
     #: path of a checkpoint to load a learner from (``pirl.evaluate``)
     checkpoint: str | None = None
     #: independent learners per physicist gain
@@ -139,18 +150,61 @@ class LearnerCurves:
         return curve
 
 
-def _learner_means(losses: TensorDict, alive: torch.Tensor, steps: int) -> torch.Tensor:
-    """Σ over learners still in their episode of their mean loss over its ``steps``
-    steps (each ``loss_*`` entry of shape [steps, L]); a non-finite loss raises."""
-    total = 0.0
-    for key, value in losses.items():
-        if key.startswith("loss_"):
-            per_learner = torch.where(alive, value.sum(0), 0.0)
-            if not torch.isfinite(per_learner).all():
-                bad = (~torch.isfinite(per_learner)).nonzero().flatten().tolist()
-                raise FloatingPointError(f"{key} of learners {bad} is not finite: a non-finite loss reached Adam")
-            total = total + per_learner.sum() / steps
-    return total
+class PaperUpdate:
+    """The learners' update of one env step (see the module doc): the stacked MLP over the
+    learner-major episode so far, each alive learner's loss, one fused Adam step.
+
+    ``states`` [L, T/Δ, obs], ``samples`` and ``advantages`` [L, T/Δ] hold the episode;
+    ``sums`` [L, 3] the running sums of the cross-term loss."""
+
+    def __init__(self, mlp: StackedMLP, lr: float, cross_terms: bool, steps: int, obs_dim: int, device, dtype):
+        self.mlp, self.cross_terms = mlp, cross_terms
+        self.optim = torch.optim.Adam(mlp.parameters(), lr=lr, fused=True)
+        n = mlp.learners
+        self.states = torch.zeros((n, steps, obs_dim), device=device, dtype=dtype)
+        self.samples = torch.zeros((n, steps), device=device, dtype=dtype)
+        self.advantages = torch.zeros_like(self.samples)
+        self.sums = torch.zeros((n, 3), device=device, dtype=torch.float64)
+
+    def _loss(self, states, samples, advantages, sums, alive):
+        """Each learner's loss over the episode so far (zero for one past its episode's end), [L]."""
+        mean, log_std = (x.squeeze(-1) for x in PaperNet.heads(self.mlp.learner_major(states)))
+        if self.cross_terms:
+            per_learner = cross_score_loss(mean, log_std, sums)
+        else:
+            per_learner = diagonal_score_loss(mean, log_std, samples, advantages)
+        return torch.where(alive, per_learner, 0.0)
+
+    def start_episode(self) -> None:
+        self.sums.zero_()
+
+    @torch.no_grad()
+    def act(self, observation: torch.Tensor, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each learner's sample x ~ N(μ(s), σ(s)) at its env's ``observation`` [L, obs],
+        and the gain acted, x clipped to ±5; both [L]."""
+        mean, log_std = PaperNet.heads(self.mlp.learner_major(observation.unsqueeze(1)))
+        noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+        sample = (mean + log_std.exp() * noise).flatten()
+        return sample, sample.clamp(-ACTION_BOUND, ACTION_BOUND)
+
+    def record(self, k: int, observation, sample, advantage, alive) -> None:
+        """Step ``k``'s data; a learner past its episode's end (not ``alive``) adds nothing."""
+        advantage = torch.where(alive, advantage, 0.0)
+        self.states[:, k] = observation
+        self.samples[:, k] = sample
+        self.advantages[:, k] = advantage
+        self.sums += score_sums(advantage, sample)
+
+    def step(self, k: int, alive: torch.Tensor, episode: int) -> None:
+        """One Adam step on the ``k`` steps so far of every ``alive`` learner; a
+        non-finite loss raises, naming the learners, before it reaches Adam."""
+        per_learner = self._loss(self.states[:, :k], self.samples[:, :k], self.advantages[:, :k], self.sums, alive)
+        if not torch.isfinite(per_learner).all():
+            bad = (~torch.isfinite(per_learner)).nonzero().flatten().tolist()
+            raise FloatingPointError(f"episode {episode}, step {k}: the loss of learners {bad} is not finite")
+        self.optim.zero_grad(set_to_none=True)
+        per_learner.sum().backward()
+        self.optim.step()
 
 
 @register_agent
@@ -162,8 +216,8 @@ class APPaper(Agent):
     baselines = ("physicist",)
     baselines_reason = "needs the physicist's advantage"
     needs_gain_actions = True
-    loss_options = frozenset({"entropy_coeff"})
-    loss_options_reason = "its advantage is the authors' r + V(s') - V(s), the physicist at the flow's nu"
+    loss_options = frozenset()
+    loss_options_reason = "its loss and advantage are the authors' (agent.cross_terms chooses the loss)"
 
     def gains(self) -> list[float]:
         """The physicist's gain of each learner: every gain of ``agent.phis`` (null:
@@ -182,34 +236,15 @@ class APPaper(Agent):
         phi = self.phi
         return None if isinstance(phi, list) else phi
 
-    def build_actor(self, learners: int | None = None, return_log_prob: bool = False):
-        """The paper's actor (3 hidden layers of 32, ReLU, on the raw observation, no time);
-        ``learners=L`` makes L independent ones in one module.
-
-        Its exploration scale is fixed (a gain std of 0.5): learned, the loss over the
-        episode so far drove the TanhNormal's scale to its floor (1e-4) and its loc into
-        the tanh's saturation (a gain of ±5, where no sample carries a signal back) or to
-        negative gains, in about half of the learners (docs/ap_paper.md)."""
-        return gain_actor(
-            self.flow,
-            hidden=self.cfg.agent.hidden,
-            activation="relu",
-            observe_time=False,
-            raw_inputs=True,
-            learn_scale=False,
-            learners=learners,
-            return_log_prob=return_log_prob,
-        ).to(resolve_dtype(self.cfg.dtype))
-
-    def build_loss(self, actor, value) -> ActorPhysicistLoss:
-        """The authors' TD(0) advantage r + V(s') − V(s) (γ = 1 in the TD error) and the
-        loss per element: :meth:`train` averages it per learner."""
-        entropy = float(self.cfg.loss.entropy_coeff)
-        loss = ActorPhysicistLoss(
-            actor, value, reduction="none", entropy_bonus=entropy > 0, entropy_coeff=entropy, functional=False
-        )
-        loss.make_value_estimator(ValueEstimators.TD0, gamma=1.0)
-        return loss
+    def build_actor(self, learners: int | None = None):
+        """The authors' actor (:func:`~pirl.modules.paper_actor.paper_actor`); ``learners=L``
+        makes L independent ones in one module, learner i initialised under the seed
+        ``seed + i mod agent.learners``."""
+        seeds = None
+        if learners is not None:
+            seeds = [int(self.cfg.seed) + i % self.cfg.agent.learners for i in range(learners)]
+        actor = paper_actor(self.flow, hidden=self.cfg.agent.hidden, learners=learners, seeds=seeds)
+        return actor.to(resolve_dtype(self.cfg.dtype))
 
     def policy(self, trained=None, cache_dir=None):
         """The learners pooled after training (env j acting with learner j mod L), or the
@@ -231,7 +266,7 @@ class APPaper(Agent):
 
     def train(self, out_dir: Path, progress: bool = True) -> Trained:
         """Train the ``L`` learners (see the module doc); return their actor (one
-        ``gain_actor(..., learners=L)``) and their mean curve. With ``train.resume`` it
+        ``paper_actor(..., learners=L)``) and their mean curve. With ``train.resume`` it
         continues from the last episode ``out_dir``'s checkpoint holds, bit for bit on
         the CPU (as :mod:`pirl.train` describes)."""
         cfg, flow = self.cfg, self.flow
@@ -244,9 +279,13 @@ class APPaper(Agent):
             flow, num_envs=n, device=cfg.device, dtype=cfg.dtype, seed=int(cfg.seed), compile_flow=cfg.compile
         )
         actor = self.build_actor(learners=n).to(env.device)
+        mlp = actor.module[0].module.mlp
         value = self.baseline.value(flow.gamma, cache_dir=out_dir, phi=gains).to(env.device)
-        loss_module = self.build_loss(actor, value)
-        optim = torch.optim.Adam(loss_module.parameters(), lr=cfg.agent.lr, fused=True)
+        obs_dim = flow.dim * len(flow.observe)
+        update = PaperUpdate(
+            mlp, cfg.agent.lr, cfg.agent.cross_terms, flow.n_steps, obs_dim, env.device, resolve_dtype(cfg.dtype)
+        )
+        generator = torch.Generator(device=env.device).manual_seed(int(cfg.seed) + ACTION_SEED_OFFSET)
         curves, done, earlier_seconds = LearnerCurves(), 0, 0.0
         if state is not None:
             actor.load_state_dict(state["actor"])
@@ -255,10 +294,9 @@ class APPaper(Agent):
             if state["finished"]:
                 log.info("%s is of a finished run: evaluating its learners without training", path)
                 return Trained(actor, curves.curve(phi=self.reference_gain()), earlier_seconds)
-            loss_module.load_state_dict(state["loss"])
-            optim.load_state_dict(state["optim"])
+            update.optim.load_state_dict(state["optim"])
             env.load_state_dict(state["env"])
-            torch.set_rng_state(state["torch_rng"])
+            generator.set_state(state["generator"])
         config = training_config(cfg)
 
         def seconds() -> float:
@@ -268,13 +306,12 @@ class APPaper(Agent):
             save_checkpoint(
                 path,
                 actor=actor.state_dict(),
-                loss=loss_module.state_dict(),
-                optim=optim.state_dict(),
+                optim=update.optim.state_dict(),
                 iteration=episode,
                 episodes=episode,
                 finished=finished,
                 curve=curves.__dict__,
-                torch_rng=torch.get_rng_state(),
+                generator=generator.get_state(),
                 env=env.state_dict(),
                 config=config,
                 train_seconds=seconds(),
@@ -284,45 +321,12 @@ class APPaper(Agent):
             curves.curve(phi=self.reference_gain()).write(out_dir)
 
         run_log = RunLog(cfg, out_dir, None if state is None else done)
-        steps = None  # the episode so far, [n_steps, L], allocated at the first step
         bar = tqdm(total=cfg.train.episodes, initial=done, desc="training", unit="ep", disable=not progress)
         for episode in range(done + 1, cfg.train.episodes + 1):
-            td = env.reset()
-            with torch.no_grad():
-                state_value = value(td)["state_value"]
-            alive = torch.ones(n, dtype=torch.bool, device=env.device)
-            total = torch.zeros(n, dtype=torch.float64, device=env.device)
-            gain_sum = torch.zeros(n, dtype=torch.float64, device=env.device)
-            taken = torch.zeros(n, dtype=torch.int64, device=env.device)
-            for k in range(flow.n_steps):
-                with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
-                    td = actor(td)
-                td, td_next = env.step_and_maybe_reset(td)
-                after = td.get("next")
-                with torch.no_grad():  # the physicist is fixed: each step's advantage is final
-                    next_value = value(after)["state_value"]
-                reward, terminated = after.get("reward"), after.get("terminated")
-                advantage = td0_advantage_estimate(1.0, state_value, next_value, reward, after.get("done"), terminated)
-                if steps is None:
-                    steps = td.select(*_STEP_KEYS).expand(flow.n_steps, n).clone()
-                    steps.set("advantage", advantage.new_zeros((flow.n_steps, *advantage.shape)))
-                for key in _STEP_KEYS:
-                    steps.get(key)[k] = td.get(key)
-                steps.get("advantage")[k] = advantage
-                optim.zero_grad()
-                _learner_means(loss_module(steps[: k + 1]), alive, k + 1).backward()
-                optim.step()
-                total += torch.where(alive, reward.squeeze(-1), 0.0)
-                gain_sum += torch.where(alive, td.get("action").squeeze(-1), 0.0)
-                taken += alive
-                alive = alive & ~after.get("done").squeeze(-1)
-                if not alive.any():
-                    break
-                td, state_value = td_next, next_value
-            returns = total.tolist()
+            returns, mean_gains = self._episode(env, value, update, generator, episode)
             curves.episodes.append(episode)
             curves.returns.append(returns)
-            curves.gains.append((gain_sum / taken).tolist())
+            curves.gains.append(mean_gains)
             mean_return = sum(returns) / n
             bar.set_postfix(mean_return=f"{mean_return:.4f}")
             bar.update(1)
@@ -346,6 +350,40 @@ class APPaper(Agent):
             )
             curves.curve(i, phi=gains[i]).write(learner_dir)
         return Trained(actor, curves.curve(phi=self.reference_gain()), seconds())
+
+    @staticmethod
+    def _episode(env: SwimmerEnv, value, update: PaperUpdate, generator, episode: int):
+        """One training episode of every learner, an update after each step; each
+        learner's return and mean gain over its own steps."""
+        n = env.num_envs
+        td = env.reset()
+        observation, time_now = td.get("observation"), td.get("time")
+        state_value = value.module(observation, time_now).squeeze(-1)
+        alive = torch.ones(n, dtype=torch.bool, device=env.device)
+        total = torch.zeros(n, dtype=torch.float64, device=env.device)
+        gain_sum = torch.zeros_like(total)
+        taken = torch.zeros(n, dtype=torch.int64, device=env.device)
+        update.start_episode()
+        for k in range(env.config.n_steps):
+            sample, gain = update.act(observation, generator)
+            step = env.advance(gain.unsqueeze(-1))
+            terminated = step.terminated.squeeze(-1)
+            reward = step.reward.squeeze(-1)
+            next_value = torch.where(terminated, 0.0, value.module(step.observation, step.time).squeeze(-1))
+            update.record(k, observation, sample, reward + next_value - state_value, alive)
+            update.step(k + 1, alive, episode)
+            total += torch.where(alive, reward, 0.0)
+            gain_sum += torch.where(alive, gain, 0.0)
+            taken += alive
+            alive = alive & ~terminated
+            if not alive.any():
+                break
+            observation, time_now, state_value = step.observation, step.time, next_value
+            if terminated.any():  # the env restarts, the learner sits out the episode
+                fresh = env.reset(TensorDict({"_reset": terminated.unsqueeze(-1)}, batch_size=[n], device=env.device))
+                observation, time_now = fresh.get("observation"), fresh.get("time")
+                state_value = value.module(observation, time_now).squeeze(-1)
+        return total.tolist(), (gain_sum / taken).tolist()
 
     def _learner_config(self, config: dict, gains: list[float], i: int) -> dict:
         """The run's config as learner ``i``'s alone: one learner at its gain, its own seed

@@ -98,10 +98,15 @@ class StackedMLP(nn.Sequential):
         if x.ndim < 2 or x.shape[-2] != self.learners:
             raise ValueError(f"input must be of shape [..., {self.learners}, features], got {tuple(x.shape)}")
         batch = x.shape[:-2]
-        h = x.reshape(-1, self.learners, x.shape[-1]).transpose(0, 1)
+        h = self.learner_major(x.reshape(-1, self.learners, x.shape[-1]).transpose(0, 1))
+        return h.transpose(0, 1).reshape(*batch, self.learners, h.shape[-1])
+
+    def learner_major(self, h: torch.Tensor) -> torch.Tensor:
+        """The MLPs on a learner-major input ``[L, B, in]`` → ``[L, B, out]``: MLP i on
+        ``h[i]``, with no reshaping (what a training loop that keeps its data learner-major calls)."""
         for layer in self:
             h = layer(h)
-        return h.transpose(0, 1).reshape(*batch, self.learners, h.shape[-1])
+        return h
 
     def learner_state_dict(self, learner: int) -> dict[str, torch.Tensor]:
         """The state dict of MLP ``learner`` (the keys of the MLPs it was built from)."""
@@ -200,13 +205,15 @@ def gain_actor(
 
 
 def learner_actor(actor: ProbabilisticActor, learner: int, into: ProbabilisticActor) -> ProbabilisticActor:
-    """Copy learner ``learner`` of ``actor`` (a ``gain_actor(..., learners=L)``) into
-    ``into``, the single actor of the same arguments without ``learners``; return it."""
+    """Copy learner ``learner`` of ``actor`` (a ``gain_actor(..., learners=L)`` or a
+    ``paper_actor(..., learners=L)``) into ``into``, the single actor of the same
+    arguments without ``learners`` (its MLP, and the buffers of the net around it); return it."""
     net, single = actor.module[0].module, into.module[0].module
     if not isinstance(net.mlp, StackedMLP):
-        raise ValueError("actor must be a gain_actor(..., learners=L)")
+        raise ValueError("actor must hold stacked learners (an actor built with learners=L)")
     single.mlp.load_state_dict(net.mlp.learner_state_dict(learner))
-    single.scale.copy_(net.scale)
+    for name, buffer in net.named_buffers(recurse=False):
+        single.get_buffer(name).copy_(buffer)
     return into
 
 
@@ -219,7 +226,7 @@ class LearnerPool(TensorDictModuleBase):
         super().__init__()
         mlp = actor.module[0].module.mlp
         if not isinstance(mlp, StackedMLP):
-            raise ValueError("actor must be a gain_actor(..., learners=L)")
+            raise ValueError("actor must hold stacked learners (an actor built with learners=L)")
         self.actor, self.learners = actor, mlp.learners
         self.in_keys, self.out_keys = actor.in_keys, actor.out_keys
 

@@ -83,14 +83,15 @@ def render(
         "baseline), the actor-physicist with the self-consistent physicist (`baseline.track=true`: "
         "the physicist's φ follows the actor's mean gain after each update, starting at φ), with the "
         "TD(0) advantage (`loss.lmbda=0`, `optim.lr=0.001`) and with A2C's λ = 1, `ap_paper` (the "
-        "authors' loop, with a fixed exploration scale; mean ± SE over its learners, then their "
+        "authors' published update: their actor, their cross-term loss, lr 1e-5, one update per "
+        "step; mean ± SE over its learners, then their "
         "median and how many diverged: Fig. ap_paper_gains), A2C and PPO with learned critics "
         "(actors started at the gain φ), PPO with the physicist, and the hybrid (the "
         "actor-physicist's actor with the fixed-φ fallback). AP − PC compares gains over PC "
         "measured in one simulator, the comparison DESIGN.md asks for. The paper's AP column "
-        "is not what its published loop gives: a literal port of the authors' code, sharing only "
-        "the env, ends below PC's return on three of the four colored-BK rows, with its gains "
-        "spread below φ (`docs/ap_paper.md`, 20 learners per row).",
+        "is not what its published loop gives: `ap_paper`, like a literal port of the authors' "
+        "code that shares only the env, ends with its gains spread below φ "
+        "(`docs/ap_paper.md`, 20 learners per row, the two compared by distribution).",
         "",
         table_md,
         "References, mean ± SE over seeds: the best constant gain of each flow over PC's gains, "

@@ -67,11 +67,11 @@ def make_ap_paper_gains(out_dir: Path, *, jobs: Mapping[str, Path]) -> Figure:
         ax.set_ylabel("mean gain taken in the episode")
     png = save_png(fig, out_dir / "ap_paper_gains.png")
     caption = (
-        "The authors' loop (`agent=ap_paper`, its exploration scale fixed): each learner's mean gain per training "
+        "The authors' published update (`agent=ap_paper`): each learner's mean gain per training "
         "episode (blue; red: a learner whose evaluation lost the target, an episode terminated at "
         "`max_separation`), the physicist's fixed φ dashed. " + "; ".join(parts) + ". These are "
         "the learners the `ap_paper` cells of Table II average (their median and diverged share "
-        "beside the mean). A literal port of the authors' published loop, sharing only the env, is "
-        "compared with ours on 20 learners per row in `docs/ap_paper.md`."
+        "beside the mean). `docs/ap_paper.md` compares them with a literal port of the authors' "
+        "code, sharing only the env, on 20 learners per row."
     )
     return Figure("ap_paper_gains", png, caption)
