@@ -233,3 +233,15 @@ def test_a_launcher_whose_plugin_is_missing_is_named(monkeypatch):
     monkeypatch.setattr(importlib.util, "find_spec", lambda name: None)
     with pytest.raises(ValueError, match=r"report.launcher=ray_cluster needs the Hydra plugin hydra-ray-launcher"):
         validate(cfg)
+
+
+def test_a_phase_is_dealt_into_balanced_multiruns_without_splitting_a_population():
+    from pirl.report.jobs import balanced
+
+    groups = [[[f"g{g}", f"j{j}"] for j in range(size)] for g, size in enumerate([5, 20, 5, 10, 1])]
+    dealt = balanced(groups, 2)
+    assert sorted(len(b) for b in dealt) == [20, 21]  # 20 | 10 + 5 + 5 + 1
+    for b in dealt:  # each group's jobs all in one multirun
+        assert {job[0] for job in b} & {job[0] for other in dealt if other is not b for job in other} == set()
+    assert sorted(map(tuple, sum(dealt, []))) == sorted(map(tuple, sum(groups, [])))
+    assert balanced(groups[:1], 4) == [groups[0]]  # never more multiruns than groups
