@@ -1,5 +1,38 @@
+"""The suite's fixtures: a fixed seed and one thread per test, and the device that the
+``device`` subset follows.
+
+``PIRL_TEST_DEVICE`` (default ``cpu``; ``cuda`` or ``cuda:N``) is the device of the
+``device`` fixture. The tests marked ``@pytest.mark.device`` take it: on the CPU they
+run in the normal suite, and ``PIRL_TEST_DEVICE=cuda python -m pytest -m device`` runs
+them (and only them) on a GPU. A value this machine cannot honour (a typo, or ``cuda``
+where torch sees no GPU) stops the session before any test, never a silent CPU run.
+"""
+
+import os
+
 import pytest
 import torch
+
+from pirl.validation import check_device
+
+DEVICE_VARIABLE = "PIRL_TEST_DEVICE"
+_DEVICE = pytest.StashKey[torch.device]()
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line(
+        "markers", f"device: follows {DEVICE_VARIABLE} (the subset `{DEVICE_VARIABLE}=cuda pytest -m device` runs)"
+    )
+    try:
+        config.stash[_DEVICE] = torch.device(check_device(os.environ.get(DEVICE_VARIABLE, "cpu"), DEVICE_VARIABLE))
+    except ValueError as err:
+        raise pytest.UsageError(str(err)) from None
+
+
+@pytest.fixture
+def device(request: pytest.FixtureRequest) -> torch.device:
+    """The device of ``PIRL_TEST_DEVICE`` (the CPU by default)."""
+    return request.config.stash[_DEVICE]
 
 
 @pytest.fixture(autouse=True)

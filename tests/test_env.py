@@ -1,5 +1,7 @@
 """SwimmerEnv: specs, TorchRL integration, resets, seeding, dtypes, numerical guards."""
 
+import math
+
 import pytest
 import torch
 from torchrl.collectors import Collector
@@ -7,10 +9,12 @@ from torchrl.envs import RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from pirl import SwimmerEnv
+from pirl.evaluation import episode_returns
 from pirl.modules.actor import gain_actor
 from pirl.modules.policies import prescribed_control
 from pirl.physics.flows import FLOWS, advected
 from pirl.physics.flows.advected import AdvectedPair
+from pirl.stats import mean_se
 
 ADVECTED = [name for name, flow in FLOWS.items() if issubclass(flow, AdvectedPair)]
 
@@ -67,23 +71,41 @@ def test_time_and_horizon(flow):
     assert (td["observation"][:, 0].norm(dim=-1) - env.config.s0).abs().max() < 1e-6
 
 
+@pytest.mark.device
 @pytest.mark.parametrize("flow", FLOWS)
-def test_partial_reset_honours_mask(flow):
-    env = SwimmerEnv(flow, num_envs=6, seed=0)
+def test_partial_reset_honours_mask(flow, device):
+    env = SwimmerEnv(flow, num_envs=6, seed=0, device=device)
     policy = prescribed_control(env.config, 0.5)
-    td = env.rollout(10, policy)
+    td = env.rollout(10, policy.to(device))
     last = td[:, -1]["next"]
     state_before = {k: v.clone() for k, v in env._state.items()}
-    mask = torch.tensor([True, False, True, False, False, True]).unsqueeze(-1)
+    mask = torch.tensor([True, False, True, False, False, True], device=device).unsqueeze(-1)
     out = env.reset(last.clone().set("_reset", mask))
     m = mask.squeeze(-1)
-    assert torch.equal(out["time"][m], torch.zeros(3, 1))
+    assert torch.equal(out["time"][m], torch.zeros(3, 1, device=device))
     assert torch.equal(out["time"][~m], last["time"][~m])
     assert torch.equal(out["observation"][~m], last["observation"][~m])
-    assert torch.allclose(out["observation"][m].norm(dim=-1), torch.full((3,), env.config.s0))
+    assert torch.allclose(out["observation"][m].norm(dim=-1), torch.full((3,), env.config.s0, device=device))
     for key, value in env._state.items():  # the internal state, not only the returned tensordict
         assert torch.equal(value[..., ~m], state_before[key][..., ~m])
         assert not torch.equal(value[..., m], state_before[key][..., m])
+
+
+@pytest.mark.device
+@pytest.mark.parametrize("flow", FLOWS)
+def test_prescribed_control_returns_on_the_device_are_the_cpu_s(flow, device):
+    """Prescribed control at φ = 1 over 1,000 episodes of T = 1 on the device and on the
+    CPU (seeds 0 and 1: independent noise on either device): the mean returns agree
+    within 4 SE of their difference."""
+    episodes = 1000
+
+    def mean_and_se(where: torch.device, seed: int) -> tuple[float, float]:
+        env = SwimmerEnv(flow, num_envs=episodes, seed=seed, device=where, horizon=1.0)
+        returns = episode_returns(env, prescribed_control(env.config, 1.0), episodes, progress=False)
+        return mean_se(returns.paper)
+
+    (on_device, se_device), (on_cpu, se_cpu) = mean_and_se(device, 0), mean_and_se(torch.device("cpu"), 1)
+    assert abs(on_device - on_cpu) < 4 * math.hypot(se_device, se_cpu), (on_device, on_cpu, se_device, se_cpu)
 
 
 @pytest.mark.parametrize("flow", FLOWS)

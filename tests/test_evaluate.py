@@ -36,10 +36,18 @@ def _compose(*overrides):
         return compose(config_name="evaluate", overrides=list(overrides))
 
 
-@pytest.mark.parametrize(("flow", "phi", "paper"), PAPER_PC)
-def test_table_ii_prescribed_control(tmp_path, flow, phi, paper):
+#: The rows the device subset runs (one per flow; pirl.evaluate with device=...).
+DEVICE_ROWS = {("bk_colored", 0.574), ("abc", 1.1)}
+
+
+@pytest.mark.parametrize(
+    ("flow", "phi", "paper"),
+    [pytest.param(*row, marks=pytest.mark.device) if row[:2] in DEVICE_ROWS else row for row in PAPER_PC],
+)
+def test_table_ii_prescribed_control(tmp_path, flow, phi, paper, device):
     """Each PC figure within 4·√2·SE of the paper's (its figure carries the same noise)."""
-    cfg = _compose(f"flow={flow}", "agent=pc", f"agent.phi={phi}", "eval.episodes=1000", "seed=0")
+    overrides = [f"flow={flow}", "agent=pc", f"agent.phi={phi}", "eval.episodes=1000", "seed=0", f"device={device}"]
+    cfg = _compose(*overrides)
     result = run(cfg, tmp_path, progress=False)
     assert set(result) == KEYS
     assert json.loads((tmp_path / "eval.json").read_text()) == result

@@ -1,5 +1,6 @@
 """PhysicistValue inside TorchRL's estimators and losses, and the pirl.objectives presets."""
 
+import copy
 import math
 import re
 from pathlib import Path
@@ -64,13 +65,22 @@ def _hand_td0(batch, physicist) -> torch.Tensor:
     return batch["next", "reward"] + alive * gamma * next_value - value
 
 
-def test_gae_lambda_zero_and_td0_equal_the_hand_computation_exactly(batch, physicist):
+@pytest.mark.device
+def test_gae_lambda_zero_and_td0_equal_the_hand_computation_exactly(batch, physicist, device):
+    """The physicist inside GAE and TD(0) on ``device`` against the hand computation on the
+    CPU: equal exactly on the CPU, to float32 rounding on another device (its kernels may
+    round apart)."""
     hand = _hand_td0(batch, physicist)
     assert physicist.gamma == math.exp(-FLOW.nu * FLOW.delta)
-    gae = GAE(gamma=physicist.gamma, lmbda=0.0, value_network=physicist)(batch.clone())["advantage"]
-    td0 = TD0Estimator(gamma=physicist.gamma, value_network=physicist)(batch.clone())["advantage"]
-    assert torch.equal(gae, hand)
-    assert torch.equal(td0, hand)
+    value, data = copy.deepcopy(physicist).to(device), batch.to(device)
+    gae = GAE(gamma=value.gamma, lmbda=0.0, value_network=value)(data.clone())["advantage"]
+    td0 = TD0Estimator(gamma=value.gamma, value_network=value)(data.clone())["advantage"]
+    for advantage in (gae, td0):
+        assert advantage.device == device
+        if device.type == "cpu":
+            assert torch.equal(advantage, hand)
+        else:
+            torch.testing.assert_close(advantage.cpu(), hand)
 
 
 @pytest.mark.parametrize("lmbda", [0.5, 0.95, 1.0])

@@ -150,14 +150,16 @@ def test_zero_at_the_horizon_and_at_its_float32_rounding():
     assert (PhysicistValue.from_config(flow)(rollout["next"])["state_value"][:, -1] == 0).all()
 
 
-def test_estimators_evaluate_episode_ends_at_t_equal_T_under_vmap():
+@pytest.mark.device
+def test_estimators_evaluate_episode_ends_at_t_equal_T_under_vmap(device):
     """TorchRL's TD(0) calls the critic under vmap on (s_k, s_{k+1}); s_{k+1} at the
-    episode's end has t = T and value 0, so the advantage there is r − V(s_k)."""
+    episode's end has t = T and value 0, so the advantage there is r − V(s_k); a time
+    past T is refused there too (on ``device``: its input checks read the device's values)."""
     flow = BK
-    env = SwimmerEnv(flow, num_envs=4, seed=0)
-    rollout = env.rollout(flow.n_steps, prescribed_control(flow, 0.574))
+    env = SwimmerEnv(flow, num_envs=4, seed=0, device=device)
+    rollout = env.rollout(flow.n_steps, prescribed_control(flow, 0.574).to(device))
     assert (rollout["next", "time"][:, -1] == flow.horizon).all()
-    value = PhysicistValue.from_config(flow)
+    value = PhysicistValue.from_env(env)
     out = TD0Estimator(gamma=value.gamma, value_network=value)(rollout.clone())
     assert (out["next", "state_value"][:, -1] == 0).all()
     torch.testing.assert_close(out["advantage"][:, -1], rollout["next", "reward"][:, -1] - out["state_value"][:, -1])

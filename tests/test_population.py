@@ -2,6 +2,7 @@
 own run, computed beside the others — the same noise, the same draws, the same result."""
 
 import json
+import math
 import random
 import signal
 import subprocess
@@ -25,20 +26,21 @@ TINY = ["collector.num_envs=4", "train.episodes=6", "flow.horizon=1.0", "eval.ep
 TINY += ["logger=none", "dtype=float64", "eval.reference=false"]
 
 
-@pytest.mark.parametrize("flow", ["bk_colored", "abc", "taylor_green"])
-def test_env_blocks_are_the_separate_envs(flow):
+@pytest.mark.parametrize("flow", [pytest.param("bk_colored", marks=pytest.mark.device), "abc", "taylor_green"])
+def test_env_blocks_are_the_separate_envs(flow, device):
     """Blocks of a seed list draw starts, noise, truncation limits and partial resets as
-    their own envs would: 120 steps through auto-resets, bit for bit."""
+    their own envs would: 120 steps through auto-resets, bit for bit (on ``device``, each
+    block's generator there)."""
     seeds, n = [3, 11, 5], 4
-    population = SwimmerEnv(flow, num_envs=n * len(seeds), seed=seeds, horizon=1.0)
-    alone = [SwimmerEnv(flow, num_envs=n, seed=s, horizon=1.0) for s in seeds]
+    population = SwimmerEnv(flow, num_envs=n * len(seeds), seed=seeds, horizon=1.0, device=device)
+    alone = [SwimmerEnv(flow, num_envs=n, seed=s, horizon=1.0, device=device) for s in seeds]
     population.desynchronize()
     for env in alone:
         env.desynchronize()
     g = torch.Generator().manual_seed(0)
     td, tds = population.reset(), [env.reset() for env in alone]
     for _ in range(120):
-        action = torch.rand(n * len(seeds), 1, generator=g) * 4 - 1
+        action = (torch.rand(n * len(seeds), 1, generator=g) * 4 - 1).to(device)
         td, next_td = population.step_and_maybe_reset(td.set("action", action))
         for i, env in enumerate(alone):
             own, tds[i] = env.step_and_maybe_reset(tds[i].set("action", action[i * n : (i + 1) * n]))
@@ -88,13 +90,39 @@ def test_members_after_three_updates_are_their_separate_runs(tmp_path, agent, ke
         assert results[i]["population"] == 3 and results[i]["seed"] == i
 
 
-def test_prescribed_control_members_are_their_separate_evaluations_bit_for_bit(tmp_path):
+@pytest.mark.device
+def test_prescribed_control_members_are_their_separate_evaluations_bit_for_bit(tmp_path, device):
     over = [["agent.phi=0.3", "seed=0"], ["agent.phi=0.9", "seed=1"], ["agent.phi=1.6", "seed=2"]]
-    configs = [compose_config("evaluate", ["agent=pc", "eval.episodes=30", "eval.num_envs=8", *o]) for o in over]
+    sizes = ["agent=pc", "eval.episodes=30", "eval.num_envs=8", "flow.horizon=2.0", f"device={device}"]
+    configs = [compose_config("evaluate", [*sizes, *o]) for o in over]
     members = [member(cfg, tmp_path / f"m{i}", training=False) for i, cfg in enumerate(configs)]
     for cfg, result, i in zip(configs, evaluate_population(members, progress=False), range(3), strict=True):
         alone = evaluate(cfg, tmp_path / f"alone{i}", progress=False, overrides=[])
         assert {k: v for k, v in result.items() if k != "population"} == alone
+
+
+@pytest.mark.device
+def test_a_learning_population_trains_on_the_device(tmp_path, device):
+    """Two PPO members with a critic and an entropy bonus (each member's Adam, entropy
+    weight and generator in use) trained on ``device``: every member's actor is finite
+    and its own, and evaluates on the CPU from its checkpoint as it did on the device,
+    within 4 SE of the difference (exactly where the device is the CPU)."""
+    agent = ["agent=ppo", "baseline=critic", "loss.entropy_coeff=0.01", f"device={device}"]
+    configs = [compose_config("train", [*TINY, *agent, *over]) for over in (["seed=0"], ["seed=1", "optim.lr=0.01"])]
+    members = [member(cfg, tmp_path / f"member{i}", training=True) for i, cfg in enumerate(configs)]
+    results = train_population(members, progress=False)
+    actors = [load_checkpoint(tmp_path / f"member{i}" / "checkpoint.pt")["actor"] for i in range(2)]
+    assert all(torch.isfinite(value).all() for actor in actors for value in actor.values())
+    assert any(not torch.equal(actors[0][name], actors[1][name]) for name in actors[0])
+    for i, (cfg, result) in enumerate(zip(configs, results, strict=True)):
+        assert result["population"] == 2
+        checkpoint = f"agent.checkpoint={tmp_path / f'member{i}' / 'checkpoint.pt'}"
+        evaluation = compose_config("evaluate", [*TINY, *agent[:2], "device=cpu", f"seed={cfg.seed}", checkpoint])
+        a, b = result["return_paper"], evaluate(evaluation, tmp_path / f"cpu{i}", progress=False)["return_paper"]
+        if device.type == "cpu":
+            assert a == b
+        else:
+            assert abs(a["mean"] - b["mean"]) < 4 * math.hypot(a["sem"], b["sem"]), (a, b)
 
 
 def test_what_cannot_share_a_population_is_grouped_apart(tmp_path):

@@ -54,10 +54,18 @@ VALID = [
 ]
 
 
-@pytest.mark.parametrize(("flow", "agent", "baseline"), VALID)
-def test_every_valid_combination_trains_and_evaluates(tmp_path, flow, agent, baseline):
+#: The runs of the device subset: every agent once, on colored BK (white BK for the optimum).
+ON_DEVICE = {("bk_colored", agent, "physicist") for agent in ("a2c", "ppo", "pc", "hybrid", "ap_paper")}
+ON_DEVICE |= {("bk_colored", "a2c", "critic"), ("bk", "optimal", "physicist")}
+
+
+@pytest.mark.parametrize(
+    ("flow", "agent", "baseline"),
+    [pytest.param(*run, marks=pytest.mark.device) if run in ON_DEVICE else run for run in VALID],
+)
+def test_every_valid_combination_trains_and_evaluates(tmp_path, flow, agent, baseline, device):
     fixed = ["baseline.dtilde=null"] if baseline == "physicist" else []  # no Lyapunov estimate per test
-    cfg = _compose(f"flow={flow}", f"agent={agent}", f"baseline={baseline}", *fixed)
+    cfg = _compose(f"flow={flow}", f"agent={agent}", f"baseline={baseline}", f"device={device}", *fixed)
     result = train(cfg, tmp_path, progress=False)
     assert result["episodes"] == 8 and result["flow"] == flow and result["agent"] == agent
     assert json.loads((tmp_path / "eval.json").read_text()) == result
@@ -133,17 +141,24 @@ def test_invalid_configurations_fail_at_start(tmp_path, overrides, message):
     assert not (tmp_path / "checkpoint.pt").exists()
 
 
-def test_evaluate_loads_a_checkpoint(tmp_path):
-    trained = train(_compose("agent=a2c", "seed=3", "baseline.dtilde=0.4"), tmp_path / "run", progress=False)
-    cfg = _compose(
-        "agent=a2c",
-        "seed=3",
-        "baseline.dtilde=0.4",
-        f"agent.checkpoint={tmp_path / 'run' / 'checkpoint.pt'}",
-        config="evaluate",
-    )
-    again = evaluate(cfg, tmp_path / "eval", progress=False)
-    assert again["return_paper"] == trained["return_paper"]  # same actor, same evaluation seed
+@pytest.mark.device
+def test_a_checkpoint_is_evaluated_on_the_cpu_and_on_the_device(tmp_path, device):
+    """A run trained on each of the CPU and ``device``, its checkpoint evaluated on each:
+    the same actor, so the run's own evaluation return exactly on the device it trained
+    on (the same evaluation seed), within 4 SE of the difference on the other (the
+    devices draw other noise from one seed)."""
+    devices = ["cpu"] if device.type == "cpu" else ["cpu", str(device)]
+    run = ["agent=a2c", "seed=3", "baseline.dtilde=0.4", "eval.episodes=64"]
+    for train_on in devices:
+        trained = train(_compose(*run, f"device={train_on}"), tmp_path / train_on, progress=False)["return_paper"]
+        checkpoint = f"agent.checkpoint={tmp_path / train_on / 'checkpoint.pt'}"
+        for evaluate_on in devices:
+            cfg = _compose(*run, checkpoint, f"device={evaluate_on}", config="evaluate")
+            again = evaluate(cfg, tmp_path / f"{train_on}-{evaluate_on}", progress=False)["return_paper"]
+            if evaluate_on == train_on:
+                assert again == trained
+            else:
+                assert abs(again["mean"] - trained["mean"]) < 4 * math.hypot(again["sem"], trained["sem"])
 
 
 def test_submitit_local_multirun_and_summary(tmp_path):
