@@ -108,12 +108,12 @@ ESTIMATED = ("state_value", ("next", "state_value"), "advantage", "value_target"
 
 
 def nonfinite_source(batch: TensorDictBase, keys: tuple[NestedKey, ...]) -> str | None:
-    """The first of ``keys`` (:data:`COLLECTED` or :data:`ESTIMATED`) in ``batch`` with a NaN or an infinity."""
-    for key in keys:
-        value = batch.get(key, None)
-        if value is not None and not torch.isfinite(value).all():
-            return "/".join(key) if isinstance(key, tuple) else key
-    return None
+    """The first of ``keys`` (:data:`COLLECTED` or :data:`ESTIMATED`) in ``batch`` with a NaN
+    or an infinity. One host read for all the keys (a sync off the CPU)."""
+    present = [key for key in keys if batch.get(key, None) is not None]
+    finite = torch.stack([torch.isfinite(batch.get(key)).all() for key in present]).tolist() if present else []
+    bad = next((key for key, ok in zip(present, finite, strict=True) if not ok), None)
+    return "/".join(bad) if isinstance(bad, tuple) else bad
 
 
 def whole_episodes(data: TensorDictBase, flow: FlowConfig) -> torch.Tensor:
@@ -165,13 +165,17 @@ def training_frames(cfg: DictConfig, n_steps: int) -> int:
 
 
 def _step(loss_module, optim, params: list, batch: TensorDictBase, max_norm: float, iteration: int) -> None:
-    """One clipped gradient step; a non-finite gradient raises before it reaches the
-    parameters, naming the first parameter it reached."""
-    total = _total_loss(loss_module(batch), iteration)
+    """One clipped gradient step; a non-finite loss or gradient raises before it reaches
+    the parameters, naming the loss (:func:`_total_loss`) or the first parameter the
+    gradient reached. The loss and the gradient norm are read in one host read (a sync
+    per step off the CPU); the diagnosis runs on failure only."""
+    losses = loss_module(batch)
+    total = sum(value for key, value in losses.items() if key.startswith("loss_"))
     optim.zero_grad()
     total.backward()
     norm = torch.nn.utils.clip_grad_norm_(params, max_norm)
-    if not torch.isfinite(norm):
+    if not torch.isfinite(torch.stack([total.detach(), norm.to(total)])).all():
+        _total_loss(losses, iteration)  # raises where a loss is not finite
         name = next(n for n, p in loss_module.named_parameters() if p.grad is not None and not p.grad.isfinite().all())
         raise FloatingPointError(f"iteration {iteration}: the gradient of {name} is not finite (loss {total.item()})")
     optim.step()
@@ -298,6 +302,9 @@ class ActorCriticAgent(Agent):
             seed=int(cfg.seed),
             compile_flow=cfg.compile,
         )
+        # the actor's TanhNormal is within the bounds, and estimate_advantage checks each
+        # batch's actions finite before any update: no host read per step for the env's check
+        base.check_actions = False
         env = TransformedEnv(base, RewardSum())
         actor = self.build_actor().to(env.device)
         value = self.baseline.value(gamma, cache_dir=out_dir).to(env.device)
@@ -370,10 +377,13 @@ class ActorCriticAgent(Agent):
         )
         for iteration, data in enumerate(collector, start=resumed_at + 1):
             done = whole_episodes(data, flow)
-            returns = data["next", "episode_reward"].squeeze(-1)[done]
-            episodes += int(done.sum())
-            mean_return = returns.mean().item() if returns.numel() else math.nan
-            mean_action = data["action"].mean().item()
+            returns = torch.where(done, data["next", "episode_reward"].squeeze(-1), 0.0)
+            # the curve's figures in one host read: a sync per iteration off the CPU
+            ended, return_sum, mean_action = torch.stack(
+                [done.sum().to(returns), returns.sum(), data["action"].mean().to(returns)]
+            ).tolist()
+            episodes += int(ended)
+            mean_return = return_sum / ended if ended else math.nan
             curve.append(
                 iteration=iteration,
                 env_steps=iteration * frames_per_batch,
@@ -382,7 +392,7 @@ class ActorCriticAgent(Agent):
                 mean_gain=mean_action if gain_mode else math.nan,
                 physicist_phi=self.baseline.gains(value)[0],
             )
-            if returns.numel():
+            if ended:
                 bar.set_postfix(episodes=episodes, mean_return=f"{mean_return:.4f}")
             run_log.update(curve)
             log.info("iteration %d: %d episodes, mean action %.4f", iteration, episodes, mean_action)

@@ -243,6 +243,7 @@ class APPaper(Agent):
         env = SwimmerEnv(
             flow, num_envs=n, device=cfg.device, dtype=cfg.dtype, seed=int(cfg.seed), compile_flow=cfg.compile
         )
+        env.check_actions = False  # a TanhNormal actor; a non-finite step reaches _learner_means' check
         actor = self.build_actor(learners=n).to(env.device)
         value = self.baseline.value(flow.gamma, cache_dir=out_dir, phi=gains).to(env.device)
         loss_module = self.build_loss(actor, value)

@@ -140,6 +140,13 @@ class MemberAdam:
         self.exp_avg = [torch.zeros_like(p) for p in self.params]
         self.exp_avg_sq = [torch.zeros_like(p) for p in self.params]
 
+    def to(self, device: torch.device) -> MemberAdam:
+        """Move the moments and the learning rates to ``device``, where the parameters went
+        (a CPU tensor in each step would be a host-to-device copy, a sync, per step)."""
+        self.lrs = self.lrs.to(device)
+        self.exp_avg, self.exp_avg_sq = ([m.to(device) for m in moments] for moments in (self.exp_avg, self.exp_avg_sq))
+        return self
+
     def zero_grad(self) -> None:
         for p in self.params:
             p.grad = None
@@ -279,9 +286,12 @@ class Population:
         state = self._resume_state()
         num_envs = cfg.collector.num_envs
         base = _population_env(self.members, num_envs, [int(m.cfg.seed) for m in self.members])
+        base.check_actions = False  # as ActorCriticAgent.train: a bounded actor, each batch checked
         env = TransformedEnv(base, RewardSum())
         self.actor.to(env.device)
         self.value.to(env.device)
+        self.optim.to(env.device)
+        self.entropy = self.entropy.to(env.device)
         if state is not None and state["finished"]:
             self._load_modules(state)
             return state["train_seconds"]

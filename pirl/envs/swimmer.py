@@ -71,6 +71,10 @@ class SwimmerEnv(EnvBase):
     """
 
     batch_locked = True
+    #: Check every action (finite, within the bounds) before the step: one host read per
+    #: step off the CPU. A trainer whose actor is bounded by construction and whose batches
+    #: are checked finite before any update turns it off (see docs/gpu.md).
+    check_actions = True
 
     def __init__(
         self,
@@ -242,7 +246,7 @@ class SwimmerEnv(EnvBase):
         if action.shape != expected:
             raise ValueError(f"action must have shape {tuple(expected)}, got {tuple(action.shape)}")
         action = action.to(self._float)
-        if not action.abs().le(ACTION_BOUND).all():  # NaN fails the comparison
+        if self.check_actions and not action.abs().le(ACTION_BOUND).all():  # NaN fails the comparison
             raise ValueError(f"action must be finite and within [-{ACTION_BOUND:g}, {ACTION_BOUND:g}]")
         self._state, cost = self.flow.step(self._state, action, self.rng)
         self._steps = self._steps + 1

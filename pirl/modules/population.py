@@ -48,14 +48,16 @@ class MemberGenerators:
             g.set_state(state)
 
     def normal(self, shape: torch.Size, dtype: torch.dtype, device: torch.device, dim: int) -> Tensor:
-        """Standard normals of ``shape``: the P blocks along ``dim``, block i drawn (as one
-        ``normal_`` of the block's shape, what ``Normal.rsample`` of a run does) from
-        generator i."""
+        """Standard normals of ``shape`` on ``device``: the P blocks along ``dim``, block i
+        drawn (as one ``normal_`` of the block's shape, what ``Normal.rsample`` of a run
+        does) from generator i. The generators are the CPU's (they stand for the runs'
+        global CPU RNG), so off the CPU the normals are drawn there and copied without
+        waiting for the device (a copy from pageable memory: the source is read before
+        the call returns)."""
         dim = dim % len(shape)
         block = (*shape[:dim], shape[dim] // len(self), *shape[dim + 1 :])
-        return torch.cat(
-            [torch.empty(block, dtype=dtype, device=device).normal_(generator=g) for g in self.generators], dim
-        )
+        normals = torch.cat([torch.empty(block, dtype=dtype).normal_(generator=g) for g in self.generators], dim)
+        return normals.to(device, non_blocking=True)
 
     def randperm(self, n: int, member: int) -> Tensor:
         """``torch.randperm(n)`` as member ``member``'s run draws it."""
