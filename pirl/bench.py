@@ -1,4 +1,4 @@
-"""``python -m pirl.bench [--json] [--sb3]``: throughput of the environments, as ratios
+"""``python -m pirl.bench [--json] [--sb3] [--device cuda]``: throughput of the environments, as ratios
 against baselines measured in the same run.
 
 For each flow: Euler–Maruyama substeps per second through ``SwimmerEnv.step`` at
@@ -11,7 +11,8 @@ fair baseline of one env stepped at a time. The largest batch, its compiled twin
 the floor are measured in turn, as are the small-batch rates, best of three rounds,
 so that the ratios between them hold on a shared machine whose speed drifts between
 seconds. ``--sb3`` adds stable-baselines3's PPO on the gymnasium env against PPO on
-an env that does nothing (its ceiling).
+an env that does nothing (its ceiling). ``--device`` measures instead the env at large
+batches and a population's training on that device and on the CPU (:mod:`pirl.bench_device`).
 """
 
 from __future__ import annotations
@@ -69,13 +70,27 @@ def _rate(fn: Callable[[], None], work: float, min_time: float) -> float:
     return _rates({"": (fn, work)}, min_time)[""]
 
 
-def env_workload(name: str, num_envs: int, compile_flow: bool = False) -> Workload:
-    """20 steps of ``SwimmerEnv.step`` at gain φ = 1 after a reset, and their substeps
-    (summed over the batch); with ``compile_flow``, of the ``torch.compile``-d substep loop
-    (the first call, the warm-up, pays the compile)."""
-    env = SwimmerEnv(name, num_envs=num_envs, seed=0, compile_flow=compile_flow)
+def synchronized(fn: Callable[[], None], device: torch.device | str = "cpu") -> Callable[[], None]:
+    """``fn``, then (on a CUDA device) a wait for the device's queued work, so that a timed
+    call counts the work it launched, not only its launches."""
+    device = torch.device(device)
+    if device.type != "cuda":
+        return fn
+
+    def run() -> None:
+        fn()
+        torch.cuda.synchronize(device)
+
+    return run
+
+
+def env_workload(name: str, num_envs: int, compile_flow: bool = False, device: torch.device | str = "cpu") -> Workload:
+    """20 steps of ``SwimmerEnv.step`` at gain φ = 1 after a reset on ``device``, and their
+    substeps (summed over the batch); with ``compile_flow``, of the ``torch.compile``-d
+    substep loop (the first call, the warm-up, pays the compile)."""
+    env = SwimmerEnv(name, num_envs=num_envs, seed=0, compile_flow=compile_flow, device=device)
     td = env.reset()
-    td["action"] = torch.ones(num_envs, 1)
+    td["action"] = torch.ones(num_envs, 1, device=env.device)
     steps = 20
 
     def run() -> None:
@@ -83,15 +98,17 @@ def env_workload(name: str, num_envs: int, compile_flow: bool = False) -> Worklo
         for _ in range(steps):
             env.step(td)
 
-    return run, steps * num_envs * env.config.n_substeps
+    return synchronized(run, env.device), steps * num_envs * env.config.n_substeps
 
 
-def randn_floor_workload(name: str, num_envs: int) -> Workload:
-    """One ``torch.randn`` call in the flow's call shape, and the substeps its normals serve."""
+def randn_floor_workload(name: str, num_envs: int, device: torch.device | str = "cpu") -> Workload:
+    """One ``torch.randn`` call in the flow's call shape on ``device`` (from a generator
+    there), and the substeps its normals serve."""
     flow = make_flow(name)
     shape = (flow.config.n_substeps, flow.normals_per_substep, num_envs)
-    generator = torch.Generator().manual_seed(0)
-    return lambda: torch.randn(shape, generator=generator), math.prod(shape) / flow.normals_per_substep
+    generator = torch.Generator(device=device).manual_seed(0)
+    draw = synchronized(lambda: torch.randn(shape, generator=generator, device=device), device)
+    return draw, math.prod(shape) / flow.normals_per_substep
 
 
 def env_substeps_per_s(name: str, num_envs: int, min_time: float) -> float:
@@ -469,11 +486,22 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--sb3", action="store_true", help="stable-baselines3's PPO on the gymnasium env and on a do-nothing env too"
     )
+    from pirl import bench_device
+
+    bench_device.add_arguments(parser)
     args = parser.parse_args(argv)
-    result = run_benchmarks(
-        min_time=args.min_time, training_episodes=args.training_episodes, sweep=args.sweep, sb3=args.sb3
-    )
-    sys.stdout.write((json.dumps(result, indent=2) if args.json else format_table(result)) + "\n")
+    if args.device is not None:
+        try:
+            options = bench_device.from_arguments(args)
+        except ValueError as err:
+            parser.error(str(err))
+        result, table = bench_device.bench_device(**options), bench_device.format_device_table
+    else:
+        result = run_benchmarks(
+            min_time=args.min_time, training_episodes=args.training_episodes, sweep=args.sweep, sb3=args.sb3
+        )
+        table = format_table
+    sys.stdout.write((json.dumps(result, indent=2) if args.json else table(result)) + "\n")
 
 
 if __name__ == "__main__":

@@ -1,13 +1,14 @@
 """The benchmark runs and reports the documented JSON keys (speed itself is not tested)."""
 
 import json
+import re
 
 import pytest
 import yaml
 from fixture_runs import write_eval
 from omegaconf import OmegaConf
 
-from pirl import bench
+from pirl import bench, bench_device
 from pirl.physics.flows import FLOWS
 from pirl.schema import compose_config
 
@@ -61,3 +62,37 @@ def test_sweep_results_pool_the_seeds_and_count_a_population_s_steps(tmp_path):
     (tmp_path / "3" / "eval.json").unlink()
     with pytest.raises(RuntimeError, match="failed jobs"):
         bench.sweep_results(tmp_path)
+
+
+@pytest.mark.device
+def test_bench_device_layout_on_the_device_and_the_cpu(device):
+    """``python -m pirl.bench --device``'s object: each rate on the device and on the CPU
+    (once where they are one), each against its own randn floor, and their ratio."""
+    result = bench_device.bench_device(
+        device, flows=["bk"], batch_sizes=(8,), min_time=0.01, members=2, num_envs=4, episodes=4
+    )
+    devices = {str(device), "cpu"}
+    assert result["device"] == str(device)
+    for rates in (result["flows"]["bk"]["8"], result["population"]):
+        assert set(rates) == devices | {"device_over_cpu"}
+    for d in devices:
+        env, population = result["flows"]["bk"]["8"][d], result["population"][d]
+        assert env["over_floor"] == pytest.approx(env["substeps_per_s"] / env["randn_floor_substeps_per_s"])
+        assert population["over_floor"] == pytest.approx(
+            population["steps_per_s"] / population["randn_floor_steps_per_s"]
+        )
+        assert (population["members"], population["num_envs"]) == (2, 4)
+    on, cpu = result["population"][str(device)], result["population"]["cpu"]
+    assert result["population"]["device_over_cpu"] == pytest.approx(on["steps_per_s"] / cpu["steps_per_s"])
+    assert "| bk | 8 |" in bench_device.format_device_table(result)
+    json.dumps(result)
+
+
+def test_bench_device_options_are_checked_before_any_compute(capsys):
+    for argv, message in (
+        (["--device", "gpu"], r"--device must be 'cpu' or 'cuda\[:N\]', got 'gpu'"),
+        (["--device", "cpu", "--population", "0", "4"], r"--population must be an integer in \[1, 10000000\], got 0"),
+    ):
+        with pytest.raises(SystemExit):
+            bench.main(argv)
+        assert re.search(message, capsys.readouterr().err)
