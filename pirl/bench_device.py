@@ -64,15 +64,13 @@ def population_rates(
 
     gains = (0.3, 0.574, 0.9, 1.2)
     sizes = [f"collector.num_envs={num_envs}", f"train.episodes={episodes}", "logger=none", "baseline.dtilde=null"]
+    cfg = compose_config("train", [*sizes, f"device={device}"])
     with tempfile.TemporaryDirectory() as out:
-        runs = [
-            member(
-                compose_config("train", [*sizes, f"device={device}", f"seed={i}", f"baseline.phi={gains[i % 4]}"]),
-                Path(out) / str(i),
-                training=True,
-            )
-            for i in range(members)
-        ]
+        runs = []
+        for i in range(members):
+            own = cfg.copy()
+            own.seed, own.baseline.phi = i, gains[i % len(gains)]
+            runs.append(member(own, Path(out) / str(i), training=True))
         population = Population(runs)
         start = time.perf_counter()
         population.train(progress=False)
