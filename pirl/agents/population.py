@@ -191,18 +191,18 @@ def clip_member_gradients(params: Sequence[Tensor], max_norm: float, members: in
 def member_losses(losses: TensorDictBase, members: int, entropy: Tensor, iteration: int) -> Tensor:
     """Each member's loss, [P]: the mean over its frames of every ``loss_*`` entry (of
     shape [frames], member-major), the entropy term at each member's weight ``entropy``.
-    A non-finite one raises, naming the members."""
-    total = 0.0
+    A non-finite one raises, naming the members (the entries checked in one host read)."""
+    terms = {}
     for key, value in losses.items():
         if key.startswith("loss_"):
             per_member = value.reshape(members, -1).mean(1)
-            if key == "loss_entropy":
-                per_member = per_member * entropy.to(per_member.dtype)
-            if not torch.isfinite(per_member).all():
-                bad = (~torch.isfinite(per_member)).nonzero().flatten().tolist()
-                raise FloatingPointError(f"iteration {iteration}: {key} of members {bad} is not finite")
-            total = total + per_member
-    return total
+            terms[key] = per_member * entropy.to(per_member.dtype) if key == "loss_entropy" else per_member
+    finite = torch.stack([*terms.values()]).isfinite().all(1).tolist()
+    for (key, per_member), ok in zip(terms.items(), finite, strict=True):
+        if not ok:
+            bad = (~torch.isfinite(per_member)).nonzero().flatten().tolist()
+            raise FloatingPointError(f"iteration {iteration}: {key} of members {bad} is not finite")
+    return sum(terms.values())
 
 
 def standardize_members(advantage: Tensor, members: int) -> Tensor:
