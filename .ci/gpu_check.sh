@@ -50,9 +50,9 @@ step() {  # step <name> <timeout s> <command...>: run it, log its output, record
 
 : >"$out/steps.txt"
 step machine 20 bash -c "nvidia-smi -L 2>/dev/null; $py -c 'import torch; print(torch.__version__, torch.version.cuda, torch.cuda.get_device_name(0))'"
-step tests 140 env PIRL_TEST_DEVICE=cuda "$py" -m pytest -m device -q -p no:cacheprovider -p no:xdist \
+step tests 130 env PIRL_TEST_DEVICE=cuda "$py" -m pytest -m device -q -p no:cacheprovider -p no:xdist \
   --junitxml="$out/device_tests.xml"
-step bench 100 bash -c "$py -m pirl.bench --device cuda --min-time 0.2 --json > '$out/bench.json'"
+step bench 110 bash -c "$py -m pirl.bench --device cuda --min-time 0.2 --json > '$out/bench.json'"
 
 "$py" - "$out" "$started" <<'EOF' 2>&1 | tee -a "$log"
 """gpu_check.json: the machine, each step's exit status and seconds, the tests' counts
