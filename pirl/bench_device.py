@@ -72,9 +72,9 @@ def population_rates(
             own.seed, own.baseline.phi = i, gains[i % len(gains)]
             runs.append(member(own, Path(out) / str(i), training=True))
         population = Population(runs)
+        train = synchronized(lambda: population.train(progress=False), device)
         start = time.perf_counter()
-        population.train(progress=False)
-        synchronized(lambda: None, device)()
+        train()
         seconds = time.perf_counter() - start
     steps = members * training_frames(runs[0].cfg, runs[0].flow.n_steps)
     flow = runs[0].flow.name
