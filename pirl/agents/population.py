@@ -140,6 +140,13 @@ class MemberAdam:
         self.exp_avg = [torch.zeros_like(p) for p in self.params]
         self.exp_avg_sq = [torch.zeros_like(p) for p in self.params]
 
+    def to(self, device: torch.device) -> MemberAdam:
+        """Move the moments and the learning rates to ``device``, where the parameters went
+        (a CPU tensor in each step would be a host-to-device copy, a sync, per step)."""
+        self.lrs = self.lrs.to(device)
+        self.exp_avg, self.exp_avg_sq = ([m.to(device) for m in moments] for moments in (self.exp_avg, self.exp_avg_sq))
+        return self
+
     def zero_grad(self) -> None:
         for p in self.params:
             p.grad = None
@@ -184,18 +191,18 @@ def clip_member_gradients(params: Sequence[Tensor], max_norm: float, members: in
 def member_losses(losses: TensorDictBase, members: int, entropy: Tensor, iteration: int) -> Tensor:
     """Each member's loss, [P]: the mean over its frames of every ``loss_*`` entry (of
     shape [frames], member-major), the entropy term at each member's weight ``entropy``.
-    A non-finite one raises, naming the members."""
-    total = 0.0
+    A non-finite one raises, naming the members (the entries checked in one host read)."""
+    terms = {}
     for key, value in losses.items():
         if key.startswith("loss_"):
             per_member = value.reshape(members, -1).mean(1)
-            if key == "loss_entropy":
-                per_member = per_member * entropy.to(per_member.dtype)
-            if not torch.isfinite(per_member).all():
-                bad = (~torch.isfinite(per_member)).nonzero().flatten().tolist()
-                raise FloatingPointError(f"iteration {iteration}: {key} of members {bad} is not finite")
-            total = total + per_member
-    return total
+            terms[key] = per_member * entropy.to(per_member.dtype) if key == "loss_entropy" else per_member
+    finite = torch.stack([*terms.values()]).isfinite().all(1).tolist()
+    for (key, per_member), ok in zip(terms.items(), finite, strict=True):
+        if not ok:
+            bad = (~torch.isfinite(per_member)).nonzero().flatten().tolist()
+            raise FloatingPointError(f"iteration {iteration}: {key} of members {bad} is not finite")
+    return sum(terms.values())
 
 
 def standardize_members(advantage: Tensor, members: int) -> Tensor:
@@ -279,9 +286,12 @@ class Population:
         state = self._resume_state()
         num_envs = cfg.collector.num_envs
         base = _population_env(self.members, num_envs, [int(m.cfg.seed) for m in self.members])
+        base.check_actions = False  # as ActorCriticAgent.train: a bounded actor, each batch checked
         env = TransformedEnv(base, RewardSum())
         self.actor.to(env.device)
         self.value.to(env.device)
+        self.optim.to(env.device)
+        self.entropy = self.entropy.to(env.device)
         if state is not None and state["finished"]:
             self._load_modules(state)
             return state["train_seconds"]
