@@ -278,7 +278,7 @@ class APPaper(Agent):
         env = SwimmerEnv(
             flow, num_envs=n, device=cfg.device, dtype=cfg.dtype, seed=int(cfg.seed), compile_flow=cfg.compile
         )
-        env.check_actions = False  # a TanhNormal actor; a non-finite step reaches _learner_means' check
+        env.check_actions = False  # gains clipped to ±5; a NaN one makes the loss NaN, which PaperUpdate.step refuses
         actor = self.build_actor(learners=n).to(env.device)
         mlp = actor.module[0].module.mlp
         value = self.baseline.value(flow.gamma, cache_dir=out_dir, phi=gains).to(env.device)
