@@ -108,7 +108,7 @@ class ABCFlow(AdvectedPair):
             )
         )
 
-    def numpy_velocity(self, x: list[float]) -> list[float]:
+    def scalar_velocity(self, x: list[float]) -> list[float]:
         A, B, C = self._amplitudes
         return [
             A * math.sin(x[2]) + C * math.cos(x[1]),

@@ -3,7 +3,7 @@ r"""Pairs of particles both advected by a steady, 2π-periodic velocity field v(
 :math:`dx_p = v(x_p)\, dt + \sqrt{κ}\, dW_p`, :math:`dx_a = v(x_a)\, dt + a\, dt + \sqrt{κ}\, dW_a`;
 the separation :math:`s = x_p − x_a` diffuses with 2κ. A flow of this kind (ABC,
 Taylor–Green) is a subclass that gives the field (:meth:`AdvectedPair.velocity`, its
-gradient and a scalar form for the numpy stepper).
+gradient and a scalar form for the scalar step).
 """
 
 from __future__ import annotations
@@ -13,12 +13,11 @@ from abc import abstractmethod
 from collections.abc import Iterator
 from operator import mul
 
-import numpy as np
 import torch
 from torch import Tensor
 
 from pirl.physics.config import FlowConfig
-from pirl.physics.flows.base import Flow, NumpyStepper, float64_normals
+from pirl.physics.flows.base import Flow, ScalarState, float64_normals
 
 #: The largest batch whose pair velocity is evaluated on stacked positions: a few ops
 #: fewer than writing them in place, which wins once the copies outweigh the ops.
@@ -49,8 +48,8 @@ class AdvectedPair(Flow):
         shape [d, d, ...]."""
 
     @abstractmethod
-    def numpy_velocity(self, x: list[float]) -> list[float]:
-        """The velocity at one point, in scalar math (the numpy stepper's)."""
+    def scalar_velocity(self, x: list[float]) -> list[float]:
+        """The velocity at one point, in scalar math (the scalar step's)."""
 
     @property
     def separation_diffusivity(self) -> float:
@@ -113,20 +112,13 @@ class AdvectedPair(Flow):
             yield self.velocity_gradient(x, scale=cfg.dt)
             x = x + self.velocity(x, scale=cfg.dt) + noise_scale * float64_normals(x.shape, generator, device)
 
-    def numpy_stepper(self, state: dict[str, np.ndarray]) -> NumpyStepper:
-        d, weights, dt, velocity = self.dim, self.cost_weights, self.config.dt, self.numpy_velocity
-        components = range(d)
-        own = {key: np.asarray(state[key]).tolist() for key in ("separation", "passive")}
-
-        def step(action: np.ndarray, noise: np.ndarray) -> float:
-            (shrink, push), s, xp, weighted_s2 = self.numpy_control(action), own["separation"], own["passive"], 0.0
-            for row, weight in zip(noise.tolist(), weights, strict=True):
-                vp, va = velocity(xp), velocity([xp[i] - s[i] for i in components])
-                s = [shrink * s[i] + (vp[i] - va[i]) * dt + push[i] + row[i] - row[d + i] for i in components]
-                xp = [xp[i] + vp[i] * dt + row[i] for i in components]
-                weighted_s2 += weight * sum(map(mul, s, s))
-            own["separation"], own["passive"] = s, [(x + math.pi) % (2 * math.pi) - math.pi for x in xp]
-            return self.numpy_cost(weighted_s2, action)
-
-        step.state = own
-        return step
+    def scalar_step(self, state: ScalarState, action: list[float], noise: list[list[float]]) -> float:
+        d, dt, velocity, components = self.dim, self.config.dt, self.scalar_velocity, range(self.dim)
+        (shrink, push), s, xp, weighted_s2 = self.scalar_control(action), state["separation"], state["passive"], 0.0
+        for row, weight in zip(noise, self.cost_weights, strict=True):
+            vp, va = velocity(xp), velocity([xp[i] - s[i] for i in components])
+            s = [shrink * s[i] + (vp[i] - va[i]) * dt + push[i] + row[i] - row[d + i] for i in components]
+            xp = [xp[i] + vp[i] * dt + row[i] for i in components]
+            weighted_s2 += weight * sum(map(mul, s, s))
+        state["separation"], state["passive"] = s, [(x + math.pi) % (2 * math.pi) - math.pi for x in xp]
+        return self.scalar_cost(weighted_s2, action)

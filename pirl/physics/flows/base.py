@@ -33,10 +33,16 @@ State = dict[str, Tensor]
 #: One generator, or one per block of consecutive envs (a population's members: block b
 #: of n/B envs draws all its randomness from generator b, as a run of n/B envs alone would).
 Generators = torch.Generator | Sequence[torch.Generator]
-#: One environment of a flow as a plain numpy loop: ``step(action, noise)`` advances Δ
-#: under the gain (or force) ``action`` with the step's normals ``noise``
-#: [Δ/dt, normals_per_substep] (standard deviation ``noise_std``) and returns its cost;
-#: ``step.state`` holds the env's state (the flow state's keys, as nested lists).
+#: One environment's state in scalar math: the flow state's keys, each value the
+#: tensor's entries without the batch axis as (nested) lists of floats.
+ScalarState = dict[str, list]
+#: One environment of a flow in float64 scalar math: ``step(state, action, noise)`` advances
+#: ``state`` (a :data:`ScalarState`, replaced entry by entry) by Δ under the gain or force
+#: ``action`` (a list) with the step's normals ``noise`` (Δ/dt rows of
+#: ``normals_per_substep``, standard deviation ``noise_std``) and returns the step's cost.
+ScalarStep = Callable[[ScalarState, list[float], list[list[float]]], float]
+#: One environment as a plain numpy loop: ``step(action, noise)`` with numpy arrays,
+#: :data:`ScalarStep` on a state of its own, ``step.state``.
 NumpyStepper = Callable[[np.ndarray, np.ndarray], float]
 
 
@@ -63,7 +69,7 @@ class Flow(ABC):
     (:attr:`config_class`) and this stepper; what the rest of pirl needs to know of a
     flow is an attribute or a method here: its gym id, the separation's diffusivity,
     whether its optimal control is known, its tangent dynamics (for the Lyapunov
-    estimate of D̃) and its numpy reference stepper (the bench's baseline).
+    estimate of D̃) and its step of one environment in scalar math (:attr:`scalar_step`).
     """
 
     #: The flow's parameters (a :class:`FlowConfig` subclass whose ``name`` is the flow's).
@@ -78,16 +84,22 @@ class Flow(ABC):
     #: True where the optimal control of the flow is known in closed form (the Riccati
     #: gain of white BK, :func:`pirl.physics.theory.riccati_gain`).
     has_known_optimum: ClassVar[bool] = False
+    #: One environment's step in float64 scalar math (:data:`ScalarStep`): a method of the
+    #: flows that have one, which :meth:`step` takes for a batch of one on the CPU, and
+    #: None for the others (a batch of one then steps as any batch does).
+    scalar_step: ScalarStep | None = None
 
     def __init__(self, config: FlowConfig):
         self.config = config.validate()
         self.dim = config.dim
         # dt e^{-ν j dt}, j = 1..Δ/dt: the right-endpoint weights of the step's cost.
         self.cost_weights = [config.dt * math.exp(-config.nu * (j + 1) * config.dt) for j in range(config.n_substeps)]
+        self._weights_sum = sum(self.cost_weights)
         self.gain_mode = config.action_mode == "gain"
         self.action_dim = 1 if self.gain_mode else config.dim
         self.mean_velocity = "relative_velocity" in config.observe and self.velocity_from_steps
         self._noise: Tensor | None = None
+        self._compiled = False
 
     def initial_state(self, n: int, generator: Generators, device=None, dtype=torch.float32) -> State:
         """A fresh state for ``n`` environments: |s| = s0 in a uniform direction (with one
@@ -133,6 +145,7 @@ class Flow(ABC):
         normals; results agree with eager to float rounding). The first step then
         costs the compile, seconds to tens of seconds."""
         self._advance = torch.compile(self._advance, dynamic=False, **options)
+        self._compiled = True
         return self
 
     @property
@@ -150,28 +163,37 @@ class Flow(ABC):
         )
 
     def numpy_stepper(self, state: dict[str, np.ndarray]) -> NumpyStepper | None:
-        """One environment of this flow as a plain-Python loop (float64 scalar math per
-        substep, the step's normals drawn by the caller in one call), started from ``state``
-        (one env's state: the flow state's arrays without their batch axis). An independent
-        implementation of the dynamics, written to be as fast as one env in Python gets: the
-        bench's single-env baseline and the tests' reference. None where a flow has none."""
-        return None
+        """One environment of this flow as a plain numpy and Python loop: :attr:`scalar_step`
+        on a state of its own, started from ``state`` (one env's arrays without their batch
+        axis), the action and the step's normals given as numpy arrays (drawn by the caller
+        in one call). What one env written for speed in Python does: the bench's single-env
+        baseline. None where the flow has no scalar step."""
+        scalar_step = self.scalar_step
+        if scalar_step is None:
+            return None
+        own = {key: np.asarray(value).tolist() for key, value in state.items()}
 
-    def numpy_control(self, action: np.ndarray) -> tuple[float, list[float]]:
-        """An action as the numpy steppers apply it, s ← shrink·s + push + …: in gain mode
+        def step(action: np.ndarray, noise: np.ndarray) -> float:
+            return scalar_step(own, action.tolist(), noise.tolist())
+
+        step.state = own
+        return step
+
+    def scalar_control(self, action: list[float]) -> tuple[float, list[float]]:
+        """An action as the scalar steps apply it, s ← shrink·s + push + …: in gain mode
         shrink = 1 − φ dt and no push, else shrink = 1 and push = −a dt per component."""
         dt = self.config.dt
         if self.gain_mode:
-            return 1.0 - float(action[0]) * dt, [0.0] * self.dim
-        return 1.0, [-float(a) * dt for a in action]
+            return 1.0 - action[0] * dt, [0.0] * self.dim
+        return 1.0, [-a * dt for a in action]
 
-    def numpy_cost(self, weighted_s2: float, action: np.ndarray) -> float:
+    def scalar_cost(self, weighted_s2: float, action: list[float]) -> float:
         """The step cost Σ_j w_j (|a_j|² + β|s_j|²) from ``weighted_s2`` = Σ_j w_j |s_j|², as
         :meth:`step` weighs it: (φ² + β) times it in gain mode (a = φ s), else β times it
         plus Σ_j w_j |a|² for the force ``action`` held over the step."""
         if self.gain_mode:
-            return (float(action[0]) ** 2 + self.config.beta) * weighted_s2
-        return self.config.beta * weighted_s2 + sum(self.cost_weights) * sum(float(a) ** 2 for a in action)
+            return (action[0] * action[0] + self.config.beta) * weighted_s2
+        return self.config.beta * weighted_s2 + self._weights_sum * sum(a * a for a in action)
 
     def separation(self, state: State) -> Tensor:
         """The separation s = x_passive − x_active, shape [N, d]."""
@@ -197,7 +219,21 @@ class Flow(ABC):
             for block, g in zip(buffer.unbind(0), generator, strict=True):
                 block.normal_(0.0, self.noise_std, generator=g)
             noise = buffer.permute(1, 2, 0, 3).reshape(shape)
+        if shape[-1] == 1 and self.scalar_step is not None and not self._compiled and s.device.type == "cpu":
+            return self._advance_one(state, action, noise)
         return self._advance(state, action, noise)
+
+    def _advance_one(self, state: State, action: Tensor, noise: Tensor) -> tuple[State, Tensor]:
+        """:meth:`_advance` of one environment through :attr:`scalar_step`, the same
+        normals in the same order: a batch of one pays a few small torch ops per substep
+        for no arithmetic, the scalar step Python's float math. It computes in float64
+        and rounds the state to its dtype once a step (the batched step rounds every op),
+        so a float32 env of one agrees with a batch's env to float32 rounding."""
+        one = {key: value[..., 0].tolist() for key, value in state.items()}
+        cost = self.scalar_step(one, action[0].tolist(), noise[..., 0].tolist())
+        dtype = state["separation"].dtype
+        state = {key: torch.tensor(value, dtype=dtype).unsqueeze_(-1) for key, value in one.items()}
+        return state, torch.tensor([cost], dtype=dtype)
 
     def _noise_buffer(self, shape: tuple[int, ...], like: Tensor) -> Tensor:
         """The buffer the step's normals are drawn into, kept from step to step (a fresh
@@ -234,7 +270,7 @@ class Flow(ABC):
         if self.gain_mode:
             cost = (action.squeeze(-1).square() + beta) * weighted_s2
         else:
-            cost = beta * weighted_s2 + sum(self.cost_weights) * action.square().sum(-1)
+            cost = beta * weighted_s2 + self._weights_sum * action.square().sum(-1)
         if displacement is not None:
             state["mean_velocity"] = displacement / self.config.delta
         return self._end_step(state), cost

@@ -10,16 +10,15 @@ Itô and Stratonovich agree for this gradient, and
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass
-from operator import mul
+from operator import add, mul
 
-import numpy as np
 import torch
 from torch import Tensor
 
 from pirl.physics.config import FlowConfig
-from pirl.physics.flows.base import Flow, NumpyStepper, State, float64_normals
+from pirl.physics.flows.base import Flow, ScalarState, State, float64_normals
 from pirl.physics.flows.registry import register_flow
 from pirl.validation import check_int
 
@@ -75,7 +74,14 @@ class BKFlow(Flow):
 
     def __init__(self, config: BKConfig):
         super().__init__(config)
-        self.normals_per_substep = self.dim * self.dim + self.dim
+        d = self.dim
+        self.normals_per_substep = d * d + d
+        # what the scalar steps read of dΣ = a G + b Gᵀ − c tr(G) I, once: its coefficients,
+        # where Gᵀ's entries sit in G's row-major row, G's diagonal, and the rows of a d×d matrix
+        self._scalar_coefficients = gradient_coefficients(config.D, d, self.gradient_scale)
+        self._transposed = [k * d + i for i in range(d) for k in range(d)]
+        self._diagonal = range(0, d * d, d + 1)
+        self._rows = [slice(i * d, (i + 1) * d) for i in range(d)]
 
     @property
     def noise_std(self) -> float:
@@ -87,21 +93,15 @@ class BKFlow(Flow):
         thermal = noise[:, d * d :] * math.sqrt(self.config.kappa)
         return gradient_increments(G, self.config.D, self.gradient_scale), thermal
 
-    def numpy_gradient_increment(self) -> Callable[[list[float]], list[float]]:
-        """The numpy steppers' :func:`gradient_increments`: a substep's row of normals (G
+    def scalar_gradient_increment(self, row: list[float]) -> list[float]:
+        """:func:`gradient_increments` in scalar math: a substep's row of normals (G
         row-major first) to dΣ times ``gradient_scale``, a flat row-major list."""
-        d = self.dim
-        a, b, c = gradient_coefficients(self.config.D, d, self.gradient_scale)
-        transposed, diagonal = [k * d + i for i in range(d) for k in range(d)], range(0, d * d, d + 1)
-
-        def increment(row: list[float]) -> list[float]:
-            trace = c * sum(row[i] for i in diagonal)
-            out = [a * g + b * row[t] for g, t in zip(row, transposed, strict=False)]
-            for i in diagonal:
-                out[i] -= trace
-            return out
-
-        return increment
+        a, b, c = self._scalar_coefficients
+        trace = c * sum(row[i] for i in self._diagonal)
+        out = [a * g + b * row[t] for g, t in zip(row, self._transposed, strict=False)]
+        for i in self._diagonal:
+            out[i] -= trace
+        return out
 
     def tangent_increments(self, n: int, generator: torch.Generator, device=None) -> Iterator[Tensor]:
         """The gradient increments the flow's own substeps use (dΣ, or σ dt on the
@@ -137,22 +137,18 @@ class WhiteBK(BKFlow):
         moved = matvec(dsigma, s)
         return dict(state, separation=(s + moved).add_(control).add_(thermal)), moved
 
-    def numpy_stepper(self, state: dict[str, np.ndarray]) -> NumpyStepper:
-        d, weights, thermal = self.dim, self.cost_weights, math.sqrt(self.config.kappa)
-        increment, rows = self.numpy_gradient_increment(), [slice(i * d, (i + 1) * d) for i in range(d)]
-        own = {"separation": np.asarray(state["separation"]).tolist()}
-
-        def step(action: np.ndarray, noise: np.ndarray) -> float:
-            (shrink, push), s, weighted_s2 = self.numpy_control(action), own["separation"], 0.0
-            for row, weight in zip(noise.tolist(), weights, strict=True):
-                dsigma = increment(row)
-                s = [
-                    shrink * x + sum(map(mul, dsigma[r], s)) + p + thermal * t
-                    for r, x, p, t in zip(rows, s, push, row[d * d :], strict=True)
-                ]
-                weighted_s2 += weight * sum(map(mul, s, s))
-            own["separation"] = s
-            return self.numpy_cost(weighted_s2, action)
-
-        step.state = own
-        return step
+    def scalar_step(self, state: ScalarState, action: list[float], noise: list[list[float]]) -> float:
+        d, rows, thermal = self.dim, self._rows, math.sqrt(self.config.kappa)
+        (shrink, push), s, weighted_s2 = self.scalar_control(action), state["separation"], 0.0
+        displacement = [0.0] * d if self.mean_velocity else None
+        for row, weight in zip(noise, self.cost_weights, strict=True):
+            dsigma = self.scalar_gradient_increment(row)
+            moved = [sum(map(mul, dsigma[r], s)) for r in rows]
+            s = [shrink * x + m + p + thermal * t for x, m, p, t in zip(s, moved, push, row[d * d :], strict=True)]
+            weighted_s2 += weight * sum(map(mul, s, s))
+            if displacement is not None:
+                displacement = list(map(add, displacement, moved))
+        state["separation"] = s
+        if displacement is not None:
+            state["mean_velocity"] = [x / self.config.delta for x in displacement]
+        return self.scalar_cost(weighted_s2, action)

@@ -12,11 +12,10 @@ import math
 from dataclasses import dataclass
 from operator import mul
 
-import numpy as np
 import torch
 from torch import Tensor
 
-from pirl.physics.flows.base import NumpyStepper, State
+from pirl.physics.flows.base import ScalarState, State
 from pirl.physics.flows.bk import BKConfig, BKFlow, gradient_increments, matvec
 from pirl.physics.flows.registry import register_flow
 from pirl.validation import check_real
@@ -47,9 +46,10 @@ class ColoredBK(BKFlow):
     config_class = BKColoredConfig
     gym_id = "pirl/BKColored-v0"
 
-    def __init__(self, config: BKColoredConfig):
-        super().__init__(config)
-        self.gradient_scale = 1.0 / config.tau
+    @property
+    def gradient_scale(self) -> float:
+        """1/τ: the filter's input is dΣ/τ."""
+        return 1.0 / self.config.tau
 
     def _initial_extra(self, separation, generator):
         cfg = self.config
@@ -81,24 +81,17 @@ class ColoredBK(BKFlow):
         """σ s at the current time."""
         return matvec(state["gradient"], state["separation"]).T
 
-    def numpy_stepper(self, state: dict[str, np.ndarray]) -> NumpyStepper:
-        cfg, d, weights = self.config, self.dim, self.cost_weights
+    def scalar_step(self, state: ScalarState, action: list[float], noise: list[list[float]]) -> float:
+        cfg, d, rows = self.config, self.dim, self._rows
         dt, thermal, keep = cfg.dt, math.sqrt(cfg.kappa), 1 - cfg.dt / cfg.tau
-        increment, rows = self.numpy_gradient_increment(), [slice(i * d, (i + 1) * d) for i in range(d)]
-        own = {key: np.asarray(state[key]).tolist() for key in ("separation", "gradient")}
-
-        def step(action: np.ndarray, noise: np.ndarray) -> float:
-            (shrink, push), s, weighted_s2 = self.numpy_control(action), own["separation"], 0.0
-            sigma = [x for sigma_row in own["gradient"] for x in sigma_row]  # flat, row-major
-            for row, weight in zip(noise.tolist(), weights, strict=True):
-                s = [
-                    shrink * x + sum(map(mul, sigma[r], s)) * dt + p + thermal * t
-                    for r, x, p, t in zip(rows, s, push, row[d * d :], strict=True)
-                ]
-                sigma = [g + keep * x for g, x in zip(increment(row), sigma, strict=True)]
-                weighted_s2 += weight * sum(map(mul, s, s))
-            own["separation"], own["gradient"] = s, [sigma[r] for r in rows]
-            return self.numpy_cost(weighted_s2, action)
-
-        step.state = own
-        return step
+        (shrink, push), s, weighted_s2 = self.scalar_control(action), state["separation"], 0.0
+        sigma = [x for sigma_row in state["gradient"] for x in sigma_row]  # flat, row-major
+        for row, weight in zip(noise, self.cost_weights, strict=True):
+            s = [
+                shrink * x + sum(map(mul, sigma[r], s)) * dt + p + thermal * t
+                for r, x, p, t in zip(rows, s, push, row[d * d :], strict=True)
+            ]
+            sigma = [g + keep * x for g, x in zip(self.scalar_gradient_increment(row), sigma, strict=True)]
+            weighted_s2 += weight * sum(map(mul, s, s))
+        state["separation"], state["gradient"] = s, [sigma[r] for r in rows]
+        return self.scalar_cost(weighted_s2, action)

@@ -71,6 +71,6 @@ class TaylorGreenFlow(AdvectedPair):
         cc, ss = U * cos_x * cos_y, U * sin_x * sin_y
         return torch.stack((torch.stack((cc, -ss)), torch.stack((ss, -cc))))
 
-    def numpy_velocity(self, x: list[float]) -> list[float]:
+    def scalar_velocity(self, x: list[float]) -> list[float]:
         U = self.config.U
         return [U * math.sin(x[0]) * math.cos(x[1]), -U * math.cos(x[0]) * math.sin(x[1])]
