@@ -5,9 +5,13 @@ Both classes below drive one :class:`SwimmerEnv` (and so the one flow stepper of
 torch inside.
 
 - :class:`SwimmerGymEnv` is one ``gymnasium.Env``: a ``SwimmerEnv`` with
-  ``num_envs=1``, stepped through :meth:`SwimmerEnv.advance` (the same checks and
-  the same flow step as ``SwimmerEnv.step``, without TorchRL's per-step tensordicts,
-  which would cost one env more than its physics).
+  ``num_envs=1`` that seeds it and draws its starts, stepped by the flow's scalar step
+  (:attr:`~pirl.physics.flows.base.Flow.scalar_step`, what ``SwimmerEnv.step`` runs for
+  one env) on a state kept as Python floats, with the same checks, the same normals from
+  the same generator and the same rounding to the env's dtype each step, so its episodes
+  are those of ``SwimmerEnv(num_envs=1)``; the torch tensors and TorchRL's per-step
+  tensordicts would cost one env several times its physics. With ``compile_flow`` it
+  steps through :meth:`SwimmerEnv.advance` and its compiled torch loop instead.
 - :class:`SwimmerVectorEnv` is a ``gymnasium.vector.VectorEnv`` natively batched: a
   ``SwimmerEnv`` with ``num_envs=n``, stepped in one call, with gymnasium's
   next-step autoreset.
@@ -43,6 +47,7 @@ from tensordict import TensorDict, TensorDictBase
 from pirl.envs.swimmer import SwimmerEnv, resolve_dtype
 from pirl.physics.config import ACTION_BOUND, FlowConfig
 from pirl.physics.flows import FLOWS, flow_config
+from pirl.physics.flows.base import ScalarState
 from pirl.validation import check_int
 
 
@@ -89,12 +94,19 @@ def _check_options(options: dict[str, Any] | None) -> None:
         raise ValueError(f"options: reset takes no options, got {sorted(options)}")
 
 
-def _check_action(action: Any, space: spaces.Box) -> torch.Tensor:
-    """``action`` as a float tensor of the space's shape (the range is checked by SwimmerEnv)."""
+def _action_array(action: Any, space: spaces.Box) -> np.ndarray:
+    """``action`` as an array of the space's shape and dtype."""
     array = np.asarray(action, dtype=space.dtype)
     if array.shape != space.shape:
         raise ValueError(f"action must have shape {space.shape}, got {array.shape}")
-    return torch.from_numpy(array.copy())  # a tensor of its own, without torch.tensor's slower path
+    return array
+
+
+def _check_action(action: Any, space: spaces.Box) -> torch.Tensor:
+    """``action`` as a float tensor of the space's shape (the range is checked by SwimmerEnv)."""
+    return torch.from_numpy(
+        _action_array(action, space).copy()
+    )  # a tensor of its own, without torch.tensor's slower path
 
 
 class _Batch:
@@ -191,15 +203,17 @@ class SwimmerGymEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         observe_time: append the time to the observation.
         dtype: ``float32`` (default) or ``float64``, of the physics and of the spaces.
         device: where the physics runs (observations are copied to numpy each step).
-        compile_flow: ``torch.compile`` the flow's substep loop (off by default): several
-            times the steps per second of one env once compiled (the first step pays
-            the compile, seconds), its trajectories equal to the default's to float
-            rounding, not bit for bit.
+        compile_flow: step through ``SwimmerEnv.advance`` and the ``torch.compile``-d
+            substep loop (off by default: one env steps faster through the flow's scalar
+            step, and the first compiled step pays the compile, seconds), its trajectories
+            equal to the default's to float rounding, not bit for bit.
         **overrides: flow parameters, the fields of :class:`FlowConfig` (``kappa=0.0``,
             ``action_mode="vector"``, …), validated as the Hydra ``flow`` config is.
 
     Attributes:
-        swimmer: the :class:`SwimmerEnv` underneath (its ``config``, ``flow``, …).
+        swimmer: the :class:`SwimmerEnv` underneath (its ``config``, ``flow``, …): its
+            generator draws the env's starts and noise; between resets its state is that
+            of the start unless ``compile_flow`` steps it.
 
     Example:
         >>> env = gymnasium.make("pirl/ABC-v0", kappa=0.0)
@@ -223,6 +237,12 @@ class SwimmerGymEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self.swimmer = self._batch.env
         self.observation_space = self._batch.observation_space
         self.action_space = self._batch.action_space
+        swimmer = self.swimmer
+        self._scalar = not compile_flow and swimmer.flow.scalar_step is not None and swimmer.device.type == "cpu"
+        # the buffer of a step's normals, drawn as SwimmerEnv's flow draws them (the same numbers)
+        self._noise = torch.empty((swimmer.config.n_substeps, swimmer.flow.normals_per_substep), dtype=swimmer._float)
+        self._state: ScalarState | None = None
+        self._steps = 0
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -231,12 +251,46 @@ class SwimmerGymEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         _check_options(options)
         super().reset(seed=_check_seed(seed))
         obs, info = self._batch.reset(seed)
+        if self._scalar:
+            self._state = {key: value[..., 0].tolist() for key, value in self.swimmer._state.items()}
+            self._steps = 0
         return obs[0], self._info(info)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Advance one step Δ under ``action`` (shape ``action_space.shape``, within [-5, 5])."""
+        if self._scalar:
+            return self._scalar_step(_action_array(action, self.action_space))
         obs, reward, terminated, truncated, info = self._batch.advance(_check_action(action, self.action_space)[None])
         return obs[0], reward, terminated, truncated, self._info(info)
+
+    def _scalar_step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """:meth:`SwimmerEnv.advance` of one env in scalar math: the same checks, the flow's
+        scalar step on the same normals, the state rounded to the env's dtype, the same
+        observation, reward, flags and time, bit for bit."""
+        if self._state is None:
+            raise gymnasium.error.ResetNeeded("call reset() before step()")
+        values = action.tolist()
+        if not all(abs(a) <= ACTION_BOUND for a in values):  # NaN fails the comparison
+            raise ValueError(f"action must be finite and within [-{ACTION_BOUND:g}, {ACTION_BOUND:g}]")
+        swimmer, dtype = self.swimmer, self.observation_space.dtype
+        flow, config = swimmer.flow, swimmer.config
+        noise = self._noise.normal_(0.0, flow.noise_std, generator=swimmer.rng).tolist()
+        cost = flow.scalar_step(self._state, values, noise)
+        arrays = {key: np.asarray(value, dtype) for key, value in self._state.items()}
+        self._state = {key: value.tolist() for key, value in arrays.items()}
+        self._steps += 1
+        separation = arrays["separation"]
+        parts = [separation]
+        if "relative_velocity" in config.observe:  # the flow's own, from the state as SwimmerEnv holds it
+            state = {key: torch.from_numpy(value).unsqueeze(-1) for key, value in arrays.items()}
+            parts.append(flow.relative_velocity(state)[0].numpy())
+        time = dtype.type(self._steps) * dtype.type(config.delta)  # k Δ in the env's dtype, as SwimmerEnv's
+        if self._batch.observe_time:
+            parts.append(np.array([time], dtype))
+        terminated = bool((separation * separation).sum() > config.max_separation**2)
+        truncated = self._steps >= config.n_steps
+        reward = float(dtype.type(-cost))
+        return np.concatenate(parts), reward, terminated, truncated, {"time": float(time), "separation": separation}
 
     @staticmethod
     def _info(info: dict[str, np.ndarray]) -> dict[str, Any]:
