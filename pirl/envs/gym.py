@@ -104,9 +104,8 @@ def _action_array(action: Any, space: spaces.Box) -> np.ndarray:
 
 def _check_action(action: Any, space: spaces.Box) -> torch.Tensor:
     """``action`` as a float tensor of the space's shape (the range is checked by SwimmerEnv)."""
-    return torch.from_numpy(
-        _action_array(action, space).copy()
-    )  # a tensor of its own, without torch.tensor's slower path
+    # a tensor of its own, without torch.tensor's slower path
+    return torch.from_numpy(_action_array(action, space).copy())
 
 
 class _Batch:
