@@ -13,7 +13,9 @@ Every step draws its noise in one ``normal_`` call (the normals scaled by the fl
 ``noise_std`` in the same pass) from the generator passed in, so a seeded generator
 gives a bit-reproducible trajectory. The normals are drawn into one buffer that the
 flow keeps and the next step overwrites, so a flow's increments and substeps must
-return new tensors, never views of them.
+return new tensors, never views of them. A batch of one on the CPU steps through the
+flow's :attr:`Flow.scalar_step` (float64 scalar math) on the same normals instead of the
+batched loop.
 """
 
 from __future__ import annotations
