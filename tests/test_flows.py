@@ -1,5 +1,6 @@
-"""Every registered flow: what the rest of pirl reads of it, and its torch stepper
-against its own scalar numpy stepper, an independent implementation of the same SDE."""
+"""Every registered flow: what the rest of pirl reads of it, and its batched torch stepper
+against its scalar step (``Flow.scalar_step``, what a single env runs), two
+implementations of the same SDE that share only the normals."""
 
 from pathlib import Path
 
