@@ -1,9 +1,6 @@
-# A Ray cluster through hydra-ray-launcher (pip install hydra-ray-launcher):
-# hydra/launcher=ray_cluster hydra.launcher.ray.init.address=<head>:6379
+# The population launcher on a Ray cluster, one Ray task per group:
+# hydra/launcher=ray_cluster [hydra.launcher.ray.address=auto|ray://<head>:10001]
+# (pip install 'pirl[ray]'; the same as hydra/launcher=population hydra.launcher.backend=ray)
 defaults:
-  - ray
-ray:
-  init:
-    address: null
-  remote:
-    num_cpus: 1
+  - population
+backend: ray

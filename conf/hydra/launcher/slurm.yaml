@@ -1,8 +1,11 @@
-# A SLURM cluster through hydra-submitit-launcher: hydra/launcher=slurm hydra.launcher.partition=<name>
+# The population launcher on SLURM, one job-array element per group:
+# hydra/launcher=slurm hydra.launcher.submitit.partition=<name> (pip install 'pirl[slurm]';
+# the same as hydra/launcher=population hydra.launcher.backend=submitit)
 defaults:
-  - submitit_slurm
-timeout_min: 60
-cpus_per_task: 1
-tasks_per_node: 1
-mem_gb: 4
-nodes: 1
+  - population
+backend: submitit
+submitit:
+  executor: slurm
+  timeout_min: 60
+  cpus_per_task: 1
+  mem_gb: 4
