@@ -231,5 +231,11 @@ def test_bad_report_config_is_named(override, message):
 def test_a_launcher_whose_plugin_is_missing_is_named(monkeypatch):
     cfg = compose_config("report", ["report.launcher=ray_cluster"])
     monkeypatch.setattr(importlib.util, "find_spec", lambda name: None)
-    with pytest.raises(ValueError, match=r"report.launcher=ray_cluster needs the Hydra plugin hydra-ray-launcher"):
+    with pytest.raises(ValueError, match=r"report.launcher=ray_cluster needs ray \(pip install -e '.\[ray\]'\)"):
         validate(cfg)
+
+
+def test_launcher_options_need_the_population_launcher():
+    cfg = compose_config("report", ["report.launcher=local"])
+    with pytest.raises(ValueError, match=r"hydra.launcher.backend=ray is passed on to the sweeps' population launcher"):
+        validate(cfg, ["hydra.launcher.backend=ray"])

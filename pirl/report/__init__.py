@@ -21,6 +21,7 @@ finished one recomputes nothing. :mod:`~.validate` holds the config's rules,
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -95,14 +96,17 @@ def make_figures(plan: Plan, out_dir: Path) -> list[Figure]:
     ]
 
 
-def write_report(cfg: DictConfig, out_dir: Path, progress: bool = True) -> dict[str, Any]:
-    """Validate ``cfg`` (``conf/report.yaml`` composed), run the missing jobs, make the
+def write_report(
+    cfg: DictConfig, out_dir: Path, progress: bool = True, launcher_options: Sequence[str] = ()
+) -> dict[str, Any]:
+    """Validate ``cfg`` (``conf/report.yaml`` composed), run the missing jobs (their
+    multiruns with the ``hydra.launcher.*`` overrides ``launcher_options``), make the
     figures (on ``cfg.threads`` torch threads), write ``table2.csv`` and ``REPORT.md``
     in ``out_dir``; return the jobs run and reused, the seconds and the figures' files."""
-    validate(cfg)
+    validate(cfg, launcher_options)
     torch.set_num_threads(cfg.threads)
     start = time.perf_counter()
-    plan = Plan(cfg, out_dir / "jobs")
+    plan = Plan(cfg, out_dir / "jobs", tuple(launcher_options))
     counts = run_jobs(plan, progress)
     loaded = load_results(plan)
     res = results(loaded)

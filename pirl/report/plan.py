@@ -58,6 +58,8 @@ class Plan:
 
     cfg: DictConfig
     jobs_dir: Path
+    #: ``hydra.launcher.*`` overrides every multirun gets (the report's own, passed on)
+    launcher_options: tuple[str, ...] = ()
 
     @property
     def sizes(self) -> DictConfig:
@@ -122,8 +124,12 @@ class Plan:
         return out
 
     def launcher_overrides(self) -> list[str]:
-        """The launcher of every multirun (``report.launcher``; null: Hydra's basic one)."""
-        return [] if not self.cfg.report.launcher else [f"hydra/launcher={self.cfg.report.launcher}"]
+        """The launcher of every multirun (``report.launcher``; null: Hydra's basic one) and its options."""
+        return (
+            []
+            if not self.cfg.report.launcher
+            else [f"hydra/launcher={self.cfg.report.launcher}", *self.launcher_options]
+        )
 
     def job_overrides(self, job: Job) -> list[str]:
         """The overrides of one job (a ``learners`` method's: all the flow's row gains and

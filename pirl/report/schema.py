@@ -91,8 +91,10 @@ class ExperimentConfig:
 class ReportSettings:
     """``quick`` shrinks every size; ``launcher`` is the ``hydra/launcher`` of the sweeps
     (``population``: a multirun's jobs that differ only in batchable keys as one
-    population in one process; ``local``: joblib over the local cores, ``slurm``,
-    ``ray_cluster``; null: Hydra's basic launcher, one job after another)."""
+    population in one process, its groups where ``hydra.launcher.backend`` says;
+    ``slurm`` and ``ray_cluster``: the population launcher on SLURM and on Ray;
+    ``local``: joblib over the local cores; null: Hydra's basic launcher, one job after
+    another)."""
 
     quick: bool = False
     launcher: str | None = "population"

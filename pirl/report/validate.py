@@ -6,6 +6,7 @@ refer to. A broken rule raises ``ValueError`` naming the key and the value.
 from __future__ import annotations
 
 import importlib.util
+from collections.abc import Sequence
 
 from omegaconf import DictConfig
 
@@ -13,32 +14,49 @@ from pirl.physics.flows import flow_config
 from pirl.report.plan import flow_variant, method_flows
 from pirl.validation import check_choice, check_int
 
-#: The Hydra plugin (module under ``hydra_plugins``) each launcher config needs.
+#: The module each launcher config needs, and the extra that installs it.
 LAUNCHER_PLUGINS = {
     "basic": None,
-    "population": "pirl_population",
-    "local": "hydra_joblib_launcher",
-    "joblib": "hydra_joblib_launcher",
-    "slurm": "hydra_submitit_launcher",
-    "submitit_local": "hydra_submitit_launcher",
-    "submitit_slurm": "hydra_submitit_launcher",
-    "ray_cluster": "hydra_ray_launcher",
+    "population": ("hydra_plugins.pirl_population", "pirl"),
+    "local": ("hydra_plugins.hydra_joblib_launcher", "sweep"),
+    "joblib": ("hydra_plugins.hydra_joblib_launcher", "sweep"),
+    "slurm": ("submitit", "slurm"),
+    "submitit_local": ("hydra_plugins.hydra_submitit_launcher", "sweep"),
+    "submitit_slurm": ("hydra_plugins.hydra_submitit_launcher", "sweep"),
+    "ray_cluster": ("ray", "ray"),
 }
+#: The launchers that are the population launcher (and read ``hydra.launcher.*`` as it does).
+POPULATION_LAUNCHERS = ("population", "slurm", "ray_cluster")
+#: The engine of each of the population launcher's backends.
+BACKEND_ENGINES = {"ray": ("ray", "ray"), "submitit": ("submitit", "slurm")}
 
 
-def _check_launcher(launcher: str | None) -> None:
-    """The sweeps' launcher must be one of ``hydra/launcher``'s and installed: either
+def _check_installed(what: str, module: str, extra: str) -> None:
+    if importlib.util.find_spec(module) is None:
+        raise ValueError(
+            f"{what} needs {module} (pip install -e '.[{extra}]'); or report.launcher=null for Hydra's basic launcher"
+        )
+
+
+def _check_launcher(launcher: str | None, options: Sequence[str] = ()) -> None:
+    """The sweeps' launcher must be one of ``hydra/launcher``'s and installed, and the
+    ``hydra.launcher.*`` options passed on to it the population launcher's: either
     mistake would fail every job."""
+    if options and launcher not in POPULATION_LAUNCHERS:
+        raise ValueError(
+            f"{options[0]} is passed on to the sweeps' population launcher: report.launcher must be one of "
+            f"{list(POPULATION_LAUNCHERS)}, got {launcher!r}"
+        )
     if launcher is None:
         return
     if launcher not in LAUNCHER_PLUGINS:
         raise ValueError(f"report.launcher must be one of {list(LAUNCHER_PLUGINS)} or null, got {launcher!r}")
-    plugin = LAUNCHER_PLUGINS[launcher]
-    if plugin is not None and importlib.util.find_spec(f"hydra_plugins.{plugin}") is None:
-        raise ValueError(
-            f"report.launcher={launcher} needs the Hydra plugin {plugin.replace('_', '-')} "
-            "(pip install -e '.[sweep]'); or report.launcher=null for Hydra's basic launcher"
-        )
+    if LAUNCHER_PLUGINS[launcher] is not None:
+        _check_installed(f"report.launcher={launcher}", *LAUNCHER_PLUGINS[launcher])
+    for option in options:
+        key, _, value = option.partition("=")
+        if key == "hydra.launcher.backend" and value in BACKEND_ENGINES:
+            _check_installed(option, *BACKEND_ENGINES[value])
 
 
 def _check_sizes(experiment: DictConfig, name: str) -> None:
@@ -89,9 +107,10 @@ def _check_figures(experiment: DictConfig) -> None:
         check_choice("experiment.figures.sep_methods", method, list(experiment.methods))
 
 
-def validate(cfg: DictConfig) -> None:
-    """Check a report's config (``conf/report.yaml`` composed); raise ``ValueError`` naming the broken rule."""
-    _check_launcher(cfg.report.launcher)
+def validate(cfg: DictConfig, launcher_options: Sequence[str] = ()) -> None:
+    """Check a report's config (``conf/report.yaml`` composed) and the ``hydra.launcher.*``
+    options its sweeps get; raise ``ValueError`` naming the broken rule."""
+    _check_launcher(cfg.report.launcher, launcher_options)
     check_int("report.parallel", cfg.report.parallel, low=1, high=1024)
     check_int("threads", cfg.threads, low=1, high=1024)
     for name in ("full", "quick"):
