@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 import ray
+from hydra import compose, initialize_config_module
 from hydra.core.utils import JobReturn, JobStatus
 from ray.cluster_utils import Cluster
 
@@ -202,3 +203,16 @@ def test_bad_launcher_options_are_named_before_any_job(tmp_path, monkeypatch, ca
     assert multirun(monkeypatch, "train", tmp_path, [["seed=0"]], *TINY, *backend, override) == 1
     assert message in capsys.readouterr().err
     assert not list(tmp_path.rglob("eval.json"))
+
+
+@pytest.mark.parametrize(
+    ("launcher", "backend", "executor"), [("ray_cluster", "ray", "slurm"), ("slurm", "submitit", "slurm")]
+)
+def test_the_cluster_launchers_are_the_population_launcher(launcher, backend, executor):
+    """hydra/launcher=ray_cluster and =slurm, which the README names, are the population
+    launcher on Ray and on SLURM (one task per group, not per job)."""
+    with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
+        cfg = compose("train", [f"hydra/launcher={launcher}"], return_hydra_config=True)
+    options = cfg.hydra.launcher
+    assert options._target_ == "hydra_plugins.pirl_population.population_launcher.PopulationLauncher"
+    assert (options.backend, options.submitit.executor, options.max_group_size) == (backend, executor, None)
