@@ -231,7 +231,7 @@ def test_bad_report_config_is_named(override, message):
 def test_a_launcher_whose_plugin_is_missing_is_named(monkeypatch):
     cfg = compose_config("report", ["report.launcher=ray_cluster"])
     monkeypatch.setattr(importlib.util, "find_spec", lambda name: None)
-    with pytest.raises(ValueError, match=r"report.launcher=ray_cluster needs the Hydra plugin hydra-ray-launcher"):
+    with pytest.raises(ValueError, match=r"report.launcher=ray_cluster needs ray \(pip install -e '.\[ray\]'\)"):
         validate(cfg)
 
 
@@ -245,3 +245,9 @@ def test_a_phase_is_dealt_into_balanced_multiruns_without_splitting_a_population
         assert {job[0] for job in b} & {job[0] for other in dealt if other is not b for job in other} == set()
     assert sorted(map(tuple, sum(dealt, []))) == sorted(map(tuple, sum(groups, [])))
     assert balanced(groups[:1], 4) == [groups[0]]  # never more multiruns than groups
+
+
+def test_launcher_options_need_the_population_launcher():
+    cfg = compose_config("report", ["report.launcher=local"])
+    with pytest.raises(ValueError, match=r"hydra.launcher.backend=ray is passed on to the sweeps' population launcher"):
+        validate(cfg, ["hydra.launcher.backend=ray"])
