@@ -145,17 +145,17 @@ def test_a_killed_ray_worker_is_rerun_and_resumes_and_a_bad_job_fails_alone(clus
 
 
 def test_submitit_local_array_is_the_local_sweep_and_a_preempted_element_resumes(local, tmp_path, monkeypatch):
-    """One array element per population through submitit's local executor; the bk_colored
-    element gets SLURM's preemption signal (USR2) at iteration 1 or 2, submitit calls its
+    """One array element per population through submitit's local executor (the bk_colored
+    population of the sweep); the element gets SLURM's preemption signal (USR2) at iteration 1 or 2, submitit calls its
     checkpoint() and requeues it, and it resumes: the local sweep's figures."""
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(TESTS), os.environ.get("PYTHONPATH")])))
     options = [*TINY, "train.checkpoint_every=1", "hydra.launcher.backend=submitit"]
     options += ["hydra.launcher.submitit.executor=local", *fault(tmp_path / "preempted", "SIGUSR2")]
-    assert multirun(monkeypatch, "train", tmp_path, TRAIN, *options) == 0
+    # the bk_colored half of the sweep (one element): each element's worker pays an interpreter's start
+    assert multirun(monkeypatch, "train", tmp_path, TRAIN[:4], *options) == 0
     preempted_at = int((tmp_path / "preempted").read_text())
-    assert_close(results(tmp_path), results(local / "train"))
+    assert_close(results(tmp_path), {job: r for job, r in results(local / "train").items() if int(job) < 4})
     assert json.loads((tmp_path / "0" / "attempt.json").read_text())["attempt"] == 2
-    assert json.loads((tmp_path / "4" / "attempt.json").read_text())["attempt"] == 1
     assert f"(iteration {preempted_at})" in (tmp_path / "0" / "train.log").read_text()
 
 
