@@ -359,6 +359,84 @@ def test_the_gain_is_set_in_place_for_the_estimator_that_holds_the_module():
     torch.testing.assert_close(value.phi, torch.tensor([[1.5], [0.1]]))
 
 
+def _closed_form(value: PhysicistValue, td: TensorDict) -> torch.Tensor:
+    """V_φ of ``theory.value`` at the module's buffers (as the module holds them), in float64."""
+    m = value.module
+    tau = m.horizon.double() - td["time"].double()
+    s2 = td["observation"].double().square().sum(-1, keepdim=True)
+    phi, dtilde = m.phi.double(), m.dtilde.double()
+    B = theory.value_coefficients_unchecked(tau, phi, m.beta.double(), m.kappa.double(), m.nu.double(), dtilde, m.d)
+    return -(B[0] * s2 + B[1])
+
+
+def _counting_closed_form(monkeypatch) -> list:
+    """Count the module's closed-form evaluations (its table's builds and off-grid calls)."""
+    calls = []
+    original = type(PhysicistValue(0.5, **KWARGS).module).coefficients
+
+    def counted(self, tau, phi, dtilde):
+        calls.append(tuple(tau.shape))
+        return original(self, tau, phi, dtilde)
+
+    monkeypatch.setattr(type(PhysicistValue(0.5, **KWARGS).module), "coefficients", counted)
+    return calls
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("phi", [0.7, [[0.3], [0.6], [0.3]]], ids=["one gain", "a gain per env"])
+def test_grid_times_read_the_table_equal_to_the_closed_form(monkeypatch, dtype, phi):
+    """Every time k Δ of the env's grid (k = 0…T/Δ, computed as the env computes it, in its
+    dtype): the tabled value equals the closed form at that time to float64 rounding,
+    then dtype's; the closed form runs once, for the table (one row per distinct gain),
+    not per call."""
+    calls = _counting_closed_form(monkeypatch)
+    value = PhysicistValue(phi, dtype=dtype, **KWARGS)
+    steps = torch.arange(201).expand(3, 201).unsqueeze(-1)
+    g = torch.Generator().manual_seed(3)
+    td = TensorDict({"observation": torch.randn(3, 201, 2, generator=g), "time": steps.to(dtype) * 0.05}, [3, 201])
+    td = td.to(dtype)
+    calls.clear()  # the constructor's check of the horizon values
+    for _ in range(2):
+        out = value(td.clone())["state_value"]
+    assert calls == [(201,)]  # the table, built once
+    expected = _closed_form(value, td)
+    eps = torch.finfo(dtype).eps
+    torch.testing.assert_close(out.double(), expected.to(dtype).double(), rtol=2 * eps, atol=0)
+    assert (out[:, -1] == 0).all()  # t = T
+
+
+def test_off_grid_times_get_the_closed_form(monkeypatch):
+    """Times between grid points (and one differing from k Δ by one float64 ulp) take the
+    closed form, each element its own way in a batch that mixes both."""
+    value = PhysicistValue([[0.3], [0.9]], dtype=torch.float64, **KWARGS)
+    grid = torch.arange(10, dtype=torch.float64).expand(2, 10).unsqueeze(-1) * 0.05
+    off = grid + 0.025
+    off[0, 3] = torch.nextafter(grid[0, 3], torch.tensor(1.0, dtype=torch.float64))
+    obs = torch.full((2, 10, 2), 0.4, dtype=torch.float64)
+    calls = _counting_closed_form(monkeypatch)
+    for times in (off, torch.where(torch.arange(10).unsqueeze(-1) % 2 == 0, grid, off)):
+        td = TensorDict({"observation": obs, "time": times}, [2, 10])
+        torch.testing.assert_close(value(td)["state_value"], _closed_form(value, td), rtol=1e-14, atol=0)
+    assert [shape for shape in calls if shape != (201,)] == [(2, 10, 1)] * 2
+
+
+def test_a_new_gain_rebuilds_the_table(monkeypatch):
+    """``value.phi = new`` (tracking, once per update) and ``load_state_dict`` change the
+    tabled values to those of the new gains."""
+    value = PhysicistValue([[0.3], [0.6]], dtype=torch.float64, **KWARGS)
+    times = torch.arange(0, 200, 20, dtype=torch.float64).expand(2, 10).unsqueeze(-1) * 0.05
+    td = TensorDict({"observation": torch.full((2, 10, 2), 0.4, dtype=torch.float64), "time": times}, [2, 10])
+    before = value(td.clone())["state_value"]
+    value.phi = torch.tensor([[1.5], [0.6]], dtype=torch.float64)
+    after = value(td.clone())["state_value"]
+    torch.testing.assert_close(after, _closed_form(value, td), rtol=1e-14, atol=0)
+    assert (after[0] != before[0]).all()
+    torch.testing.assert_close(after[1], before[1], rtol=1e-14, atol=0)  # its gain kept
+    other = PhysicistValue([[0.2], [2.0]], dtype=torch.float64, **KWARGS)
+    value.load_state_dict(other.state_dict())
+    torch.testing.assert_close(value(td.clone())["state_value"], other(td.clone())["state_value"], rtol=1e-14, atol=0)
+
+
 # ---------------------------------------------------------------- Monte Carlo
 STEPS = [10, 50, 90, 130, 170]  # time slices k: each path gives one state per slice
 BINS_PER_STEP = 5  # |s| quantile bins per slice

@@ -9,6 +9,9 @@ paper). It is the exact expected discounted return-to-go of prescribed control o
 white BK and the paper's approximation elsewhere. Nothing in it is learned: the
 module holds buffers only, so it drops into TorchRL's estimators and losses as a
 fixed critic. φ may differ per batch element (one physicist per env of a batch).
+
+Times on the env's step grid t = kΔ read B_k and C_k from a table computed once per
+gain (and D̃) for k = 0…T/Δ, rebuilt when one changes; other times get the closed form.
 """
 
 from __future__ import annotations
@@ -61,6 +64,7 @@ class _BKValue(nn.Module):
         kappa: float,
         nu: float,
         horizon: float,
+        delta: float,
         dtilde: Tensor,
         d: int,
         separation: slice,
@@ -72,6 +76,9 @@ class _BKValue(nn.Module):
         self.d, self.separation, self.width = d, separation, width
         self.observation_key, self.time_key = map(_key_name, keys)
         self.latest_time = horizon * (1 + _HORIZON_SLACK)
+        self.delta, self.n_grid = float(delta), math.floor(self.latest_time / delta)
+        self._table: tuple[Tensor, Tensor, Tensor, Tensor] | None = None
+        self._table_key: tuple | None = None
         self.register_buffer("phi", phi.to(dtype))
         self.register_buffer("dtilde", dtilde.to(dtype))
         for name, value in (("beta", beta), ("kappa", kappa), ("nu", nu), ("horizon", horizon)):
@@ -82,15 +89,7 @@ class _BKValue(nn.Module):
         module's dtype: where 2φ + ν < D̃ they grow as e^{(D̃ − 2φ − ν)T} (both are ≥ 0
         and grow with τ, so t = 0 is the worst case)."""
         f64 = torch.float64
-        B, C = theory.value_coefficients_unchecked(
-            self.horizon.to(f64),
-            phi.to(f64),
-            self.beta.to(f64),
-            self.kappa.to(f64),
-            self.nu.to(f64),
-            self.dtilde.to(f64),
-            self.d,
-        )
+        B, C = self.coefficients(self.horizon.to(f64), phi.to(f64), self.dtilde.to(f64))
         worst = torch.maximum(B, C).max()
         if not worst < torch.finfo(self.phi.dtype).max:
             g = (2 * phi.to(f64) + self.nu.to(f64) - self.dtilde.to(f64)).min().item()
@@ -125,17 +124,20 @@ class _BKValue(nn.Module):
                     f"the batch shape {list(expected[:-1])} of {self.observation_key}"
                 )
 
-    def check_values(self, observation: Tensor, time: Tensor) -> None:
+    def check_values(self, observation: Tensor, time: Tensor, on_grid: Tensor) -> bool:
         """Raise ``ValueError`` unless every entry is finite and 0 ≤ t ≤ T (up to the
-        float32 rounding of kΔ), ``time`` in float64. Two all-entries reductions and one
-        host read, so that it reads the physical tensors under vmap alike: the
-        observation's float64 sum, finite iff every entry is (a float32 input cannot
-        overflow it), and the least and greatest time (NaN propagates through both)."""
+        float32 rounding of kΔ), ``time`` in float64; return whether every time is on the
+        step grid (``on_grid``, elementwise). Four all-entries reductions and one host read,
+        so that it reads the physical tensors under vmap alike: the observation's float64
+        sum, finite iff every entry is (a float32 input cannot overflow it), the least and
+        greatest time (NaN propagates through both) and whether all are on the grid."""
         if time.numel() == 0:
-            return
-        total, earliest, latest = torch.stack([observation.sum(dtype=torch.float64), *torch.aminmax(time)]).tolist()
+            return True
+        checks = torch.stack([observation.sum(dtype=torch.float64), *torch.aminmax(time), on_grid.all().double()])
+        total, earliest, latest, all_on_grid = checks.tolist()
         if not (math.isfinite(total) and earliest >= 0.0 and latest <= self.latest_time):
             raise ValueError(self.describe_invalid(observation, time))
+        return all_on_grid == 1.0
 
     def describe_invalid(self, observation: Tensor, time: Tensor) -> str:
         """What is wrong with inputs that failed :meth:`check_values` (on failure only)."""
@@ -161,23 +163,47 @@ class _BKValue(nn.Module):
             f"{worst.item()!r} ({int(bad.sum())} of {bad.numel()} entries {side})"
         )
 
+    def coefficients(self, tau: Tensor, phi: Tensor, dtilde: Tensor) -> tuple[Tensor, Tensor]:
+        """B(τ) and C(τ) in float64 at the gains ``phi`` and growth rates ``dtilde`` (the closed form)."""
+        f64 = torch.float64
+        return theory.value_coefficients_unchecked(
+            tau, phi, self.beta.to(f64), self.kappa.to(f64), self.nu.to(f64), dtilde, self.d
+        )
+
+    def table(self, time_dtype: torch.dtype) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """The step grid t_k = kΔ, k = 0…T/Δ, computed in ``time_dtype`` as the env computes
+        its time (the step count in that dtype times Δ), as float64 [K]; B_k and C_k at
+        τ = T − t_k, float64 [G, K], for each of the G distinct pairs (φ, D̃); and each
+        element's pair (φ's shape). Rebuilt when a buffer changes (``phi`` set in place,
+        ``load_state_dict``, ``.to``): a population's physicist holds a pair per env but
+        few distinct ones, so the table has G rows."""
+        key = (time_dtype, *((b.data_ptr(), b._version, b.dtype, b.device) for b in self.buffers()))
+        if key != self._table_key:
+            f64 = torch.float64
+            phi, dtilde = torch.broadcast_tensors(self.phi.to(f64), self.dtilde.to(f64))
+            pairs, index = torch.unique(torch.stack([phi.flatten(), dtilde.flatten()], -1), dim=0, return_inverse=True)
+            steps = torch.arange(self.n_grid + 1, device=phi.device)
+            grid = (steps.to(time_dtype) * self.delta).to(f64)
+            B, C = self.coefficients((self.horizon.to(f64) - grid).clamp_min(0.0), pairs[:, :1], pairs[:, 1:])
+            self._table, self._table_key = (grid, B, C, index.reshape(phi.shape)), key
+        return self._table
+
     def forward(self, observation: Tensor, time: Tensor) -> Tensor:
         self.check_shapes(observation, time)
         f64 = torch.float64
         t = time.to(f64)
-        self.check_values(_physical(observation), _physical(t))
+        grid, B_k, C_k, pair = self.table(time.dtype)
+        # the nearest grid step (NaN and ±inf mapped into range: check_values rejects them)
+        step = (t / self.delta).round().nan_to_num(0.0).clamp(0, self.n_grid).long()
+        exact = t == grid[step]
+        on_grid = self.check_values(_physical(observation), _physical(t), _physical(exact))
         s2 = observation[..., self.separation].to(f64).square().sum(-1, keepdim=True)
-        # τ ≥ −(slack)·T: clamped, the float32 rounding of t = T gives V = 0 exactly
-        tau = (self.horizon.to(f64) - t).clamp_min(0.0)
-        B, C = theory.value_coefficients_unchecked(
-            tau,
-            self.phi.to(f64),
-            self.beta.to(f64),
-            self.kappa.to(f64),
-            self.nu.to(f64),
-            self.dtilde.to(f64),
-            self.d,
-        )
+        B, C = B_k[pair, step], C_k[pair, step]
+        if not on_grid:  # the closed form where t is off the grid
+            # τ ≥ −(slack)·T: clamped, the float32 rounding of t = T gives V = 0 exactly
+            tau = (self.horizon.to(f64) - t).clamp_min(0.0)
+            B_t, C_t = self.coefficients(tau, self.phi.to(f64), self.dtilde.to(f64))
+            B, C = torch.where(exact, B, B_t), torch.where(exact, C, C_t)
         return (-(B * s2 + C)).to(self.phi.dtype)
 
 
@@ -267,7 +293,7 @@ class PhysicistValue(TensorDictModule):
       of t = kΔ). At t = T (the ``("next", …)`` state ending an episode, which
       TorchRL's estimators evaluate) the value is 0.
 
-    The value checks are one elementwise mask, one reduction and one host read
+    The value checks and the test of the step grid share one host read
     (under ``torch.vmap`` too, as TorchRL's estimators call it).
 
     The physicist reads the *raw* separation: it cannot see a transform. A
@@ -343,7 +369,7 @@ class PhysicistValue(TensorDictModule):
         dtype = torch.get_default_dtype() if dtype is None else dtype
         if not dtype.is_floating_point:
             raise ValueError(f"dtype must be a floating-point dtype, got {dtype}")
-        core = _BKValue(gains, beta, kappa, nu, horizon, dtildes, d, separation, width, tuple(in_keys), dtype)
+        core = _BKValue(gains, beta, kappa, nu, horizon, delta, dtildes, d, separation, width, tuple(in_keys), dtype)
         core.check_horizon_values(core.phi)
         super().__init__(core, in_keys=in_keys, out_keys=out_keys)
         self.delta = float(delta)
