@@ -215,18 +215,19 @@ class SwimmerEnv(EnvBase):
         if self._state is None or mask is None:
             mask = torch.ones_like(self._steps, dtype=torch.bool)
             self._state = self.flow.initial_state(self.num_envs, self.rng, self.device, self._float)
-        elif self.blocks == 1:
+        else:  # each block draws the starts of its resetting envs only, in one call, as it would alone
             mask = mask.reshape(self.num_envs)
-            fresh = self.flow.initial_state(self.num_envs, self.rng, self.device, self._float)
-            self._state = {k: torch.where(mask, fresh[k], v) for k, v in self._state.items()}
-        else:  # a block draws a fresh batch only where one of its envs resets, as it would alone
-            mask = mask.reshape(self.num_envs)
-            size = self.num_envs // self.blocks
-            for b in mask.view(self.blocks, size).any(1).nonzero().flatten().tolist():
-                fresh = self.flow.initial_state(size, self._rngs[b], self.device, self._float)
-                rows, block_mask = slice(b * size, (b + 1) * size), mask[b * size : (b + 1) * size]
+            counts = mask.view(self.blocks, -1).sum(1).tolist()
+            draws = [
+                self.flow.start_normals(count, g, self.device, self._float)
+                for count, g in zip(counts, self._rngs, strict=True)
+                if count
+            ]
+            if draws:
+                fresh = self.flow.start_from_normals(torch.cat(draws))
+                rows = mask.nonzero().squeeze(-1)  # block-major, as the draws
                 for key, value in self._state.items():
-                    value[..., rows] = torch.where(block_mask, fresh[key], value[..., rows])
+                    value[..., rows] = fresh[key]
         self._steps = torch.where(mask, 0, self._steps)
         self._limits = torch.where(mask, self.config.n_steps, self._limits)
         out = self._observe()

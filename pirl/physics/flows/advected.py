@@ -37,6 +37,7 @@ class AdvectedPair(Flow):
     def __init__(self, config: FlowConfig):
         super().__init__(config)
         self.normals_per_substep = 2 * self.dim
+        self.extra_start_normals = self.dim  # the passive particle's start
 
     @abstractmethod
     def velocity(self, x: Tensor, scale: float = 1.0, out: Tensor | None = None) -> Tensor:
@@ -72,9 +73,11 @@ class AdvectedPair(Flow):
         vp, va = v.unbind(1)
         return vp - va, vp
 
-    def _initial_extra(self, separation, generator):
-        xp = torch.rand(separation.shape, generator=generator, device=separation.device, dtype=separation.dtype)
-        return {"passive": (2 * xp - 1) * math.pi}
+    def _initial_extra(self, separation, normals):
+        """x_p uniform in [−π, π)^d from normals z: π(2Φ(z) − 1) = π erf(z/√2), wrapped as
+        the steps wrap it (float rounding can reach π)."""
+        xp = torch.special.erf(normals * math.sqrt(0.5)).mul_(math.pi)
+        return {"passive": torch.remainder(xp + math.pi, 2 * math.pi) - math.pi}
 
     @property
     def noise_std(self) -> float:

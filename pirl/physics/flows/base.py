@@ -40,10 +40,14 @@ Generators = torch.Generator | Sequence[torch.Generator]
 NumpyStepper = Callable[[np.ndarray, np.ndarray], float]
 
 
+def unit_vectors(normals: Tensor, dim: int = -1) -> Tensor:
+    """iid standard ``normals`` scaled to unit length along ``dim``: uniform on the sphere."""
+    return normals / normals.norm(dim=dim, keepdim=True).clamp_min(torch.finfo(normals.dtype).tiny)
+
+
 def random_directions(n: int, dim: int, generator: torch.Generator, device, dtype) -> Tensor:
     """``n`` unit vectors uniform on the sphere S^{dim−1}, shape [n, dim]."""
-    v = torch.randn((n, dim), generator=generator, device=device, dtype=dtype)
-    return v / v.norm(dim=-1, keepdim=True).clamp_min(torch.finfo(dtype).tiny)
+    return unit_vectors(torch.randn((n, dim), generator=generator, device=device, dtype=dtype))
 
 
 def float64_normals(shape: tuple[int, ...], generator: torch.Generator, device) -> Tensor:
@@ -72,6 +76,8 @@ class Flow(ABC):
     gym_id: ClassVar[str]
     #: Normals each substep draws per environment.
     normals_per_substep: int
+    #: Normals of a fresh state besides its direction's (see :meth:`_initial_extra`).
+    extra_start_normals = 0
     #: True where the relative velocity has no pointwise value (white noise), so the
     #: observed one is the mean over the last step.
     velocity_from_steps = False
@@ -90,19 +96,38 @@ class Flow(ABC):
         self._noise: Tensor | None = None
 
     def initial_state(self, n: int, generator: Generators, device=None, dtype=torch.float32) -> State:
-        """A fresh state for ``n`` environments: |s| = s0 in a uniform direction (with one
-        generator per block, each block's as its own run would draw it)."""
+        """A fresh state for ``n`` environments: |s| = s0 in a uniform direction, the
+        flow's own start besides (with one generator per block, each block's as its own
+        run would draw it): :meth:`start_from_normals` of :meth:`start_normals`."""
+        return self.start_from_normals(self.start_normals(n, generator, device, dtype))
+
+    def start_normals(self, n: int, generator: Generators, device=None, dtype=torch.float32) -> Tensor:
+        """All the randomness of ``n`` fresh starts, [n, :attr:`normals_per_start`] standard
+        normals, in one draw per generator (one per block: each block's ``n/B`` rows as
+        its own run draws them), so that any envs' starts cost one call."""
         if not isinstance(generator, torch.Generator):
-            blocks = [self.initial_state(n // len(generator), g, device, dtype) for g in generator]
-            return {key: torch.cat([block[key] for block in blocks], -1) for key in blocks[0]}
-        s = (self.config.s0 * random_directions(n, self.dim, generator, device, dtype)).T.contiguous()
-        state = {"separation": s, **self._initial_extra(s, generator)}
+            size = n // len(generator)
+            return torch.cat([self.start_normals(size, g, device, dtype) for g in generator])
+        return torch.randn((n, self.normals_per_start), generator=generator, device=device, dtype=dtype)
+
+    @property
+    def normals_per_start(self) -> int:
+        """Normals one env's fresh state is made of: its direction's d, then the flow's own."""
+        return self.dim + self.extra_start_normals
+
+    def start_from_normals(self, normals: Tensor) -> State:
+        """Fresh states from :meth:`start_normals`' normals [n, normals_per_start]: the
+        separation s0·z/|z| from the first d, the flow's own from the rest."""
+        z = normals.T.contiguous()  # component-first: each component's n in a row
+        s = self.config.s0 * unit_vectors(z[: self.dim], dim=0)
+        state = {"separation": s, **self._initial_extra(s, z[self.dim :])}
         if self.mean_velocity:
             state["mean_velocity"] = torch.zeros_like(s)
         return state
 
-    def _initial_extra(self, separation: Tensor, generator: torch.Generator) -> State:
-        """Flow-specific state besides the separation [d, N] (none by default)."""
+    def _initial_extra(self, separation: Tensor, normals: Tensor) -> State:
+        """Flow-specific state besides the separation [d, N], from ``normals``
+        [:attr:`extra_start_normals`, N] (none by default)."""
         return {}
 
     @property

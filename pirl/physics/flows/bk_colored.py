@@ -50,11 +50,12 @@ class ColoredBK(BKFlow):
     def __init__(self, config: BKColoredConfig):
         super().__init__(config)
         self.gradient_scale = 1.0 / config.tau
+        self.extra_start_normals = self.dim * self.dim  # the gradient's start G
 
-    def _initial_extra(self, separation, generator):
+    def _initial_extra(self, separation, normals):
         cfg = self.config
         d, n = separation.shape
-        G = torch.randn((d, d, n), generator=generator, device=separation.device, dtype=separation.dtype)
+        G = normals.reshape(d, d, n)
         return {"gradient": gradient_increments(G, cfg.D, 1.0 / math.sqrt(2 * cfg.tau - cfg.dt))}
 
     def next_gradient(self, sigma: Tensor, dsigma_over_tau: Tensor) -> Tensor:
