@@ -146,17 +146,29 @@ class MemberAdam:
 
     @torch.no_grad()
     def step(self) -> None:
+        """One Adam step of every parameter with a gradient, each line of the update one
+        ``torch._foreach`` op over all of them (the same ops, in the same order, as one
+        parameter at a time)."""
         self.steps += 1
         beta1, beta2 = self.betas
         correction1, correction2_sqrt = 1 - beta1**self.steps, math.sqrt(1 - beta2**self.steps)
-        for p, exp_avg, exp_avg_sq in zip(self.params, self.exp_avg, self.exp_avg_sq, strict=True):
-            if p.grad is None:
-                continue
-            exp_avg.lerp_(p.grad, 1 - beta1)
-            exp_avg_sq.mul_(beta2).addcmul_(p.grad, p.grad, value=1 - beta2)
-            denom = (exp_avg_sq.sqrt() / correction2_sqrt).add_(self.eps)
-            step_size = (self.lrs / correction1).to(p.dtype).view(-1, *(1,) * (p.ndim - 1))
-            p.sub_(step_size * exp_avg / denom)
+        live = [i for i, p in enumerate(self.params) if p.grad is not None]
+        if not live:
+            return
+        params = [self.params[i] for i in live]
+        grads = [p.grad for p in params]
+        exp_avgs, exp_avg_sqs = [self.exp_avg[i] for i in live], [self.exp_avg_sq[i] for i in live]
+        torch._foreach_lerp_(exp_avgs, grads, 1 - beta1)
+        torch._foreach_mul_(exp_avg_sqs, beta2)
+        torch._foreach_addcmul_(exp_avg_sqs, grads, grads, value=1 - beta2)
+        denoms = torch._foreach_sqrt(exp_avg_sqs)
+        torch._foreach_div_(denoms, correction2_sqrt)
+        torch._foreach_add_(denoms, self.eps)
+        step_size = self.lrs / correction1
+        sizes = [step_size.to(p.dtype).view(-1, *(1,) * (p.ndim - 1)).expand_as(p) for p in params]
+        updates = torch._foreach_mul(sizes, exp_avgs)
+        torch._foreach_div_(updates, denoms)
+        torch._foreach_sub_(params, updates)
 
     def state_dict(self) -> dict:
         return {"steps": self.steps, "exp_avg": self.exp_avg, "exp_avg_sq": self.exp_avg_sq, "lrs": self.lrs}
@@ -228,6 +240,8 @@ class Population:
         first = members[0]
         self.cfg, self.flow, self.agent = first.cfg, first.flow, first.agent
         self.gamma = first.agent.gamma
+        # what each checkpoint records of the members, resolved once: not per checkpoint
+        self.dirs, self.configs = [str(m.out_dir) for m in members], [training_config(m.cfg) for m in members]
         singles, values, states = [], [], []
         for m in members:  # each member's initial weights, from its run's global RNG
             torch.manual_seed(int(m.cfg.seed))
@@ -319,8 +333,8 @@ class Population:
         def checkpoint(finished: bool) -> None:
             save_checkpoint(
                 self.members[0].out_dir / POPULATION_FILE,
-                members=[str(m.out_dir) for m in self.members],
-                configs=[training_config(m.cfg) for m in self.members],
+                members=self.dirs,
+                configs=self.configs,
                 actor=self.actor.state_dict(),
                 value=self.value.state_dict(),
                 optim=self.optim.state_dict(),
@@ -380,8 +394,7 @@ class Population:
         state = checkpoint_to_resume(self.cfg.train.resume, path, where)
         if state is None:
             return None
-        now = ([str(m.out_dir) for m in self.members], [training_config(m.cfg) for m in self.members])
-        if (state["members"], state["configs"]) != now:
+        if (state["members"], state["configs"]) != (self.dirs, self.configs):
             raise ValueError(f"train.resume: {path} is of another population (other members or configs)")
         log.info("resuming the population of %d from %s (iteration %d)", self.size, path, state["iteration"])
         return state
@@ -403,7 +416,7 @@ class Population:
             iteration=iteration,
             episodes=episodes,
             finished=finished,
-            config=training_config(m.cfg),
+            config=self.configs[i],
             train_seconds=seconds,
             population=self.size,
         )
