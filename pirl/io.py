@@ -16,6 +16,7 @@ import io
 import json
 import os
 import tempfile
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -75,11 +76,46 @@ def save_png(fig: Figure, path: str | os.PathLike) -> Path:
 CHECKPOINT_FORMAT = "pirl.checkpoint/1"
 
 
-def save_checkpoint(path: str | os.PathLike, **state: Any) -> Path:
+class BackgroundWriter:
+    """:func:`atomic_write_bytes` in a worker thread, one write at a time and in order:
+    the caller serialises (a snapshot of its state, taken at once), the disk's write and
+    fsyncs leave the caller's loop. :meth:`wait` (before a write that must be on disk)
+    raises a failed write's error. Use as a context manager: leaving it waits."""
+
+    def __init__(self):
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pirl-writer")
+        self._pending: Future | None = None
+
+    def write(self, path: str | os.PathLike, data: bytes) -> None:
+        """Write ``data`` to ``path`` atomically, after the previous write, in the background."""
+        self.wait()
+        self._pending = self._pool.submit(atomic_write_bytes, path, data)
+
+    def wait(self) -> None:
+        """Block until the pending write is on disk (raising its error, if it failed)."""
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            pending.result()
+
+    def __enter__(self) -> BackgroundWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        try:
+            self.wait()
+        finally:
+            self._pool.shutdown()
+
+
+def save_checkpoint(path: str | os.PathLike, writer: BackgroundWriter | None = None, **state: Any) -> Path:
     """Atomically write ``state`` (tensors, state dicts and plain values, no other
-    objects) with ``torch.save``, marked with :data:`CHECKPOINT_FORMAT`."""
+    objects) with ``torch.save``, marked with :data:`CHECKPOINT_FORMAT`; with ``writer``,
+    serialised now and written in its background thread."""
     buffer = io.BytesIO()
     torch.save({"format": CHECKPOINT_FORMAT, **state}, buffer)
+    if writer is not None:
+        writer.write(path, buffer.getvalue())
+        return Path(path)
     return atomic_write_bytes(path, buffer.getvalue())
 
 

@@ -11,7 +11,7 @@ import pytest
 import yaml
 from hydra import compose, initialize_config_module
 
-from pirl.io import atomic_write_bytes, write_json
+from pirl.io import BackgroundWriter, atomic_write_bytes, load_checkpoint, save_checkpoint, write_json
 from pirl.summarize import summarize
 from pirl.train import run as train
 
@@ -114,3 +114,23 @@ def test_every_result_file_is_renamed_into_place(tmp_path, monkeypatch):
     expected = {"eval.json", "checkpoint.pt", "learning_curve.png", "resolved_config.yaml", "summary.csv", "summary.md"}
     assert expected <= names
     assert all(src.startswith(f".{dst}.") and src.endswith(".tmp") for src, dst in renamed)
+
+
+def test_the_background_writer_writes_in_order_and_raises_a_failed_write(tmp_path, monkeypatch):
+    """Checkpoints written off the loop (population.pt): each write atomic, one at a time,
+    in order (the last one lands); a failed write's error reaches the caller at the next
+    write or wait, never silently."""
+    target = tmp_path / "state.pt"
+    with BackgroundWriter() as writer:
+        for i in range(20):
+            save_checkpoint(target, writer, iteration=i, payload=list(range(1000)))
+    assert load_checkpoint(target)["iteration"] == 19
+    assert [p.name for p in tmp_path.iterdir()] == ["state.pt"]
+    monkeypatch.setattr(os, "fsync", lambda fd: (_ for _ in ()).throw(OSError("disk full")))
+    writer = BackgroundWriter()
+    writer.write(target, b"x")
+    with pytest.raises(OSError, match="disk full"):
+        writer.wait()
+    with pytest.raises(OSError, match="disk full"), writer:
+        writer.write(target, b"y")
+    assert load_checkpoint(target)["iteration"] == 19  # the old file, whole

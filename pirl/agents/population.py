@@ -26,7 +26,8 @@ be, computed beside the others:
   ``pirl.evaluate`` reads), ``resolved_config.yaml`` and ``eval.json``
   (:func:`~pirl.agents.evaluation.evaluate_policy`'s contract, plus ``population``:
   P). The population's own state, rewritten every ``train.checkpoint_every``
-  iterations to resume it (``train.resume=true``), is ``population.pt`` in the first
+  iterations to resume it (``train.resume=true``; serialised in the loop, written and
+  fsynced by a background thread, atomically), is ``population.pt`` in the first
   member's directory; the members' ``checkpoint.pt`` and ``curve.csv`` are written at
   the end.
 
@@ -61,7 +62,7 @@ from pirl.curve import LearningCurve, plot_learning_curve
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.envs.transforms import PreviousReward
 from pirl.evaluation import member_returns
-from pirl.io import atomic_write_bytes, load_checkpoint, save_checkpoint
+from pirl.io import BackgroundWriter, atomic_write_bytes, load_checkpoint, save_checkpoint
 from pirl.modules.policies import prescribed_control
 from pirl.modules.population import MemberGenerators, load_member_actor, member_actor
 from pirl.physics.config import FlowConfig
@@ -330,9 +331,10 @@ class Population:
         def seconds() -> float:
             return earlier + time.perf_counter() - started
 
-        def checkpoint(finished: bool) -> None:
+        def checkpoint(finished: bool, writer: BackgroundWriter | None = None) -> None:
             save_checkpoint(
                 self.members[0].out_dir / POPULATION_FILE,
+                writer,
                 members=self.dirs,
                 configs=self.configs,
                 actor=self.actor.state_dict(),
@@ -356,30 +358,32 @@ class Population:
 
         bar = tqdm(total=cfg.train.episodes, desc="training", unit="ep", disable=not progress)
         resumed_at = iteration
-        for iteration, data in enumerate(collector, start=resumed_at + 1):
-            done = whole_episodes(data, flow)
-            rewards = data["next", "episode_reward"].squeeze(-1)
-            physicist_phis = self.agent.baseline.gains(self.value, self.size)
-            for i in range(self.size):
-                rows = slice(i * num_envs, (i + 1) * num_envs)
-                member_done = done[rows]
-                returns = rewards[rows][member_done]
-                episodes[i] += int(member_done.sum())
-                curves[i].append(
-                    iteration=iteration,
-                    env_steps=iteration * frames_per_member,
-                    episodes=episodes[i],
-                    mean_return=returns.mean().item() if returns.numel() else math.nan,
-                    mean_gain=data["action"][rows].mean().item() if gain_mode else math.nan,
-                    physicist_phi=physicist_phis[i],
-                )
-                logs[i].update(curves[i])
-            self._optimise(data, iteration)
-            self.agent.baseline.after_update(self.value, self.actor, data, self.size)
-            collector.update_policy_weights_()
-            bar.update(min(iteration * frames_per_member // flow.n_steps, cfg.train.episodes) - bar.n)
-            if iteration % cfg.train.checkpoint_every == 0:
-                checkpoint(finished=False)
+        # the periodic population.pt serialised in the loop, written and fsynced beside it
+        with BackgroundWriter() as writer:
+            for iteration, data in enumerate(collector, start=resumed_at + 1):
+                done = whole_episodes(data, flow)
+                rewards = data["next", "episode_reward"].squeeze(-1)
+                physicist_phis = self.agent.baseline.gains(self.value, self.size)
+                for i in range(self.size):
+                    rows = slice(i * num_envs, (i + 1) * num_envs)
+                    member_done = done[rows]
+                    returns = rewards[rows][member_done]
+                    episodes[i] += int(member_done.sum())
+                    curves[i].append(
+                        iteration=iteration,
+                        env_steps=iteration * frames_per_member,
+                        episodes=episodes[i],
+                        mean_return=returns.mean().item() if returns.numel() else math.nan,
+                        mean_gain=data["action"][rows].mean().item() if gain_mode else math.nan,
+                        physicist_phi=physicist_phis[i],
+                    )
+                    logs[i].update(curves[i])
+                self._optimise(data, iteration)
+                self.agent.baseline.after_update(self.value, self.actor, data, self.size)
+                collector.update_policy_weights_()
+                bar.update(min(iteration * frames_per_member // flow.n_steps, cfg.train.episodes) - bar.n)
+                if iteration % cfg.train.checkpoint_every == 0:
+                    checkpoint(finished=False, writer=writer)
         bar.close()
         for run_log, curve in zip(logs, curves, strict=True):
             run_log.update(curve, final=True)
