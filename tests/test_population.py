@@ -11,6 +11,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 import torch
+from tensordict import TensorDict
 
 from pirl import SwimmerEnv
 from pirl.agents.population import evaluate_population, member, populations, train_population
@@ -45,6 +46,23 @@ def test_env_blocks_are_the_separate_envs(flow):
             for key in ("observation", "reward", "done"):
                 assert torch.equal(td["next", key][i * n : (i + 1) * n], own["next", key])
         td = next_td
+
+
+def test_a_partial_reset_draws_the_starts_of_its_resetting_envs_only():
+    """Block b with k_b envs resetting draws [k_b, normals_per_start] normals from its own
+    generator in one call, none where k_b = 0: each generator ends where such a draw ends."""
+    env = SwimmerEnv("bk_colored", num_envs=12, seed=[3, 11, 5])
+    env.reset()
+    mask = torch.zeros(12, 1, dtype=torch.bool)
+    mask[[1, 2, 9]] = True  # two resets in block 0, none in block 1, one in block 2
+    before = [g.get_state() for g in env.rng]
+    env.reset(TensorDict({"_reset": mask}, [12]))
+    for g, state, resets in zip(env.rng, before, [2, 0, 1], strict=True):
+        replay = torch.Generator()
+        replay.set_state(state)
+        if resets:
+            torch.randn((resets, env.flow.normals_per_start), generator=replay)
+        assert torch.equal(g.get_state(), replay.get_state())
 
 
 MEMBERS = [["seed=0", "{key}=0.6"], ["seed=1", "{key}=0.9"], ["seed=2", "{key}=1.2", "optim.lr=0.01"]]
