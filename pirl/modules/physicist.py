@@ -177,8 +177,12 @@ class _BKValue(nn.Module):
         element's pair (φ's shape). Rebuilt when a buffer changes (``phi`` set in place,
         ``load_state_dict``, ``.to``): a population's physicist holds a pair per env but
         few distinct ones, so the table has G rows."""
-        key = (time_dtype, *((b.data_ptr(), b._version, b.dtype, b.device) for b in self.buffers()))
-        if key != self._table_key:
+        # the buffers themselves (held, so that a new tensor cannot reuse an old one's id),
+        # which TorchRL's functional losses swap in and out, and their in-place versions
+        buffers = list(self.buffers())
+        key, old = (time_dtype, buffers, [b._version for b in buffers]), self._table_key
+        built = old is not None and old[0] == key[0] and old[2] == key[2]
+        if not (built and all(a is b for a, b in zip(old[1], buffers, strict=True))):
             f64 = torch.float64
             phi, dtilde = torch.broadcast_tensors(self.phi.to(f64), self.dtilde.to(f64))
             pairs, index = torch.unique(torch.stack([phi.flatten(), dtilde.flatten()], -1), dim=0, return_inverse=True)
@@ -192,19 +196,29 @@ class _BKValue(nn.Module):
         self.check_shapes(observation, time)
         f64 = torch.float64
         t = time.to(f64)
+        s2 = observation[..., self.separation].to(f64).square().sum(-1, keepdim=True)
+        if any(torch._C._functorch.is_batchedtensor(b) for b in self.buffers()):
+            # the buffers batched by a vmap over parameter sets (TorchRL's functional
+            # losses): no table can be built under that vmap, so the closed form throughout
+            self.check_values(_physical(observation), _physical(t), torch.ones((), dtype=torch.bool))
+            B, C = self.closed_form(t)
+            return (-(B * s2 + C)).to(self.phi.dtype)
         grid, B_k, C_k, pair = self.table(time.dtype)
         # the nearest grid step (NaN and ±inf mapped into range: check_values rejects them)
         step = (t / self.delta).round().nan_to_num(0.0).clamp(0, self.n_grid).long()
         exact = t == grid[step]
         on_grid = self.check_values(_physical(observation), _physical(t), _physical(exact))
-        s2 = observation[..., self.separation].to(f64).square().sum(-1, keepdim=True)
         B, C = B_k[pair, step], C_k[pair, step]
         if not on_grid:  # the closed form where t is off the grid
-            # τ ≥ −(slack)·T: clamped, the float32 rounding of t = T gives V = 0 exactly
-            tau = (self.horizon.to(f64) - t).clamp_min(0.0)
-            B_t, C_t = self.coefficients(tau, self.phi.to(f64), self.dtilde.to(f64))
+            B_t, C_t = self.closed_form(t)
             B, C = torch.where(exact, B, B_t), torch.where(exact, C, C_t)
         return (-(B * s2 + C)).to(self.phi.dtype)
+
+    def closed_form(self, t: Tensor) -> tuple[Tensor, Tensor]:
+        """B and C at the float64 times ``t`` by the closed form, at the module's gains."""
+        # τ ≥ −(slack)·T: clamped, the float32 rounding of t = T gives V = 0 exactly
+        tau = (self.horizon.to(torch.float64) - t).clamp_min(0.0)
+        return self.coefficients(tau, self.phi.to(torch.float64), self.dtilde.to(torch.float64))
 
 
 def _per_element(name: str, value: float | Sequence[float] | Tensor) -> Tensor:
