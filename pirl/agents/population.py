@@ -26,7 +26,8 @@ be, computed beside the others:
   ``pirl.evaluate`` reads), ``resolved_config.yaml`` and ``eval.json``
   (:func:`~pirl.agents.evaluation.evaluate_policy`'s contract, plus ``population``:
   P). The population's own state, rewritten every ``train.checkpoint_every``
-  iterations to resume it (``train.resume=true``), is ``population.pt`` in the first
+  iterations to resume it (``train.resume=true``; serialised in the loop, written and
+  fsynced by a background thread, atomically), is ``population.pt`` in the first
   member's directory; the members' ``checkpoint.pt`` and ``curve.csv`` are written at
   the end.
 
@@ -61,7 +62,7 @@ from pirl.curve import LearningCurve, plot_learning_curve
 from pirl.envs.swimmer import SwimmerEnv
 from pirl.envs.transforms import PreviousReward
 from pirl.evaluation import member_returns
-from pirl.io import atomic_write_bytes, load_checkpoint, save_checkpoint
+from pirl.io import BackgroundWriter, atomic_write_bytes, load_checkpoint, save_checkpoint
 from pirl.modules.policies import prescribed_control
 from pirl.modules.population import MemberGenerators, load_member_actor, member_actor
 from pirl.physics.config import FlowConfig
@@ -153,17 +154,29 @@ class MemberAdam:
 
     @torch.no_grad()
     def step(self) -> None:
+        """One Adam step of every parameter with a gradient, each line of the update one
+        ``torch._foreach`` op over all of them (the same ops, in the same order, as one
+        parameter at a time)."""
         self.steps += 1
         beta1, beta2 = self.betas
         correction1, correction2_sqrt = 1 - beta1**self.steps, math.sqrt(1 - beta2**self.steps)
-        for p, exp_avg, exp_avg_sq in zip(self.params, self.exp_avg, self.exp_avg_sq, strict=True):
-            if p.grad is None:
-                continue
-            exp_avg.lerp_(p.grad, 1 - beta1)
-            exp_avg_sq.mul_(beta2).addcmul_(p.grad, p.grad, value=1 - beta2)
-            denom = (exp_avg_sq.sqrt() / correction2_sqrt).add_(self.eps)
-            step_size = (self.lrs / correction1).to(p.dtype).view(-1, *(1,) * (p.ndim - 1))
-            p.sub_(step_size * exp_avg / denom)
+        live = [i for i, p in enumerate(self.params) if p.grad is not None]
+        if not live:
+            return
+        params = [self.params[i] for i in live]
+        grads = [p.grad for p in params]
+        exp_avgs, exp_avg_sqs = [self.exp_avg[i] for i in live], [self.exp_avg_sq[i] for i in live]
+        torch._foreach_lerp_(exp_avgs, grads, 1 - beta1)
+        torch._foreach_mul_(exp_avg_sqs, beta2)
+        torch._foreach_addcmul_(exp_avg_sqs, grads, grads, value=1 - beta2)
+        denoms = torch._foreach_sqrt(exp_avg_sqs)
+        torch._foreach_div_(denoms, correction2_sqrt)
+        torch._foreach_add_(denoms, self.eps)
+        step_size = self.lrs / correction1
+        sizes = [step_size.to(p.dtype).view(-1, *(1,) * (p.ndim - 1)).expand_as(p) for p in params]
+        updates = torch._foreach_mul(sizes, exp_avgs)
+        torch._foreach_div_(updates, denoms)
+        torch._foreach_sub_(params, updates)
 
     def state_dict(self) -> dict:
         return {"steps": self.steps, "exp_avg": self.exp_avg, "exp_avg_sq": self.exp_avg_sq, "lrs": self.lrs}
@@ -235,6 +248,8 @@ class Population:
         first = members[0]
         self.cfg, self.flow, self.agent = first.cfg, first.flow, first.agent
         self.gamma = first.agent.gamma
+        # what each checkpoint records of the members, resolved once: not per checkpoint
+        self.dirs, self.configs = [str(m.out_dir) for m in members], [training_config(m.cfg) for m in members]
         singles, values, states = [], [], []
         for m in members:  # each member's initial weights, from its run's global RNG
             torch.manual_seed(int(m.cfg.seed))
@@ -326,11 +341,12 @@ class Population:
         def seconds() -> float:
             return earlier + time.perf_counter() - started
 
-        def checkpoint(finished: bool) -> None:
+        def checkpoint(finished: bool, writer: BackgroundWriter | None = None) -> None:
             save_checkpoint(
                 self.members[0].out_dir / POPULATION_FILE,
-                members=[str(m.out_dir) for m in self.members],
-                configs=[training_config(m.cfg) for m in self.members],
+                writer,
+                members=self.dirs,
+                configs=self.configs,
                 actor=self.actor.state_dict(),
                 value=self.value.state_dict(),
                 optim=self.optim.state_dict(),
@@ -352,30 +368,32 @@ class Population:
 
         bar = tqdm(total=cfg.train.episodes, desc="training", unit="ep", disable=not progress)
         resumed_at = iteration
-        for iteration, data in enumerate(collector, start=resumed_at + 1):
-            done = whole_episodes(data, flow)
-            rewards = data["next", "episode_reward"].squeeze(-1)
-            physicist_phis = self.agent.baseline.gains(self.value, self.size)
-            for i in range(self.size):
-                rows = slice(i * num_envs, (i + 1) * num_envs)
-                member_done = done[rows]
-                returns = rewards[rows][member_done]
-                episodes[i] += int(member_done.sum())
-                curves[i].append(
-                    iteration=iteration,
-                    env_steps=iteration * frames_per_member,
-                    episodes=episodes[i],
-                    mean_return=returns.mean().item() if returns.numel() else math.nan,
-                    mean_gain=data["action"][rows].mean().item() if gain_mode else math.nan,
-                    physicist_phi=physicist_phis[i],
-                )
-                logs[i].update(curves[i])
-            self._optimise(data, iteration)
-            self.agent.baseline.after_update(self.value, self.actor, data, self.size)
-            collector.update_policy_weights_()
-            bar.update(min(iteration * frames_per_member // flow.n_steps, cfg.train.episodes) - bar.n)
-            if iteration % cfg.train.checkpoint_every == 0:
-                checkpoint(finished=False)
+        # the periodic population.pt serialised in the loop, written and fsynced beside it
+        with BackgroundWriter() as writer:
+            for iteration, data in enumerate(collector, start=resumed_at + 1):
+                done = whole_episodes(data, flow)
+                rewards = data["next", "episode_reward"].squeeze(-1)
+                physicist_phis = self.agent.baseline.gains(self.value, self.size)
+                for i in range(self.size):
+                    rows = slice(i * num_envs, (i + 1) * num_envs)
+                    member_done = done[rows]
+                    returns = rewards[rows][member_done]
+                    episodes[i] += int(member_done.sum())
+                    curves[i].append(
+                        iteration=iteration,
+                        env_steps=iteration * frames_per_member,
+                        episodes=episodes[i],
+                        mean_return=returns.mean().item() if returns.numel() else math.nan,
+                        mean_gain=data["action"][rows].mean().item() if gain_mode else math.nan,
+                        physicist_phi=physicist_phis[i],
+                    )
+                    logs[i].update(curves[i])
+                self._optimise(data, iteration)
+                self.agent.baseline.after_update(self.value, self.actor, data, self.size)
+                collector.update_policy_weights_()
+                bar.update(min(iteration * frames_per_member // flow.n_steps, cfg.train.episodes) - bar.n)
+                if iteration % cfg.train.checkpoint_every == 0:
+                    checkpoint(finished=False, writer=writer)
         bar.close()
         for run_log, curve in zip(logs, curves, strict=True):
             run_log.update(curve, final=True)
@@ -390,8 +408,7 @@ class Population:
         state = checkpoint_to_resume(self.cfg.train.resume, path, where)
         if state is None:
             return None
-        now = ([str(m.out_dir) for m in self.members], [training_config(m.cfg) for m in self.members])
-        if (state["members"], state["configs"]) != now:
+        if (state["members"], state["configs"]) != (self.dirs, self.configs):
             raise ValueError(f"train.resume: {path} is of another population (other members or configs)")
         log.info("resuming the population of %d from %s (iteration %d)", self.size, path, state["iteration"])
         return state
@@ -413,7 +430,7 @@ class Population:
             iteration=iteration,
             episodes=episodes,
             finished=finished,
-            config=training_config(m.cfg),
+            config=self.configs[i],
             train_seconds=seconds,
             population=self.size,
         )
