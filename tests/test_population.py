@@ -117,6 +117,14 @@ def test_prescribed_control_members_are_their_separate_evaluations_bit_for_bit(t
     for cfg, result, i in zip(configs, evaluate_population(members, progress=False), range(3), strict=True):
         alone = evaluate(cfg, tmp_path / f"alone{i}", progress=False, overrides=[])
         assert {k: v for k, v in result.items() if k != "population"} == alone
+    # a pirl.train multirun of them (nothing to learn: evaluated, as each pirl.train run is)
+    trained = [
+        member(compose_config("train", [*sizes, *o]), tmp_path / f"t{i}", training=True) for i, o in enumerate(over)
+    ]
+    for result, again in zip(
+        train_population(trained, progress=False), evaluate_population(members, progress=False), strict=True
+    ):
+        assert result == again
 
 
 @pytest.mark.device

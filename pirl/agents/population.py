@@ -445,7 +445,10 @@ class Population:
 def train_population(members: Sequence[Member], progress: bool = True) -> list[dict]:
     """Train ``members`` (of one population: :func:`populations`) as one run, then
     evaluate each; write every member's outputs (see the module doc); return their
-    ``eval.json``."""
+    ``eval.json``. Members that learn nothing (prescribed control, the optimum) are
+    evaluated, as their ``pirl.train`` runs are."""
+    if not type(members[0].agent).learns:
+        return evaluate_population(members, progress)
     for m in members:
         m.out_dir.mkdir(parents=True, exist_ok=True)
     population = Population(members)

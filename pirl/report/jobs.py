@@ -44,7 +44,7 @@ def run_jobs(plan: Plan, progress: bool = True) -> dict[str, int]:
     """Launch every unfinished job (no ``eval.json``): per phase (first the methods that
     need no other's actors, then those whose ``checkpoint_from`` does), the jobs of
     ``pirl.train`` and of ``pirl.evaluate`` each dealt into ``report.parallel`` multiruns
-    of about equal size, a method's jobs on one flow (one population) staying together
+    of about equal size (one in a quick report), a method's jobs on one flow (one population) staying together
     (Hydra's ``pirl_jobs`` sweeper of an explicit job list, ``jobs/logs/<name>.json``),
     and, but in a quick report, one multirun for each job of a ``learners`` method
     (``<phase>-<entry>-<method>-<flow>``: one process of many learners each, the longest
@@ -80,7 +80,8 @@ def run_jobs(plan: Plan, progress: bool = True) -> dict[str, int]:
                         else:
                             groups[entry][method, job.flow].append(plan.job_overrides(job))
             for entry, by_group in groups.items():
-                dealt = balanced(list(by_group.values()), parallel)
+                # quick: one multirun per entry, whose start would cost more than the balance saves
+                dealt = balanced(list(by_group.values()), 1 if plan.cfg.report.quick else parallel)
                 for b, jobs in enumerate(dealt):
                     multiruns[f"phase{number}-{entry}" + (f"-{b}" if len(dealt) > 1 else ""), entry] = jobs
             bar.total = run + sum(len(jobs) for jobs in multiruns.values())
