@@ -128,8 +128,7 @@ def test_each_learner_update_is_their_update(cross_terms):
     advantages = torch.randn(3, steps, generator=g, dtype=torch.float64)
     actor = paper_actor(FLOW, learners=3, seeds=seeds).double()
     mlp = actor.module[0].module.mlp
-    update = PaperUpdate(mlp, 1e-2, cross_terms, 3 * steps, 2, "cpu", torch.float64)
-    update.bucket = 4  # the MLP over 4 then 8 padded steps: the padding counts nowhere
+    update = PaperUpdate(mlp, 1e-2, cross_terms, steps, 2, "cpu", torch.float64)
     update.start_episode()
     nets = _their_nets(seeds)
     optims = [torch.optim.Adam(net.parameters(), lr=1e-2) for net in nets]

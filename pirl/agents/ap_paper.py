@@ -154,13 +154,8 @@ class PaperUpdate:
     """The learners' update of one env step (see the module doc): the stacked MLP over the
     learner-major episode so far, each alive learner's loss, one fused Adam step.
 
-    ``states`` [L, T/Δ, obs], ``samples`` and ``advantages`` [L, T/Δ] hold the episode
-    (past its k steps so far, finite leftovers that the loss masks out); ``sums`` [L, 3]
-    the running sums of the cross-term loss."""
-
-    #: the update runs the MLP over the episode so far padded to a multiple of this many
-    #: steps: a few shapes, whose buffers the allocator reuses, instead of one per length
-    bucket = 20
+    ``states`` [L, T/Δ, obs], ``samples`` and ``advantages`` [L, T/Δ] hold the episode;
+    ``sums`` [L, 3] the running sums of the cross-term loss."""
 
     def __init__(self, mlp: StackedMLP, lr: float, cross_terms: bool, steps: int, obs_dim: int, device, dtype):
         self.mlp, self.cross_terms = mlp, cross_terms
@@ -171,14 +166,13 @@ class PaperUpdate:
         self.advantages = torch.zeros_like(self.samples)
         self.sums = torch.zeros((n, 3), device=device, dtype=torch.float64)
 
-    def _loss(self, states, samples, advantages, sums, k: int, alive):
-        """Each learner's loss over the episode's first ``k`` steps (zero for one past its
-        episode's end), [L]."""
+    def _loss(self, states, samples, advantages, sums, alive):
+        """Each learner's loss over the episode so far (zero for one past its episode's end), [L]."""
         mean, log_std = (x.squeeze(-1) for x in PaperNet.heads(self.mlp.learner_major(states)))
         if self.cross_terms:
-            per_learner = cross_score_loss(mean, log_std, sums, k)
+            per_learner = cross_score_loss(mean, log_std, sums)
         else:
-            per_learner = diagonal_score_loss(mean, log_std, samples, advantages, k)
+            per_learner = diagonal_score_loss(mean, log_std, samples, advantages)
         return torch.where(alive, per_learner, 0.0)
 
     def start_episode(self) -> None:
@@ -204,9 +198,7 @@ class PaperUpdate:
     def step(self, k: int, alive: torch.Tensor, episode: int) -> None:
         """One Adam step on the ``k`` steps so far of every ``alive`` learner; a
         non-finite loss raises, naming the learners, before it reaches Adam."""
-        padded = min(self.states.shape[1], -(-k // self.bucket) * self.bucket)
-        so_far = self.states[:, :padded], self.samples[:, :padded], self.advantages[:, :padded]
-        per_learner = self._loss(*so_far, self.sums, k, alive)
+        per_learner = self._loss(self.states[:, :k], self.samples[:, :k], self.advantages[:, :k], self.sums, alive)
         if not torch.isfinite(per_learner).all():
             bad = (~torch.isfinite(per_learner)).nonzero().flatten().tolist()
             raise FloatingPointError(f"episode {episode}, step {k}: the loss of learners {bad} is not finite")

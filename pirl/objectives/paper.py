@@ -31,26 +31,18 @@ def score_sums(advantage: Tensor, sample: Tensor) -> Tensor:
     return torch.stack([a, ax, ax * x], -1)
 
 
-def cross_score_loss(mean: Tensor, log_std: Tensor, sums: Tensor, steps: int) -> Tensor:
+def cross_score_loss(mean: Tensor, log_std: Tensor, sums: Tensor) -> Tensor:
     r"""Each learner's loss of the authors' code (the module doc), [L]: ``mean`` and
-    ``log_std`` [L, K] at the episode's states, of which the first ``steps`` (k ≤ K) are the
-    episode so far (the rest, padding, count nowhere), ``sums`` [L, 3] the running
-    :math:`(S_0, S_1, S_2)` over those k steps (:func:`score_sums`)."""
+    ``log_std`` [L, k] at the episode's k states so far, ``sums`` [L, 3] the running
+    :math:`(S_0, S_1, S_2)` over its k steps (:func:`score_sums`)."""
     s0, s1, s2 = (x.to(mean.dtype).unsqueeze(-1) for x in sums.unbind(-1))
     quad = (s2 - 2 * mean * s1 + mean.square() * s0) * torch.exp(-2 * log_std) / 2
-    return _first(quad + (log_std + _HALF_LOG_2PI) * s0, steps).sum(-1) / steps**2
+    return (quad + (log_std + _HALF_LOG_2PI) * s0).sum(-1) / mean.shape[-1] ** 2
 
 
-def diagonal_score_loss(mean: Tensor, log_std: Tensor, sample: Tensor, advantage: Tensor, steps: int) -> Tensor:
+def diagonal_score_loss(mean: Tensor, log_std: Tensor, sample: Tensor, advantage: Tensor) -> Tensor:
     r"""Each learner's loss of the paper's Algorithm, [L]:
-    :math:`\frac1k \sum_i −\log N(a_i; μ_i, σ_i) A_i` over the episode's k = ``steps`` steps so
-    far (``sample`` and ``advantage`` [L, K], the others as :func:`cross_score_loss`'s)."""
+    :math:`\frac1k \sum_i −\log N(a_i; μ_i, σ_i) A_i` over the episode's k steps so far
+    (``sample`` and ``advantage`` [L, k], the others as :func:`cross_score_loss`'s)."""
     neg_log_prob = (sample - mean).square() * torch.exp(-2 * log_std) / 2 + log_std + _HALF_LOG_2PI
-    return _first(neg_log_prob * advantage, steps).sum(-1) / steps
-
-
-def _first(per_step: Tensor, steps: int) -> Tensor:
-    """``per_step`` [L, K] with its entries past the first ``steps`` zeroed (no gradient)."""
-    if steps == per_step.shape[-1]:
-        return per_step
-    return torch.where(torch.arange(per_step.shape[-1], device=per_step.device) < steps, per_step, 0.0)
+    return (neg_log_prob * advantage).mean(-1)
