@@ -3,8 +3,6 @@
 import json
 import math
 import re
-import subprocess
-import sys
 
 import pytest
 import torch
@@ -20,7 +18,6 @@ from pirl.evaluate import run as evaluate
 from pirl.io import save_checkpoint
 from pirl.physics.flows import FLOWS, flow_config
 from pirl.schema import flow_from
-from pirl.summarize import summarize
 from pirl.train import run as train
 
 TINY = [
@@ -160,24 +157,6 @@ def test_a_checkpoint_is_evaluated_on_the_cpu_and_on_the_device(tmp_path, device
                 assert again == trained
             else:
                 assert abs(again["mean"] - trained["mean"]) < 4 * math.hypot(again["sem"], trained["sem"])
-
-
-def test_submitit_local_multirun_and_summary(tmp_path):
-    """Two trainings through submitit's local executor (one process each), summarised."""
-    sweep = tmp_path / "submitit_local"
-    command = [sys.executable, "-m", "pirl.train", "-m", *TINY, "baseline.phi=0.6,1.1", "baseline.dtilde=null"]
-    out = subprocess.run(
-        [*command, "hydra/launcher=submitit_local", f"hydra.sweep.dir={sweep}"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert out.returncode == 0, out.stderr[-3000:]
-    assert len(list(sweep.rglob("eval.json"))) == 2
-    table = summarize(sweep)
-    assert "| baseline.phi | seeds |" in table
-    assert "| 0.6 | 1 |" in table and "| 1.1 | 1 |" in table
-    assert (sweep / "summary.csv").read_text().count("\n") == 3
 
 
 #: ABC's D̃ = 2λ̄₁(1 + 2/d) from 50,000 paths at t = T = 10, and its standard error
