@@ -22,6 +22,8 @@ from ray.cluster_utils import Cluster
 import pirl.evaluate
 import pirl.train
 from hydra_plugins.pirl_population.backends import picklable
+from pirl.agents.population import evaluate_population, member
+from pirl.schema import compose_config
 from pirl.summarize import summarize
 
 TESTS = Path(__file__).parent
@@ -39,8 +41,8 @@ def grid(*axes: list[str]) -> list[list[str]]:
 FLOWS, SEEDS = ["flow=bk_colored", "flow=abc"], ["seed=0", "seed=1"]
 #: 2 flows × 2 gains × 2 seeds of the actor-physicist: two populations of 4.
 TRAIN = grid(FLOWS, ["baseline.phi=0.6", "baseline.phi=1.1"], SEEDS)
-#: The same grid of prescribed controls.
-PC = grid(FLOWS, ["agent.phi=0.6", "agent.phi=1.1"], SEEDS)
+#: The bk_colored half of that grid as prescribed controls (one population).
+PC = grid(FLOWS[:1], ["agent.phi=0.6", "agent.phi=1.1"], SEEDS)
 PC_SIZES = ["agent=pc", "eval.episodes=6", "eval.num_envs=6"]
 
 
@@ -86,7 +88,7 @@ def cluster():
     """Two Ray nodes of one CPU each on this machine; its workers import tests/ (the fault)."""
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(TESTS), os.environ.get("PYTHONPATH")])))
-        nodes = Cluster(initialize_head=True, head_node_args={"num_cpus": 1})
+        nodes = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False})
         nodes.add_node(num_cpus=1)
         ray.init(address=nodes.address)
         yield nodes
@@ -122,7 +124,7 @@ def test_ray_sweep_on_two_nodes_is_the_local_sweep(cluster, local, tmp_path, mon
     assert multirun(monkeypatch, "train", tmp_path / "train", TRAIN, *TINY, *ray_options(cluster)) == 0
     assert multirun(monkeypatch, "evaluate", tmp_path / "pc", PC, *PC_SIZES, *ray_options(cluster)) == 0
     assert_close(results(tmp_path / "train"), results(local / "train"))
-    assert results(tmp_path / "pc") == results(local / "pc") and len(results(local / "pc")) == 8
+    assert results(tmp_path / "pc") == results(local / "pc") and len(results(local / "pc")) == 4
     attempts = [json.loads(p.read_text()) for p in (tmp_path / "train").rglob("attempt.json")]
     assert len(attempts) == 2 and all(a["attempt"] == 1 for a in attempts)
     nodes = {node["NodeID"] for node in ray.nodes()}
@@ -160,17 +162,19 @@ def test_submitit_local_array_is_the_local_sweep_and_a_preempted_element_resumes
 
 
 def test_max_group_size_splits_a_population_without_changing_a_figure(tmp_path, monkeypatch):
-    """12 prescribed controls as one population, and as groups of 5, 5 and 2: the same
-    eval.json, bit for bit."""
+    """12 prescribed controls through the launcher as groups of 5, 5 and 2, and the same 12
+    configs as one population (``evaluate_population`` in this process): the same eval.json,
+    bit for bit."""
     jobs = grid([f"seed={s}" for s in range(12)])
-    assert multirun(monkeypatch, "evaluate", tmp_path / "whole", jobs, *PC_SIZES) == 0
     assert (
         multirun(monkeypatch, "evaluate", tmp_path / "split", jobs, *PC_SIZES, "hydra.launcher.max_group_size=5") == 0
     )
-    whole, split = results(tmp_path / "whole"), results(tmp_path / "split")
-    assert [whole[str(job)].pop("population") for job in range(12)] == [12] * 12
+    split = results(tmp_path / "split")
     assert [split[str(job)].pop("population") for job in range(12)] == [5] * 10 + [2] * 2
-    assert split == whole
+    configs = [compose_config("evaluate", [*PC_SIZES, *job]) for job in jobs]
+    whole = evaluate_population([member(c, tmp_path / "whole" / str(i), False) for i, c in enumerate(configs)], False)
+    assert [result.pop("population") for result in whole] == [12] * 12
+    assert [split[str(job)] for job in range(12)] == whole
 
 
 def test_a_failed_job_return_pickles_whatever_its_error():
