@@ -358,8 +358,8 @@ class APPaper(Agent):
         learner's return and mean gain over its own steps."""
         n = env.num_envs
         td = env.reset()
-        observation, time_now = td.get("observation"), td.get("time")
-        state_value = value.module(observation, time_now).squeeze(-1)
+        observation = td.get("observation")
+        state_value = value.module(observation, td.get("time")).squeeze(-1)
         alive = torch.ones(n, dtype=torch.bool, device=env.device)
         total = torch.zeros(n, dtype=torch.float64, device=env.device)
         gain_sum = torch.zeros_like(total)
@@ -379,11 +379,10 @@ class APPaper(Agent):
             alive = alive & ~terminated
             if not alive.any():
                 break
-            observation, time_now, state_value = step.observation, step.time, next_value
-            if terminated.any():  # the env restarts, the learner sits out the episode
+            observation, state_value = step.observation, next_value
+            if terminated.any():  # the env restarts (its states stay finite); its learner sits out the episode
                 fresh = env.reset(TensorDict({"_reset": terminated.unsqueeze(-1)}, batch_size=[n], device=env.device))
-                observation, time_now = fresh.get("observation"), fresh.get("time")
-                state_value = value.module(observation, time_now).squeeze(-1)
+                observation = fresh.get("observation")
         return total.tolist(), (gain_sum / taken).tolist()
 
     def _learner_config(self, config: dict, gains: list[float], i: int) -> dict:
