@@ -44,7 +44,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from tensordict import TensorDict, TensorDictBase
 
-from pirl.envs.swimmer import SwimmerEnv, resolve_dtype
+from pirl.envs.swimmer import SwimmerEnv, action_range_error, resolve_dtype
 from pirl.physics.config import ACTION_BOUND, FlowConfig
 from pirl.physics.flows import FLOWS, flow_config
 from pirl.physics.flows.base import ScalarState
@@ -270,7 +270,7 @@ class SwimmerGymEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             raise gymnasium.error.ResetNeeded("call reset() before step()")
         values = action.tolist()
         if not all(abs(a) <= ACTION_BOUND for a in values):  # NaN fails the comparison
-            raise ValueError(f"action must be finite and within [-{ACTION_BOUND:g}, {ACTION_BOUND:g}]")
+            raise action_range_error()
         swimmer, dtype = self.swimmer, self.observation_space.dtype
         flow, config = swimmer.flow, swimmer.config
         noise = self._noise.normal_(0.0, flow.noise_std, generator=swimmer.rng).tolist()

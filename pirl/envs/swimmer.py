@@ -28,6 +28,12 @@ def resolve_dtype(dtype: str | torch.dtype) -> torch.dtype:
     return dtype
 
 
+def action_range_error() -> ValueError:
+    """The error of an action that is not finite or outside [−5, 5], worded once for
+    every env that checks one (:meth:`SwimmerEnv.advance`, the gymnasium single env)."""
+    return ValueError(f"action must be finite and within [-{ACTION_BOUND:g}, {ACTION_BOUND:g}]")
+
+
 class Transition(NamedTuple):
     """One step of :meth:`SwimmerEnv.advance`: the keys of its ``step`` output but ``done``, [N, ·] each."""
 
@@ -248,7 +254,7 @@ class SwimmerEnv(EnvBase):
             raise ValueError(f"action must have shape {tuple(expected)}, got {tuple(action.shape)}")
         action = action.to(self._float)
         if self.check_actions and not action.abs().le(ACTION_BOUND).all():  # NaN fails the comparison
-            raise ValueError(f"action must be finite and within [-{ACTION_BOUND:g}, {ACTION_BOUND:g}]")
+            raise action_range_error()
         self._state, cost = self.flow.step(self._state, action, self.rng)
         self._steps = self._steps + 1
         observation, time = self._observation()
