@@ -9,6 +9,7 @@ where torch sees no GPU) stops the session before any test, never a silent CPU r
 """
 
 import os
+from pathlib import Path
 
 import pytest
 import torch
@@ -27,6 +28,32 @@ def pytest_configure(config: pytest.Config) -> None:
         config.stash[_DEVICE] = torch.device(check_device(os.environ.get(DEVICE_VARIABLE, "cpu"), DEVICE_VARIABLE))
     except ValueError as err:
         raise pytest.UsageError(str(err)) from None
+
+
+#: The modules whose tests start interpreters, Ray nodes or whole sweeps, longest first:
+#: they run first, so that the two workers of ``-n 2`` do not end on one of them.
+LONG_FIRST = (
+    "test_report.py",
+    "test_cluster.py",
+    "test_population.py",
+    "test_sweep_failures.py",
+    "test_bad_inputs.py",
+    "test_resume.py",
+    "test_config_validation.py",
+)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_cmdline_main(config: pytest.Config) -> None:
+    """Under ``-n`` without a ``--dist``, xdist's ``loadfile``: a module stays on one worker,
+    so that its module-scoped fixtures (a Ray cluster, a reference sweep) are built once."""
+    if getattr(config.option, "numprocesses", None) and config.option.dist == "no":
+        config.option.dist = "loadfile"
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    rank = {name: i for i, name in enumerate(LONG_FIRST)}
+    items.sort(key=lambda item: rank.get(Path(item.fspath).name, len(rank)))  # stable: the rest as collected
 
 
 @pytest.fixture

@@ -3,15 +3,13 @@ issue "No silent wrong answers"): checkpoints from another run, flow or file, re
 without a checkpoint, missing extras, unusable run directories, devices this torch
 lacks, bad seeds and actions (a failing job in a multirun: test_sweep_failures.py)."""
 
-import os
 import re
-import subprocess
-import sys
 
 import gymnasium
 import numpy as np
 import pytest
 import torch
+from sweeps import hydra_main
 
 from pirl import SwimmerEnv
 from pirl.agents import options
@@ -161,27 +159,20 @@ def test_a_short_run_writes_its_csv_log(tmp_path):
     assert (tmp_path / "train" / "scalars" / "mean_gain.csv").is_file()
 
 
-def _cli(module, *args, env=None):
-    return subprocess.run(
-        [sys.executable, "-m", module, *args],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        env={**os.environ, **(env or {})},
-    )
-
-
-def test_the_cli_prints_one_line_for_a_foreign_checkpoint_and_an_unusable_run_directory(tmp_path):
+def test_the_cli_prints_one_line_for_a_foreign_checkpoint_and_an_unusable_run_directory(tmp_path, monkeypatch, capsys):
+    """In this process (tests/sweeps.py); tests/test_config_validation.py runs the CLI itself."""
     foreign = tmp_path / "foreign.pt"
     foreign.write_text("hello")
-    out = _cli("pirl.evaluate", "agent=a2c", f"agent.checkpoint={foreign}", f"hydra.run.dir={tmp_path / 'e'}")
-    assert out.returncode == 1 and out.stdout == ""
-    (line,) = out.stderr.strip().splitlines()
+    status = hydra_main(
+        monkeypatch, "evaluate", "agent=a2c", f"agent.checkpoint={foreign}", f"hydra.run.dir={tmp_path / 'e'}"
+    )
+    out = capsys.readouterr()
+    assert status == 1 and out.out == ""
+    (line,) = out.err.strip().splitlines()
     assert line.startswith(f"error: agent.checkpoint: {foreign} is not a pirl checkpoint (")
     blocked = tmp_path / "file"
     blocked.write_text("")
-    out = _cli("pirl.train", f"hydra.run.dir={blocked / 'run'}")
-    assert out.returncode == 1
-    assert out.stderr.strip().splitlines() == [
+    assert hydra_main(monkeypatch, "train", f"hydra.run.dir={blocked / 'run'}") == 1
+    assert capsys.readouterr().err.strip().splitlines() == [
         f"error: hydra.run.dir={blocked / 'run'} cannot be a run directory: {blocked} is a file"
     ]

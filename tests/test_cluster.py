@@ -10,7 +10,6 @@ import itertools
 import json
 import os
 import pickle
-import sys
 from pathlib import Path
 
 import pytest
@@ -18,9 +17,8 @@ import ray
 from hydra import compose, initialize_config_module
 from hydra.core.utils import JobReturn, JobStatus
 from ray.cluster_utils import Cluster
+from sweeps import multirun
 
-import pirl.evaluate
-import pirl.train
 from hydra_plugins.pirl_population.backends import picklable
 from pirl.agents.population import evaluate_population, member
 from pirl.schema import compose_config
@@ -44,21 +42,6 @@ TRAIN = grid(FLOWS, ["baseline.phi=0.6", "baseline.phi=1.1"], SEEDS)
 #: The bk_colored half of that grid as prescribed controls (one population).
 PC = grid(FLOWS[:1], ["agent.phi=0.6", "agent.phi=1.1"], SEEDS)
 PC_SIZES = ["agent=pc", "eval.episodes=6", "eval.num_envs=6"]
-
-
-def multirun(monkeypatch, entry: str, sweep_dir: Path, jobs: list[list[str]], *options: str) -> int:
-    """``python -m pirl.<entry> -m hydra/sweeper=pirl_jobs`` of ``jobs`` with ``options`` and
-    ``hydra/launcher=population``, in this process; its exit status."""
-    sweep_dir.mkdir(parents=True, exist_ok=True)
-    job_file = sweep_dir / "jobs.json"
-    job_file.write_text(json.dumps(jobs))
-    argv = [entry, "-m", "hydra/sweeper=pirl_jobs", f"hydra.sweeper.jobs={job_file}", *options]
-    monkeypatch.setattr(sys, "argv", [*argv, "hydra/launcher=population", f"hydra.sweep.dir={sweep_dir}"])
-    try:
-        getattr(pirl, entry).main()
-    except SystemExit as exit:
-        return exit.code
-    return 0
 
 
 def results(sweep_dir: Path) -> dict[str, dict]:

@@ -5,7 +5,7 @@ unknown group option); the CLI prints it as one line."""
 import copy
 import dataclasses
 import functools
-import os
+import re
 import subprocess
 import sys
 import typing
@@ -15,6 +15,7 @@ from hydra import compose, initialize_config_module
 from hydra.core.global_hydra import GlobalHydra
 from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
+from sweeps import hydra_main
 
 import pirl.agents.actor_critic
 import pirl.agents.ap_paper
@@ -277,28 +278,23 @@ def test_every_numeric_field_is_range_checked(hydra_context, run_until_compute, 
     assert named, f"{key}: none of {values} was refused with the key named: {errors}"
 
 
-def _cli(tmp_path, *args, **env):
-    return subprocess.run(
-        [sys.executable, "-m", "pirl.train", *args, f"hydra.run.dir={tmp_path}"],
+def test_cli_prints_one_error_line_without_traceback(tmp_path):
+    out = subprocess.run(
+        [sys.executable, "-m", "pirl.train", "collector.num_envs=0", f"hydra.run.dir={tmp_path}"],
         capture_output=True,
         text=True,
-        env={**os.environ, **env},
         timeout=120,
     )
-
-
-def test_cli_prints_one_error_line_without_traceback(tmp_path):
-    out = _cli(tmp_path, "collector.num_envs=0")
     assert out.returncode == 1
     assert out.stderr.strip().splitlines() == ["error: collector.num_envs must be an integer in [1, 1000000], got 0"]
     assert out.stdout == ""
     assert not (tmp_path / "eval.json").exists() and not (tmp_path / "checkpoint.pt").exists()
 
 
-def test_cli_keeps_the_traceback_with_hydra_full_error(tmp_path):
-    out = _cli(tmp_path, "collector.num_envs=0", HYDRA_FULL_ERROR="1")
-    assert out.returncode == 1
-    assert "Traceback (most recent call last)" in out.stderr
-    assert out.stderr.strip().splitlines()[-1] == (
-        "ValueError: collector.num_envs must be an integer in [1, 1000000], got 0"
-    )
+def test_cli_keeps_the_traceback_with_hydra_full_error(tmp_path, monkeypatch):
+    """In this process (tests/sweeps.py): the ValueError itself leaves the entry point, which the
+    interpreter prints as its traceback."""
+    monkeypatch.setenv("HYDRA_FULL_ERROR", "1")
+    message = "collector.num_envs must be an integer in [1, 1000000], got 0"
+    with pytest.raises(ValueError, match=re.escape(message)):
+        hydra_main(monkeypatch, "train", "collector.num_envs=0", f"hydra.run.dir={tmp_path}")

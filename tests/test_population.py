@@ -12,6 +12,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 import torch
+from sweeps import hydra_main
 from tensordict import TensorDict
 
 from pirl import SwimmerEnv
@@ -164,17 +165,12 @@ def test_what_cannot_share_a_population_is_grouped_apart(tmp_path):
     assert populations(members, training=True) == [[0, 1], [2], [3], [4], [5]]
 
 
-def _sweep(*args, timeout=600):
-    return subprocess.run(
-        [sys.executable, "-m", *args, "hydra/launcher=population"], capture_output=True, text=True, timeout=timeout
-    )
-
-
-def test_the_launcher_writes_every_job_as_the_basic_launcher_and_fails_a_bad_member_alone(tmp_path):
-    out = _sweep(
-        "pirl.evaluate", "-m", "agent=pc", "agent.phi=0.5,9,1.1", "eval.episodes=8", f"hydra.sweep.dir={tmp_path}"
-    )
-    assert out.returncode == 1 and "error: agent.phi must be in [-5, 5], got 9.0" in out.stderr
+def test_the_launcher_writes_every_job_as_the_basic_launcher_and_fails_a_bad_member_alone(
+    tmp_path, monkeypatch, capsys
+):
+    sweep = ["-m", "agent=pc", "agent.phi=0.5,9,1.1", "eval.episodes=8", f"hydra.sweep.dir={tmp_path}"]
+    assert hydra_main(monkeypatch, "evaluate", *sweep, "hydra/launcher=population") == 1
+    assert "error: agent.phi must be in [-5, 5], got 9.0" in capsys.readouterr().err
     for job in ("0", "2"):
         assert {p.name for p in (tmp_path / job / ".hydra").iterdir()} == {
             "config.yaml",
@@ -188,7 +184,7 @@ def test_the_launcher_writes_every_job_as_the_basic_launcher_and_fails_a_bad_mem
     assert "| 0.5 | 1 |" in table and "| 1.1 | 1 |" in table
 
 
-def test_a_killed_population_resumes_to_the_uninterrupted_results(tmp_path):
+def test_a_killed_population_resumes_to_the_uninterrupted_results(tmp_path, monkeypatch):
     """SIGKILL mid-training, the same command with train.resume=true: every member's eval.json
     is the uninterrupted population's (trained in this process, in a thread, meanwhile)."""
     options = [
@@ -221,8 +217,8 @@ def test_a_killed_population_resumes_to_the_uninterrupted_results(tmp_path):
         assert killed.wait() == -signal.SIGKILL
         full = uninterrupted.result()
     assert not load_checkpoint(state_path)["finished"] and not (tmp_path / "run" / "0" / "eval.json").exists()
-    resumed = _sweep(*sweep, f"hydra.sweep.dir={tmp_path / 'run'}", "train.resume=true")
-    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    resumed = [*sweep[1:], f"hydra.sweep.dir={tmp_path / 'run'}", "hydra/launcher=population", "train.resume=true"]
+    assert hydra_main(monkeypatch, "train", *resumed) == 0
     for job in range(4):
         results = [full[job], json.loads((tmp_path / "run" / str(job) / "eval.json").read_text())]
         for result in results:

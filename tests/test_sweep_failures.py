@@ -7,6 +7,7 @@ import sys
 
 import pytest
 import yaml
+from sweeps import hydra_main
 
 from pirl.summarize import summarize
 
@@ -19,15 +20,17 @@ LAUNCHERS = {"basic": ["hydra/launcher=basic"], "joblib": ["hydra/launcher=jobli
 
 
 @pytest.mark.parametrize("launcher", list(LAUNCHERS))
-def test_one_failing_job_leaves_the_others_and_is_summarized(tmp_path, launcher):
+def test_one_failing_job_leaves_the_others_and_is_summarized(tmp_path, launcher, monkeypatch, capfd):
+    """The sweep in this process (joblib's jobs in its worker, whose output capfd reads too)."""
     sweep = tmp_path / launcher
-    command = [sys.executable, "-m", "pirl.evaluate", "-m", "agent=pc", "agent.phi=0.5,-9,0.9", "eval.episodes=20"]
-    out = subprocess.run([*command, *LAUNCHERS[launcher], f"hydra.sweep.dir={sweep}"], capture_output=True, text=True)
+    command = ["-m", "agent=pc", "agent.phi=0.5,-9,0.9", "eval.episodes=20"]
+    status = hydra_main(monkeypatch, "evaluate", *command, *LAUNCHERS[launcher], f"hydra.sweep.dir={sweep}")
+    out = capfd.readouterr()
     # Hydra runs every job, then re-raises the first failure: exit status 1, one line, no traceback.
-    assert out.returncode == 1, out.stderr[-3000:]
-    assert "error: agent.phi must be in [-5, 5], got -9.0" in out.stderr.splitlines()
-    assert "Traceback" not in out.stderr
-    assert out.stdout.count("return_paper=") == 2
+    assert status == 1, out.err[-3000:]
+    assert "error: agent.phi must be in [-5, 5], got -9.0" in out.err.splitlines()
+    assert "Traceback" not in out.err
+    assert out.out.count("return_paper=") == 2
     assert [(sweep / job / "eval.json").exists() for job in ("0", "1", "2")] == [True, False, True]
     assert json.loads((sweep / "2" / "eval.json").read_text())["phi"] == 0.9
     log = (sweep / "1" / "evaluate.log").read_text().strip().splitlines()
