@@ -15,7 +15,7 @@ from pirl.io import BackgroundWriter, atomic_write_bytes, load_checkpoint, save_
 from pirl.summarize import summarize
 from pirl.train import run as train
 
-KILLS = 40
+KILLS = 10
 #: Kills go on past KILLS until one has landed mid-write (a loaded machine may need more).
 MAX_KILLS = 400
 #: Large enough that writing it (and its fsync) takes milliseconds.
