@@ -37,3 +37,26 @@ def summary(values: Sequence[float] | np.ndarray | torch.Tensor) -> dict[str, fl
     ``torch.median`` would give the lower one)."""
     mean, sem = mean_se(values)
     return {"mean": mean, "sem": sem, "median": _as_float64(values).quantile(0.5).item()}
+
+
+def share_se(flags: Sequence[bool] | np.ndarray) -> tuple[float, float]:
+    """The share p of true values in a sample of n and its binomial standard error √(p(1 − p)/n)."""
+    x = np.asarray(flags, dtype=bool).ravel()
+    if x.size == 0:
+        raise ValueError("share_se needs at least one value, got none")
+    p = float(x.mean())
+    return p, math.sqrt(p * (1 - p) / x.size)
+
+
+def quantile_se(
+    values: Sequence[float] | np.ndarray, q: float, resamples: int = 400, seed: int = 0
+) -> tuple[float, float]:
+    """The ``q`` quantile of a sample and its bootstrap standard error (the standard deviation of
+    the quantile over ``resamples`` resamples with replacement, drawn from ``seed``): a tail
+    quantile has no simple closed-form error."""
+    x = np.asarray(values, dtype=np.float64).ravel()
+    if x.size < 2:
+        raise ValueError(f"quantile_se needs at least two values, got {x.size}")
+    rng = np.random.default_rng(seed)
+    boot = np.quantile(x[rng.integers(0, x.size, size=(resamples, x.size))], q, axis=1)
+    return float(np.quantile(x, q)), float(boot.std(ddof=1))

@@ -17,7 +17,7 @@ from pirl.modules.policies import prescribed_control
 from pirl.physics import theory
 from pirl.physics.lyapunov import LyapunovEstimate
 from pirl.report import runs as report_runs
-from pirl.report.figures import abc, common, pen_n_sep, return_val, returns, s_dist, sep, short
+from pirl.report.figures import abc, common, pen_n_sep, return_val, returns, s_dist, sep, short, tail
 from pirl.schema import compose_config
 from pirl.train import run as train
 
@@ -47,10 +47,21 @@ COMPUTATIONS = [
 ]
 
 
+#: The actor-physicist with a wider state (Figs. tail and pen_n_sep).
+WIDE = ["flow.observe=[separation,relative_velocity]", "agent.actor.observe_separation=true"]
+
+
 @pytest.fixture(scope="module")
 def ap_job(tmp_path_factory):
     job = tmp_path_factory.mktemp("ap_job")
     train(compose_config("train", TINY_AP), job, progress=False)
+    return job
+
+
+@pytest.fixture(scope="module")
+def wide_job(tmp_path_factory):
+    job = tmp_path_factory.mktemp("wide_job")
+    train(compose_config("train", [*TINY_AP, *WIDE]), job, progress=False)
     return job
 
 
@@ -79,7 +90,7 @@ def out_dir(tmp_path_factory):
     return tmp_path_factory.mktemp("report")
 
 
-def _calls(ap_job, runs):
+def _calls(ap_job, wide_job, runs):
     return {
         "ABC": lambda out: abc.make_abc(out, quick=True),
         "s_dist": lambda out: s_dist.make_s_dist(out, quick=True),
@@ -87,7 +98,12 @@ def _calls(ap_job, runs):
         "sep": lambda out: sep.make_sep(out, quick=True, runs=runs),
         "return": lambda out: returns.make_return(out, quick=True, job=ap_job),
         "short": lambda out: short.make_short(out, quick=True, jobs={1.1: ap_job, 1.6: ap_job}),
-        "pen_n_sep": lambda out: pen_n_sep.make_pen_n_sep(out, quick=True, job=ap_job, phi=1.1),
+        "pen_n_sep": lambda out: pen_n_sep.make_pen_n_sep(
+            out, quick=True, job=ap_job, phi=1.1, wide={"AP (s, u)": wide_job}
+        ),
+        "tail": lambda out: tail.make_tail(
+            out, quick=True, jobs={"actor-physicist": [ap_job], "AP (s, u)": [wide_job]}, phi=1.1
+        ),
     }
 
 
@@ -95,9 +111,9 @@ def _recomputing(*args, **kwargs):
     raise AssertionError("a cached figure recomputed its data")
 
 
-@pytest.mark.parametrize("name", ["ABC", "s_dist", "return_val", "sep", "return", "short", "pen_n_sep"])
-def test_figure_in_quick_mode_and_from_its_cache(name, out_dir, ap_job, runs, monkeypatch):
-    make = _calls(ap_job, runs)[name]
+@pytest.mark.parametrize("name", ["ABC", "s_dist", "return_val", "sep", "return", "short", "pen_n_sep", "tail"])
+def test_figure_in_quick_mode_and_from_its_cache(name, out_dir, ap_job, wide_job, runs, monkeypatch):
+    make = _calls(ap_job, wide_job, runs)[name]
     figure = make(out_dir)
     stamps = {path: path.stat().st_mtime_ns for path in out_dir.joinpath("data").rglob("*.npz")}
     assert figure.name == name and figure.path == out_dir / f"{name}.png"
@@ -124,6 +140,17 @@ def test_job_figures_evaluate_with_the_jobs_flow(out_dir, ap_job):
             assert stored["reward"].shape == (common.QUICK.episodes, 40)
             assert stored["distance"].shape == (common.QUICK.episodes, 41)
             assert json.loads(str(stored["key"]))["cfg"]["flow"]["horizon"] == 2.0
+
+
+def test_tail_statistics_by_hand():
+    """PC's costs 1…100: its 90% quantile is 90.1 (linear interpolation); an agent with 5 of
+    its 50 costs above it has 10% ± √(0.1·0.9/50) atypical episodes."""
+    costs = {tail.PC: np.arange(1.0, 101.0), "AP": np.r_[np.ones(45), np.full(5, 200.0)]}
+    threshold, stats = tail.tail_statistics(costs)
+    assert threshold == pytest.approx(90.1)
+    assert stats["AP"]["atypical"] == pytest.approx((0.1, math.sqrt(0.1 * 0.9 / 50)))
+    assert stats[tail.PC]["atypical"][0] == pytest.approx(0.1)
+    assert stats["AP"]["tail"][0] == pytest.approx(200.0) and stats["AP"]["mean"][0] == pytest.approx(20.9)
 
 
 def test_sep_caption_has_each_methods_mean(out_dir, runs):

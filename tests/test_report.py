@@ -19,7 +19,7 @@ import pirl.report
 from pirl.curve import CURVE_FILE
 from pirl.report.plan import Job, Plan
 from pirl.report.results import load_results, results
-from pirl.report.tables import divergence, references, regret, table2
+from pirl.report.tables import differences, divergence, references, regret, table2
 from pirl.report.validate import validate
 from pirl.schema import compose_config
 
@@ -254,3 +254,34 @@ def test_launcher_options_need_the_population_launcher():
     cfg = compose_config("report", ["report.launcher=local"])
     with pytest.raises(ValueError, match=r"hydra.launcher.backend=ray is passed on to the sweeps' population launcher"):
         validate(cfg, ["hydra.launcher.backend=ray"])
+
+
+def test_differences_are_paired_by_seed(tmp_path):
+    """AP − PC seed by seed on bk_colored: +0.02, +0.02, −0.01, i.e. +0.0100 ± 0.0100 over the
+    3 seeds; abc has no finished seed of either: failed."""
+    plan = Plan(compose_config("report", [*SMALL, "experiment.differences=[[ap,pc]]"]), tmp_path / "jobs")
+    for method, returns in (("ap", [-0.15, -0.16, -0.20]), ("pc", [-0.17, -0.18, -0.19])):
+        for seed, paper in enumerate(returns):
+            write_eval(Job(method, "bk_colored", 0.574, seed).path(plan.jobs_dir), paper, seed=seed)
+    assert differences(plan, load_results(plan)).splitlines() == [
+        "| flow | φ | actor-physicist − PC |",
+        "|---|---|---|",
+        "| bk_colored | 0.574 | +0.0100 ± 0.0100 (3) |",
+        "| abc | 1.1 | failed |",
+    ]
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("experiment.differences=[[ap,ap]]", "experiment.differences must hold [method, against] pairs"),
+        (
+            "experiment.differences=[[ap,optimal]]",
+            "experiment.differences[] must be one of ['pc', 'ap'], got 'optimal'",
+        ),
+        ("experiment.figures.wide_methods=[wide]", "experiment.figures.wide_methods must be one of"),
+    ],
+)
+def test_bad_differences_and_wide_methods_are_named(override, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        validate(compose_config("report", [*SMALL, override]))

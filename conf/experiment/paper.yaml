@@ -46,6 +46,29 @@ methods:
   ppo: {label: PPO (critic), entry: train, overrides: [agent=ppo, baseline=critic], phi_key: agent.actor.init_gain}
   ppo_physicist: {label: PPO-physicist, entry: train, overrides: [agent=ppo, baseline=physicist], phi_key: baseline.phi}
   hybrid: {label: hybrid, entry: evaluate, overrides: [agent=hybrid], phi_key: baseline.phi, checkpoint_from: ap}
+  # the paper's first open question: the actor-physicist with a wider state, the relative
+  # velocity u of the pair (its features s·u/|s|² and |u|/|s|) beside log|s|, without and
+  # with the time to go (the actor-physicist above observes the time only: a = φ(t) s)
+  ap_su:
+    label: AP (s, u)
+    entry: train
+    overrides:
+      - agent=a2c
+      - baseline=physicist
+      - flow.observe=[separation,relative_velocity]
+      - agent.actor.observe_separation=true
+      - agent.actor.observe_time=false
+    phi_key: baseline.phi
+  ap_sut:
+    label: AP (s, u, t)
+    entry: train
+    overrides:
+      - agent=a2c
+      - baseline=physicist
+      - flow.observe=[separation,relative_velocity]
+      - agent.actor.observe_separation=true
+      - agent.actor.observe_time=true
+    phi_key: baseline.phi
   # the regret table: white BK (d = 2, 3) trained and scored under the discounted objective
   optimal: {label: "optimal a = P(t)s (Riccati)", entry: evaluate, overrides: [agent=optimal], flows: [bk, bk_d3], table: regret}
   r_pc: {label: "PC at φ*", entry: evaluate, overrides: [agent=pc], flows: [bk, bk_d3], table: regret}
@@ -70,6 +93,10 @@ methods:
     flows: [bk, bk_d3]
     table: regret
 regret_against: optimal
+# Table II columns compared seed by seed (method − against)
+differences:
+  - [ap_su, ap]
+  - [ap_sut, ap]
 # flows beyond the named ones: white BK in d = 3
 flow_variants:
   bk_d3: {name: bk, dim: 3}
@@ -83,3 +110,4 @@ figures:
   flow: abc
   phi: {bk_colored: 0.574, abc: 1.1}
   sep_methods: [ap, ap_track, a2c, ppo]
+  wide_methods: [ap_su, ap_sut]

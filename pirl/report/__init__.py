@@ -38,12 +38,13 @@ from pirl.report.figures.returns import make_return
 from pirl.report.figures.s_dist import make_s_dist
 from pirl.report.figures.sep import make_sep
 from pirl.report.figures.short import make_short
+from pirl.report.figures.tail import make_tail
 from pirl.report.jobs import run_jobs
 from pirl.report.plan import Job, Plan
 from pirl.report.render import record_run, render
 from pirl.report.results import load_results, results
 from pirl.report.schema import register_configs
-from pirl.report.tables import divergence, references, regret, table2
+from pirl.report.tables import differences, divergence, references, regret, table2
 from pirl.report.validate import validate
 
 register_configs()  # the schemas conf/report.yaml builds on, before anything composes it
@@ -71,6 +72,7 @@ def make_figures(plan: Plan, out_dir: Path) -> list[Figure]:
         runs[flow] = {label: done for label, paths in jobs.items() if (done := [p for p in paths if finished(p)])}
     phi = float(cfg.phi[cfg.flow])
     needed = [ap_job(cfg.flow, p) for p in {phi, *plan.row_phis(cfg.flow)}]
+    needed += [Job(m, cfg.flow, phi, 0).path(plan.jobs_dir) for m in cfg.wide_methods]
     if missing := [str(job.relative_to(plan.jobs_dir)) for job in needed if not finished(job)]:
         raise ValueError(
             f"the figures need the actor-physicist jobs {', '.join(sorted(missing))}, which did not finish "
@@ -84,13 +86,19 @@ def make_figures(plan: Plan, out_dir: Path) -> list[Figure]:
         for flow in plan.method_flows(m)
         if finished(path := Job(m, flow, None, 0).path(plan.jobs_dir))
     }
+    # Fig. tail pools the seeds that every one of its methods finished (the same noise for all)
+    tail_methods = ["ap", *cfg.wide_methods]
+    seeds = [s for s in plan.seeds if all(finished(Job(m, cfg.flow, phi, s).path(plan.jobs_dir)) for m in tail_methods)]
+    tail_jobs = {methods[m].label: [Job(m, cfg.flow, phi, s).path(plan.jobs_dir) for s in seeds] for m in tail_methods}
+    wide = {methods[m].label: Job(m, cfg.flow, phi, 0).path(plan.jobs_dir) for m in cfg.wide_methods}
     return [
         make_s_dist(out_dir, quick=quick),
         make_return_val(out_dir, quick=quick),
         make_sep(out_dir, quick=quick, runs=runs),
         make_return(out_dir, quick=quick, job=ap_job(cfg.flow, phi), phi=phi),
         make_short(out_dir, quick=quick, jobs={p: ap_job(cfg.flow, p) for p in plan.row_phis(cfg.flow)}),
-        make_pen_n_sep(out_dir, quick=quick, job=ap_job(cfg.flow, phi), phi=phi),
+        make_pen_n_sep(out_dir, quick=quick, job=ap_job(cfg.flow, phi), phi=phi, wide=wide),
+        *([make_tail(out_dir, quick=quick, jobs=tail_jobs, phi=phi)] if wide else []),
         make_abc(out_dir, quick=quick),
         *([make_ap_paper_gains(out_dir, jobs=learners)] if learners else []),
     ]
@@ -117,6 +125,6 @@ def write_report(
     runs = record_run(out_dir, {**counts, "seconds": round(seconds, 1)})
     refs = references(plan, res, results(loaded, "return_discounted"))
     table_md += "\n" + divergence(plan, res) + "\n"
-    text = render(cfg, plan, table_md, refs, figures, runs, regret(plan, loaded))
+    text = render(cfg, plan, table_md, refs, figures, runs, regret(plan, loaded), differences(plan, loaded))
     atomic_write_bytes(out_dir / "REPORT.md", text.encode())
     return {**counts, "seconds": seconds, "figures": [f.path.name for f in figures]}

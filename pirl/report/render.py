@@ -53,9 +53,11 @@ def render(
     figures: Sequence[Figure],
     runs: list[dict],
     regret_md: str = "",
+    differences_md: str = "",
 ) -> str:
-    """``REPORT.md``: the runs, Table II with its protocol, the references, the regret
-    table (where the experiment has one), then each figure with its caption."""
+    """``REPORT.md``: the runs, Table II with its protocol, its paired differences and the
+    references, the regret table (where the experiment has them), then each figure with
+    its caption."""
     sizes = plan.sizes
     episode_length = "" if sizes.horizon is None else f" of T = {sizes.horizon:g}, not the flow's own"
     command = (
@@ -94,6 +96,17 @@ def render(
         "(`docs/ap_paper.md`, 20 learners per row, the two compared by distribution).",
         "",
         table_md,
+        *(
+            [
+                "Paired differences of `return_paper`, seed by seed (the same training seed and the same "
+                "evaluation episodes): mean ± SE over the seeds both methods finished (their number in "
+                "parentheses).",
+                "",
+                differences_md,
+            ]
+            if differences_md
+            else []
+        ),
         "References, mean ± SE over seeds: the best constant gain of each flow over PC's gains, "
         "in both metrics (`return_discounted` is Σ γ^k r_k with γ = e^{−νΔ}), and the cells "
         "outside Table II.",

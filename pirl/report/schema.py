@@ -63,11 +63,14 @@ class SizeConfig:
 class FiguresConfig:
     """Which trained runs the figures show: Fig. sep compares ``sep_methods`` at the row
     ``phi[flow]`` of every flow; Figs. return and pen_n_sep show ``flow`` at that row,
-    Fig. short every row of ``flow`` (seed 0's runs)."""
+    Fig. short every row of ``flow`` (seed 0's runs); ``wide_methods`` (wider-state
+    actor-physicists) join the actor-physicist in Fig. pen_n_sep and make Fig. tail at
+    ``flow``'s row."""
 
     flow: str = "abc"
     phi: dict[str, float] = field(default_factory=lambda: {"bk_colored": 0.574, "abc": 1.1})
     sep_methods: list[str] = field(default_factory=lambda: ["ap", "a2c", "ppo"])
+    wide_methods: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -85,6 +88,9 @@ class ExperimentConfig:
     flow_variants: dict[str, dict[str, Any]] = field(default_factory=dict)
     #: the method the regret table measures the others of ``table: regret`` against
     regret_against: str | None = None
+    #: Table II columns compared seed by seed: ``[method, against]`` pairs, each a column of
+    #: the paired differences' table (method − against, mean ± SE over the seeds both finished)
+    differences: list[list[str]] = field(default_factory=list)
 
 
 @dataclass

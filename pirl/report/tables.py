@@ -128,3 +128,28 @@ def regret(plan: Plan, loaded: Loaded) -> str:
             ]
             lines.append(f"| {flow} | {spec.label} | {_fmt(J)} | {_percent(paired) if paired else 'failed'} |")
     return "\n".join(lines) + "\n"
+
+
+def differences(plan: Plan, loaded: Loaded) -> str:
+    """The paired differences of ``experiment.differences``: per Table II row, for each
+    ``[method, against]`` pair, the mean over the seeds both finished of the difference of
+    their ``return_paper`` (the same training seed, the same evaluation episodes) ± its SE
+    over those seeds. Empty without pairs."""
+    experiment = plan.cfg.experiment
+    if not experiment.differences:
+        return ""
+    methods = experiment.methods
+    header = ["flow", "φ", *(f"{methods[m].label} − {methods[a].label}" for m, a in experiment.differences)]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for row in experiment.rows:
+        key, out = (row.flow, float(row.phi)), [row.flow, f"{row.phi:g}"]
+        for method, against in experiment.differences:
+            theirs = {r["seed"]: r["return_paper"]["mean"] for r in loaded[against].get(key, [])}
+            paired = [
+                r["return_paper"]["mean"] - theirs[r["seed"]]
+                for r in loaded[method].get(key, [])
+                if r["seed"] in theirs
+            ]
+            out.append(_fmt(cell(paired), signed=True) + f" ({len(paired)})" if paired else "failed")
+        lines.append("| " + " | ".join(out) + " |")
+    return "\n".join(lines) + "\n"

@@ -103,8 +103,21 @@ def _check_figures(experiment: DictConfig) -> None:
         if (flow, float(phi)) not in rows:
             raise ValueError(f"experiment.figures.phi.{flow} must be the gain of one of the rows, got {phi!r}")
     check_choice("experiment.figures.flow", figures.flow, list(figures.phi))
-    for method in figures.sep_methods:
-        check_choice("experiment.figures.sep_methods", method, list(experiment.methods))
+    for key in ("sep_methods", "wide_methods"):
+        for method in figures[key]:
+            check_choice(f"experiment.figures.{key}", method, list(experiment.methods))
+
+
+def _check_differences(experiment: DictConfig) -> None:
+    """Each compared pair is two distinct Table II columns."""
+    columns = [m for m, spec in experiment.methods.items() if spec.table == "table2"]
+    for pair in experiment.differences:
+        if len(pair) != 2 or pair[0] == pair[1]:
+            raise ValueError(
+                f"experiment.differences must hold [method, against] pairs of two methods, got {list(pair)}"
+            )
+        for method in pair:
+            check_choice("experiment.differences[]", method, columns)
 
 
 def validate(cfg: DictConfig, launcher_options: Sequence[str] = ()) -> None:
@@ -119,3 +132,4 @@ def validate(cfg: DictConfig, launcher_options: Sequence[str] = ()) -> None:
     if not cfg.experiment.rows:
         raise ValueError("experiment.rows must list at least one (flow, phi) row")
     _check_figures(cfg.experiment)
+    _check_differences(cfg.experiment)
