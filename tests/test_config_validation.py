@@ -132,6 +132,9 @@ BAD = [
     (["agent=hybrid", "agent.window=500"], "agent.window must be an integer in [1, 200], got 500"),
     (["agent=hybrid", "agent.threshold=inf"], "agent.threshold must be finite and in (-inf, inf), got inf"),
     (["agent=hybrid", "agent.phi=-7"], "agent.phi must be in [-5, 5], got -7.0"),
+    (["agent=hybrid", "agent.threshold=maybe"], "agent.threshold must be a real number or 'auto', got 'maybe'"),
+    (["agent=hybrid", "agent.z=2"], "agent.z is read with agent.threshold=auto only, got 2.0"),
+    (["agent=hybrid", "agent.threshold=auto", "agent.z=11"], "agent.z must be in [-10, 10], got 11.0"),
     (["agent=ap_paper", "agent.lr=0"], "agent.lr must be in (0, 1], got 0.0"),
     (
         ["agent=ap_paper", "agent.hidden=[32,-1]"],

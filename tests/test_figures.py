@@ -17,7 +17,7 @@ from pirl.modules.policies import prescribed_control
 from pirl.physics import theory
 from pirl.physics.lyapunov import LyapunovEstimate
 from pirl.report import runs as report_runs
-from pirl.report.figures import abc, common, pen_n_sep, return_val, returns, s_dist, sep, short, tail
+from pirl.report.figures import abc, common, hybrid_grid, pen_n_sep, return_val, returns, s_dist, sep, short, tail
 from pirl.schema import compose_config
 from pirl.train import run as train
 
@@ -101,6 +101,9 @@ def _calls(ap_job, wide_job, runs):
         "pen_n_sep": lambda out: pen_n_sep.make_pen_n_sep(
             out, quick=True, job=ap_job, phi=1.1, wide={"AP (s, u)": wide_job}
         ),
+        "hybrid_grid": lambda out: hybrid_grid.make_hybrid_grid(
+            out, quick=True, jobs=[ap_job], phi=1.1, references={"actor-physicist": [-0.3], "PC": [-0.32]}
+        ),
         "tail": lambda out: tail.make_tail(
             out, quick=True, jobs={"actor-physicist": [ap_job], "AP (s, u)": [wide_job]}, phi=1.1
         ),
@@ -111,7 +114,9 @@ def _recomputing(*args, **kwargs):
     raise AssertionError("a cached figure recomputed its data")
 
 
-@pytest.mark.parametrize("name", ["ABC", "s_dist", "return_val", "sep", "return", "short", "pen_n_sep", "tail"])
+@pytest.mark.parametrize(
+    "name", ["ABC", "s_dist", "return_val", "sep", "return", "short", "pen_n_sep", "tail", "hybrid_grid"]
+)
 def test_figure_in_quick_mode_and_from_its_cache(name, out_dir, ap_job, wide_job, runs, monkeypatch):
     make = _calls(ap_job, wide_job, runs)[name]
     figure = make(out_dir)

@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.envs import TransformedEnv
@@ -137,3 +138,53 @@ def test_a_hybrid_started_mid_episode_does_not_count_the_unknown_step():
         batch_size=[1],
     )
     assert not hybrid(td)["fallback"].any()
+
+
+def test_per_env_windows_and_thresholds_are_each_envs_own_hybrid():
+    """One policy with a window and a threshold per env acts, env by env, as the scalar
+    hybrid of that env's setting on the same inputs (a bad actor, so that both rules bite)."""
+    env = TransformedEnv(SwimmerEnv("abc", num_envs=4, seed=2, horizon=2.0), PreviousReward())
+    config = env.base_env.config
+    physicist = PhysicistValue.from_config(config, phi=1.1, dtilde=0.45)
+    bad, fallback = prescribed_control(config, 0.1), prescribed_control(config, 1.1)
+    settings = [(2, 0.0), (5, 0.0), (2, -0.002), (7, 0.001)]
+    hybrid = HybridPolicy(bad, fallback, physicist, window=[w for w, _ in settings], threshold=[t for _, t in settings])
+    steps = env.rollout(config.n_steps, hybrid, break_when_any_done=False)
+    assert steps["fallback"].any() and not steps["fallback"].all()
+    for i, (window, threshold) in enumerate(settings):
+        alone = HybridPolicy(bad, fallback, physicist, window=window, threshold=threshold)
+        for k in range(config.n_steps):
+            out = alone(steps[:, k].select("observation", "time", "previous_reward").clone())
+            assert out["fallback"][i].item() == steps["fallback"][i, k].item(), (i, k)
+            torch.testing.assert_close(out["advantage_mean"][i], steps["advantage_mean"][i, k], equal_nan=True)
+
+
+def test_the_auto_threshold_statistics_by_hand():
+    """μ_n and σ_n of pc_advantage_statistics are the mean and standard deviation, over the
+    calls of every episode once n advantages are known, of the window means of
+    A_k = r_k + γ V(s_{k+1}) − V(s_k) under prescribed control, computed here from a plain rollout."""
+    from pirl.agents.hybrid import THRESHOLD_EPISODES, THRESHOLD_SEED, pc_advantage_statistics
+
+    env = SwimmerEnv("bk", num_envs=THRESHOLD_EPISODES, seed=THRESHOLD_SEED, horizon=1.0)
+    config, window, phi = env.config, 3, 0.574
+    physicist = PhysicistValue.from_config(config, phi=phi, dtype=torch.float64)
+    steps = env.rollout(config.n_steps, prescribed_control(config, phi), break_when_any_done=False)
+    value = physicist(steps.select("observation", "time").clone())["state_value"].squeeze(-1).double()
+    after = physicist(steps["next"].select("observation", "time").clone())["state_value"].squeeze(-1).double()
+    advantage = steps["next", "reward"].squeeze(-1).double() + physicist.gamma * after - value  # [env, k]
+    means = torch.stack([advantage[:, k - window : k].mean(-1) for k in range(window, config.n_steps)], -1)
+    mu, sigma = pc_advantage_statistics(config, phi, physicist, window)
+    assert mu == pytest.approx(means.mean().item(), rel=1e-9, abs=1e-15)
+    assert sigma == pytest.approx(means.std().item(), rel=1e-9)
+
+
+def test_an_auto_threshold_is_mu_minus_z_sigma():
+    from pirl.agents import make_agent
+    from pirl.agents.hybrid import pc_advantage_statistics
+    from pirl.schema import compose_config, flow_from
+
+    cfg = compose_config("evaluate", ["agent=hybrid", "agent.threshold=auto", "agent.z=1.5", "baseline.dtilde=null"])
+    agent = make_agent(cfg, flow_from(cfg))
+    physicist = agent.baseline.value(agent.gamma)
+    mu, sigma = pc_advantage_statistics(agent.flow, agent.fallback_gain(), physicist, cfg.agent.window)
+    assert agent.threshold(physicist) == mu - 1.5 * sigma and sigma > 0

@@ -28,7 +28,12 @@ checkpoint: null
 updates_per_batch: 1
 # the n of "the mean advantage over the last n steps"
 window: 10
-# fall back while that mean is below it
+# fall back while that mean is below it: a number, or `auto`, μ_n − z σ_n of that mean under
+# prescribed control at φ
 threshold: 0.0
+# with `threshold=auto`, how many of prescribed control's standard deviations σ_n below its
+# mean μ_n the actor's window mean may fall before the fallback acts (1.645: a one-sided 5%
+# test of one window against prescribed control)
+z: 1.645
 # fallback gain; null is the baseline's φ
 phi: null

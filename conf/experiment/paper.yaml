@@ -46,6 +46,14 @@ methods:
   ppo: {label: PPO (critic), entry: train, overrides: [agent=ppo, baseline=critic], phi_key: agent.actor.init_gain}
   ppo_physicist: {label: PPO-physicist, entry: train, overrides: [agent=ppo, baseline=physicist], phi_key: baseline.phi}
   hybrid: {label: hybrid, entry: evaluate, overrides: [agent=hybrid], phi_key: baseline.phi, checkpoint_from: ap}
+  # the paper's second open question: the hybrid's threshold on principle, μ_n − z σ_n of
+  # prescribed control's own window mean of the advantage (z = 1.645: a one-sided 5% test)
+  hybrid_auto:
+    label: hybrid (auto threshold)
+    entry: evaluate
+    overrides: [agent=hybrid, agent.threshold=auto]
+    phi_key: baseline.phi
+    checkpoint_from: ap
   # the paper's first open question: the actor-physicist with a wider state, the relative
   # velocity u of the pair (its features s·u/|s|² and |u|/|s|) beside log|s|, without and
   # with the time to go (the actor-physicist above observes the time only: a = φ(t) s)
@@ -97,6 +105,8 @@ regret_against: optimal
 differences:
   - [ap_su, ap]
   - [ap_sut, ap]
+  - [hybrid_auto, ap]
+  - [hybrid_auto, pc]
 # flows beyond the named ones: white BK in d = 3
 flow_variants:
   bk_d3: {name: bk, dim: 3}
@@ -111,3 +121,4 @@ figures:
   phi: {bk_colored: 0.574, abc: 1.1}
   sep_methods: [ap, ap_track, a2c, ppo]
   wide_methods: [ap_su, ap_sut]
+  hybrid_grid: [ap, pc, hybrid, hybrid_auto]

@@ -1,17 +1,64 @@
-"""The paper's hybrid (``agent=hybrid``): the actor-physicist's actor, falling back to
+r"""The paper's hybrid (``agent=hybrid``): the actor-physicist's actor, falling back to
 prescribed control while the mean physicist advantage of the last steps is poor
-(:class:`~pirl.modules.hybrid.HybridPolicy`). It trains as ``agent=a2c`` does."""
+(:class:`~pirl.modules.hybrid.HybridPolicy`). It trains as ``agent=a2c`` does.
+
+The threshold, on principle (``agent.threshold=auto``): fall back when the actor's window
+mean of the advantage is worse than prescribed control's would be at z standard
+deviations, :math:`μ_n − z σ_n`, with :math:`μ_n` and :math:`σ_n` the mean and the
+standard deviation of the window mean of the physicist's advantage under prescribed
+control at φ itself (:func:`pc_advantage_statistics`). On white BK :math:`μ_n = 0` (V_φ is
+PC's exact value); elsewhere the physicist's model error sets it, and the rule measures
+the actor against PC on the physicist's own scale rather than against 0.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import json
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import torch
+from torchrl.envs import TransformedEnv
 
 from pirl.agents.a2c import A2C, A2CAgentConfig
 from pirl.agents.base import register_agent
+from pirl.envs.swimmer import SwimmerEnv
+from pirl.envs.transforms import PreviousReward
 from pirl.modules.hybrid import HybridPolicy
+from pirl.modules.physicist import PhysicistValue
 from pirl.modules.policies import prescribed_control
-from pirl.physics.config import check_action_gain
+from pirl.physics.config import FlowConfig, check_action_gain
 from pirl.validation import check_int, check_real
+
+#: The seed of the prescribed-control episodes that set an ``auto`` threshold: one for every
+#: run, apart from the training (``seed``) and evaluation (``seed + 1_000_003``) seeds.
+THRESHOLD_SEED = 2_000_003
+#: The prescribed-control episodes that set an ``auto`` threshold.
+THRESHOLD_EPISODES = 256
+
+
+#: :func:`pc_advantage_statistics` by its setting, once per process (a population of hybrids
+#: over seeds and thresholds shares a few settings).
+_STATISTICS: dict[tuple, tuple[float, float]] = {}
+
+
+def pc_advantage_statistics(
+    flow: FlowConfig, phi: float, physicist: PhysicistValue, window: int
+) -> tuple[float, float]:
+    """The mean μ_n and the standard deviation σ_n, over every step of
+    :data:`THRESHOLD_EPISODES` episodes of prescribed control at ``phi`` (seed
+    :data:`THRESHOLD_SEED`) where ``window`` steps are known, of the window mean of the
+    advantage of ``physicist`` (a scalar one: its D̃ and discount rate are the hybrid's)."""
+    key = (json.dumps(asdict(flow), sort_keys=True), float(phi), float(physicist.dtilde), physicist.gamma, int(window))
+    if key not in _STATISTICS:
+        env = TransformedEnv(SwimmerEnv(flow, num_envs=THRESHOLD_EPISODES, seed=THRESHOLD_SEED), PreviousReward())
+        control = prescribed_control(flow, phi)
+        policy = HybridPolicy(control, control, physicist, window=window)
+        with torch.no_grad():
+            means = env.rollout(flow.n_steps, policy, break_when_any_done=False)["advantage_mean"]
+        means = means[means.isfinite()].double()
+        _STATISTICS[key] = (means.mean().item(), means.std().item())
+    return _STATISTICS[key]
 
 
 @dataclass
@@ -22,14 +69,25 @@ class HybridAgentConfig(A2CAgentConfig):
     name: str = "hybrid"
     #: the n of "the mean advantage over the last n steps"
     window: int = 10
-    #: fall back while that mean is below it
-    threshold: float = 0.0
+    #: fall back while that mean is below it: a number, or ``auto``, μ_n − z σ_n of that mean
+    #: under prescribed control at φ
+    threshold: Any = 0.0
+    #: with ``threshold=auto``, how many of prescribed control's standard deviations σ_n below
+    #: its mean μ_n the actor's window mean may fall before the fallback acts (1.645: a
+    #: one-sided 5% test of one window against prescribed control)
+    z: float = 1.645
     #: fallback gain; null is the baseline's φ
     phi: float | None = None
 
     def validate(self, prefix: str = "agent") -> HybridAgentConfig:
         check_int(f"{prefix}.window", self.window, low=1, high=1_000_000)
-        check_real(f"{prefix}.threshold", self.threshold)
+        if self.threshold != "auto":
+            if isinstance(self.threshold, (bool, str)):
+                raise ValueError(f"{prefix}.threshold must be a real number or 'auto', got {self.threshold!r}")
+            check_real(f"{prefix}.threshold", self.threshold)
+            if self.z != HybridAgentConfig.z:
+                raise ValueError(f"{prefix}.z is read with {prefix}.threshold=auto only, got {self.z}")
+        check_real(f"{prefix}.z", self.z, low=-10.0, high=10.0)
         if self.phi is not None:
             check_action_gain(f"{prefix}.phi", self.phi)
         return super().validate(prefix)
@@ -58,25 +116,38 @@ class Hybrid(A2C):
         if self.cfg.agent.phi is None:
             check_action_gain("agent.phi (null: the baseline phi)", self.fallback_gain())
 
+    def threshold(self, physicist: PhysicistValue) -> float:
+        """``agent.threshold``, or (``auto``) μ_n − z σ_n of :func:`pc_advantage_statistics`
+        at the fallback gain with ``physicist``."""
+        agent = self.cfg.agent
+        if agent.threshold != "auto":
+            return float(agent.threshold)
+        mean, std = pc_advantage_statistics(self.flow, self.fallback_gain(), physicist, agent.window)
+        return mean - float(agent.z) * std
+
     def policy(self, trained=None, cache_dir=None):
+        physicist = self.baseline.value(self.gamma, cache_dir)
         return HybridPolicy(
             self.evaluation_actor(trained),
             prescribed_control(self.flow, self.fallback_gain()),
-            self.baseline.value(self.gamma, cache_dir),
+            physicist,
             window=self.cfg.agent.window,
-            threshold=self.cfg.agent.threshold,
+            threshold=self.threshold(physicist),
         )
 
     @classmethod
     def population_policy(cls, agents, rows, actor=None):
-        """The members' actors, each with its own fixed-φ fallback and physicist."""
+        """The members' actors, each with its own fixed-φ fallback, physicist, window and threshold."""
         first = agents[0]
         values = [a.baseline.value(a.gamma, a.cfg.baseline.cache_dir) for a in agents]
-        fallback = [a.fallback_gain() for a in agents for _ in range(rows)]
+
+        def per_row(values: list) -> list:
+            return [v for v in values for _ in range(rows)]
+
         return HybridPolicy(
             actor,
-            prescribed_control(first.flow, fallback),
+            prescribed_control(first.flow, per_row([a.fallback_gain() for a in agents])),
             first.baseline.stack(values, rows, first.gamma, over_time=False),
-            window=first.cfg.agent.window,
-            threshold=first.cfg.agent.threshold,
+            window=per_row([a.cfg.agent.window for a in agents]),
+            threshold=per_row([a.threshold(v) for a, v in zip(agents, values, strict=True)]),
         )

@@ -73,7 +73,7 @@ log = logging.getLogger(__name__)
 #: The keys whose values may differ between the members of one population.
 BATCHABLE = ("seed", "baseline.phi", "agent.phi", "agent.actor.init_gain", "optim.lr", "loss.entropy_coeff")
 #: Keys that may differ in an evaluation of trained members (each evaluates its own checkpoint).
-EVALUATION_BATCHABLE = (*BATCHABLE, "agent.checkpoint")
+EVALUATION_BATCHABLE = (*BATCHABLE, "agent.checkpoint", "agent.window", "agent.threshold", "agent.z")
 #: Keys that bear on no result (where a run logs, whether it resumes).
 FREE = ("train.resume", "logger.", "baseline.cache_dir")
 #: The population's state, in its first member's directory.

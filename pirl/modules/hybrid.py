@@ -6,10 +6,13 @@ At each step the module forms the advantage of the step just taken,
 :math:`V_φ`, keeps the last ``window`` of them per environment, and acts with the
 fixed gain φ while their mean is below ``threshold`` (once ``window`` steps of the
 episode are known), with the actor otherwise. It needs ``previous_reward`` in the
-observation: wrap the env with :class:`~pirl.envs.transforms.PreviousReward`.
+observation: wrap the env with :class:`~pirl.envs.transforms.PreviousReward`. The
+window and the threshold may differ per environment (a population of hybrids).
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import torch
 from tensordict import TensorDictBase
@@ -26,10 +29,12 @@ class HybridPolicy(TensorDictModuleBase):
         actor: the learned policy (writes ``action``).
         fallback: the prescribed control used while the advantage is poor.
         physicist: the value :math:`V_φ` in the advantage.
-        window: the n of "the mean advantage over the last n steps".
-        threshold: fall back while that mean is below it.
+        window: the n of "the mean advantage over the last n steps"; a sequence gives one
+            per environment (of the batch's last dimension).
+        threshold: fall back while that mean is below it; one per environment likewise.
 
-    Writes ``action`` and ``fallback`` (bool, [..., 1]: which control acted).
+    Writes ``action``, ``fallback`` (bool, [..., 1]: which control acted) and
+    ``advantage_mean`` (the window's mean, [..., 1]; NaN until ``window`` steps are known).
     """
 
     def __init__(
@@ -38,15 +43,22 @@ class HybridPolicy(TensorDictModuleBase):
         fallback: TensorDictModuleBase,
         physicist: PhysicistValue,
         *,
-        window: int = 10,
-        threshold: float = 0.0,
+        window: int | Sequence[int] = 10,
+        threshold: float | Sequence[float] = 0.0,
     ):
         super().__init__()
         self.actor, self.fallback, self.physicist = actor, fallback, physicist
-        self.window = check_int("agent.window", window, low=1)
-        self.threshold = check_real("agent.threshold", threshold)
+        windows = [window] if isinstance(window, int) else list(window)
+        thresholds = [threshold] if isinstance(threshold, (int, float)) else list(threshold)
+        for i, w in enumerate(windows):
+            check_int(f"agent.window[{i}]" if len(windows) > 1 else "agent.window", w, low=1)
+        for i, t in enumerate(thresholds):
+            check_real(f"agent.threshold[{i}]" if len(thresholds) > 1 else "agent.threshold", t)
+        self.register_buffer("window", torch.tensor(windows if len(windows) > 1 else windows[0]))
+        self.register_buffer("threshold", torch.tensor(thresholds if len(thresholds) > 1 else thresholds[0]))
+        self.longest = max(windows)
         self.in_keys = sorted({*actor.in_keys, *fallback.in_keys, *physicist.in_keys, "previous_reward"})
-        self.out_keys = ["action", "fallback"]
+        self.out_keys = ["action", "fallback", "advantage_mean"]
         self._history: torch.Tensor | None = None
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -54,7 +66,7 @@ class HybridPolicy(TensorDictModuleBase):
         value = value.squeeze(-1)
         first = tensordict["time"].squeeze(-1) == 0
         if self._history is None or self._history.shape[:-1] != value.shape:
-            self._history = value.new_full((*value.shape, self.window), float("nan"))
+            self._history = value.new_full((*value.shape, self.longest), float("nan"))
             # the step before the first call is unknown: its advantage too (NaN, not counted)
             self._last_value = torch.full_like(value, float("nan"))
         advantage = tensordict["previous_reward"].squeeze(-1).to(value.dtype) + self.physicist.gamma * value
@@ -62,11 +74,15 @@ class HybridPolicy(TensorDictModuleBase):
         history = torch.cat((self._history[..., 1:], advantage.unsqueeze(-1)), -1)
         self._history = torch.where(first.unsqueeze(-1), float("nan"), history)
         self._last_value = value
-        known = ~self._history.isnan().any(-1)
-        mean = self._history.nan_to_num(0.0).mean(-1)
-        use_fallback = (known & (mean < self.threshold)).unsqueeze(-1)
+        # each env's window: the last `window` entries of the longest one's history
+        window = self.window.to(value.device)
+        recent = torch.arange(self.longest, device=value.device) >= self.longest - window.unsqueeze(-1)
+        known = ~(self._history.isnan() & recent).any(-1)
+        mean = (self._history.nan_to_num(0.0) * recent).sum(-1) / window
+        use_fallback = (known & (mean < self.threshold.to(mean))).unsqueeze(-1)
         acted = self.actor(tensordict.clone(False))["action"]
         fixed = self.fallback(tensordict.clone(False))["action"]
         tensordict.set("action", torch.where(use_fallback, fixed, acted))
         tensordict.set("fallback", use_fallback)
+        tensordict.set("advantage_mean", torch.where(known, mean, float("nan")).unsqueeze(-1))
         return tensordict

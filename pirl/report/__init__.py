@@ -32,6 +32,7 @@ from pirl.io import atomic_write_bytes
 from pirl.report.figures.abc import make_abc
 from pirl.report.figures.ap_paper_gains import make_ap_paper_gains
 from pirl.report.figures.common import Figure
+from pirl.report.figures.hybrid_grid import make_hybrid_grid
 from pirl.report.figures.pen_n_sep import make_pen_n_sep
 from pirl.report.figures.return_val import make_return_val
 from pirl.report.figures.returns import make_return
@@ -42,7 +43,7 @@ from pirl.report.figures.tail import make_tail
 from pirl.report.jobs import run_jobs
 from pirl.report.plan import Job, Plan
 from pirl.report.render import record_run, render
-from pirl.report.results import load_results, results
+from pirl.report.results import Loaded, load_results, results
 from pirl.report.schema import register_configs
 from pirl.report.tables import differences, divergence, references, regret, table2
 from pirl.report.validate import validate
@@ -50,9 +51,11 @@ from pirl.report.validate import validate
 register_configs()  # the schemas conf/report.yaml builds on, before anything composes it
 
 
-def make_figures(plan: Plan, out_dir: Path) -> list[Figure]:
+def make_figures(plan: Plan, out_dir: Path, loaded: Loaded | None = None) -> list[Figure]:
     """The paper's figures, from the flows alone and from the report's trained runs
-    (the jobs of ``experiment.figures``, seed 0's for those of one job)."""
+    (the jobs of ``experiment.figures``, seed 0's for those of one job); with ``loaded``
+    (:func:`load_results`) and ``experiment.figures.hybrid_grid``, the hybrid's grid beside
+    that row's columns."""
     cfg, quick = plan.cfg.experiment.figures, plan.cfg.report.quick
 
     def ap_job(flow: str, phi: float) -> Path:
@@ -91,6 +94,14 @@ def make_figures(plan: Plan, out_dir: Path) -> list[Figure]:
     seeds = [s for s in plan.seeds if all(finished(Job(m, cfg.flow, phi, s).path(plan.jobs_dir)) for m in tail_methods)]
     tail_jobs = {methods[m].label: [Job(m, cfg.flow, phi, s).path(plan.jobs_dir) for s in seeds] for m in tail_methods}
     wide = {methods[m].label: Job(m, cfg.flow, phi, 0).path(plan.jobs_dir) for m in cfg.wide_methods}
+    grid = []
+    if cfg.hybrid_grid and loaded is not None:
+        ap_jobs = [p for s in plan.seeds if finished(p := Job("ap", cfg.flow, phi, s).path(plan.jobs_dir))]
+        key = (cfg.flow, phi)
+        references = {
+            methods[m].label: [r["return_paper"]["mean"] for r in loaded[m].get(key, [])] for m in cfg.hybrid_grid
+        }
+        grid = [make_hybrid_grid(out_dir, quick=quick, jobs=ap_jobs, phi=phi, references=references)]
     return [
         make_s_dist(out_dir, quick=quick),
         make_return_val(out_dir, quick=quick),
@@ -99,6 +110,7 @@ def make_figures(plan: Plan, out_dir: Path) -> list[Figure]:
         make_short(out_dir, quick=quick, jobs={p: ap_job(cfg.flow, p) for p in plan.row_phis(cfg.flow)}),
         make_pen_n_sep(out_dir, quick=quick, job=ap_job(cfg.flow, phi), phi=phi, wide=wide),
         *([make_tail(out_dir, quick=quick, jobs=tail_jobs, phi=phi)] if wide else []),
+        *grid,
         make_abc(out_dir, quick=quick),
         *([make_ap_paper_gains(out_dir, jobs=learners)] if learners else []),
     ]
@@ -120,7 +132,7 @@ def write_report(
     res = results(loaded)
     table_md, table_csv = table2(plan, res)
     atomic_write_bytes(out_dir / "table2.csv", table_csv.encode())
-    figures = make_figures(plan, out_dir)
+    figures = make_figures(plan, out_dir, loaded)
     seconds = time.perf_counter() - start
     runs = record_run(out_dir, {**counts, "seconds": round(seconds, 1)})
     refs = references(plan, res, results(loaded, "return_discounted"))

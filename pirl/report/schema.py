@@ -71,6 +71,9 @@ class FiguresConfig:
     phi: dict[str, float] = field(default_factory=lambda: {"bk_colored": 0.574, "abc": 1.1})
     sep_methods: list[str] = field(default_factory=lambda: ["ap", "a2c", "ppo"])
     wide_methods: list[str] = field(default_factory=list)
+    #: Fig. hybrid_grid at ``flow``'s row (the hybrid over its window and threshold), drawn
+    #: beside these methods' cells there; empty: no such figure
+    hybrid_grid: list[str] = field(default_factory=list)
 
 
 @dataclass

@@ -103,7 +103,7 @@ def _check_figures(experiment: DictConfig) -> None:
         if (flow, float(phi)) not in rows:
             raise ValueError(f"experiment.figures.phi.{flow} must be the gain of one of the rows, got {phi!r}")
     check_choice("experiment.figures.flow", figures.flow, list(figures.phi))
-    for key in ("sep_methods", "wide_methods"):
+    for key in ("sep_methods", "wide_methods", "hybrid_grid"):
         for method in figures[key]:
             check_choice(f"experiment.figures.{key}", method, list(experiment.methods))
 
