@@ -102,7 +102,7 @@ def _calls(ap_job, wide_job, runs):
             out, quick=True, job=ap_job, phi=1.1, wide={"AP (s, u)": wide_job}
         ),
         "hybrid_grid": lambda out: hybrid_grid.make_hybrid_grid(
-            out, quick=True, jobs=[ap_job], phi=1.1, references={"actor-physicist": [-0.3], "PC": [-0.32]}
+            out, jobs=[ap_job], phi=1.1, references={"actor-physicist": [-0.3], "PC": [-0.32]}, episodes=16
         ),
         "tail": lambda out: tail.make_tail(
             out, quick=True, jobs={"actor-physicist": [ap_job], "AP (s, u)": [wide_job]}, phi=1.1

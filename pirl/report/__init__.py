@@ -101,7 +101,8 @@ def make_figures(plan: Plan, out_dir: Path, loaded: Loaded | None = None) -> lis
         references = {
             methods[m].label: [r["return_paper"]["mean"] for r in loaded[m].get(key, [])] for m in cfg.hybrid_grid
         }
-        grid = [make_hybrid_grid(out_dir, quick=quick, jobs=ap_jobs, phi=phi, references=references)]
+        episodes = plan.sizes.eval_episodes
+        grid = [make_hybrid_grid(out_dir, jobs=ap_jobs, phi=phi, references=references, episodes=episodes)]
     return [
         make_s_dist(out_dir, quick=quick),
         make_return_val(out_dir, quick=quick),

@@ -23,7 +23,7 @@ from omegaconf import OmegaConf
 from pirl.agents.population import evaluate_population, member
 from pirl.io import save_png
 from pirl.report.cache import cache_key, cached, stamp
-from pirl.report.figures.common import Figure, figure_sizes
+from pirl.report.figures.common import Figure
 from pirl.report.runs import job_configs
 from pirl.stats import mean_se
 
@@ -60,13 +60,19 @@ def grid_returns(out_dir: Path, jobs: list[Path], phi: float, episodes: int) -> 
     return cached(out_dir / "data" / f"hybrid_grid-{digest}.npz", key, simulate)["return_paper"]
 
 
+def _fmt(mean: float, se: float) -> str:
+    return f"{mean:.4f}" + ("" if np.isnan(se) else f" ± {se:.4f}")
+
+
 def make_hybrid_grid(
-    out_dir: Path, *, quick: bool, jobs: list[Path], phi: float, references: dict[str, list[float]]
+    out_dir: Path, *, jobs: list[Path], phi: float, references: dict[str, list[float]], episodes: int
 ) -> Figure:
     """Fig. hybrid_grid: the hybrid's mean return over seeds (``jobs``, the actor-physicist's
-    of one row) on a (n, z) grid, with ``references``: label → the per-seed returns of the
-    row's other columns (the actor-physicist, PC, the hybrid as shipped), drawn as lines."""
-    grid = grid_returns(out_dir, jobs, phi, figure_sizes(quick).episodes)
+    of one row) on a (n, z) grid, each seed over the first ``episodes`` evaluation episodes
+    (the report's: the episodes of the row's cells), with ``references``: label → the
+    per-seed returns of the row's other columns (the actor-physicist, PC, the hybrid as
+    shipped), drawn as lines."""
+    grid = grid_returns(out_dir, jobs, phi, episodes)
     mean = grid.mean(0)
     se = grid.std(0, ddof=1) / np.sqrt(len(jobs)) if len(jobs) > 1 else np.full(mean.shape, np.nan)
     fig = MplFigure(figsize=(7, 4.5), layout="constrained")
@@ -80,14 +86,14 @@ def make_hybrid_grid(
     png = save_png(fig, out_dir / "hybrid_grid.png")
     best = np.unravel_index(np.nanargmax(mean), mean.shape)
     cells = "; ".join(
-        f"n = {window}: " + ", ".join(f"z = {z:g} {mean[j, k]:.4f} ± {se[j, k]:.4f}" for k, z in enumerate(ZS))
+        f"n = {window}: " + ", ".join(f"z = {z:g} {_fmt(mean[j, k], se[j, k])}" for k, z in enumerate(ZS))
         for j, window in enumerate(WINDOWS)
     )
     refs = ", ".join(
         f"{label} {mean_se(values)[0]:.4f} ± {mean_se(values)[1]:.4f}" for label, values in references.items()
     )
     caption = (
-        f"The hybrid's return_paper (mean ± SE over {len(jobs)} seeds, {figure_sizes(quick).episodes} evaluation "
+        f"The hybrid's return_paper (mean ± SE over {len(jobs)} seed(s), {episodes} evaluation "
         f"episodes each) at φ = {phi:g} over its window n and the threshold μ_n − z σ_n (`agent.threshold=auto`: "
         f"prescribed control's own window mean of the physicist's advantage, less z of its standard deviations). "
         f"{cells}. Best: n = {WINDOWS[best[0]]}, z = {ZS[best[1]]:g}. The row's other columns: {refs}. "

@@ -90,7 +90,7 @@ def make_tail(out_dir: Path, *, quick: bool, jobs: dict[str, list[Path]], phi: f
         )
 
     caption = (
-        f"The cost −G of {costs[PC].size:,} evaluation episodes per policy ({len(next(iter(jobs.values())))} seeds "
+        f"The cost −G of {costs[PC].size:,} evaluation episodes per policy ({len(next(iter(jobs.values())))} seed(s) "
         f"pooled) at φ = {phi:g}: (a) its survival function, (b) the share of atypical episodes, those whose cost "
         f"exceeds prescribed control's {ATYPICAL:.0%} quantile on the same noise ({threshold:.4f}; PC itself has "
         f"{1 - ATYPICAL:.0%} by construction, dashed). " + "; ".join(describe(label) for label in labels) + ". "
