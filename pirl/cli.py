@@ -84,14 +84,15 @@ def _check_directory(key: str, path: str) -> None:
 
 def summary_line(result: dict) -> str:
     """The one line the CLI prints."""
-    p, d = result["return_paper"], result["return_discounted"]
+    p, d, c = result["return_paper"], result["return_discounted"], result["return_paper_completed"]
     gains = result["phi"] if isinstance(result["phi"], list) else [result["phi"]]
     phi = "" if result["phi"] is None else f" phi={','.join(f'{g:.4g}' for g in gains)}"
     return (
         f"{result['flow']} {result['agent']}{phi} seed={result['seed']}: "
         f"return_paper={p['mean']:.5f} ± {p['sem']:.5f} (median {p['median']:.5f}), "
         f"return_discounted={d['mean']:.5f} ± {d['sem']:.5f}, "
-        f"{result['episodes']} episodes, {result['terminated_episodes']} terminated"
+        f"{result['episodes']} episodes, {result['cut_episodes']} cut"
+        + (f" (return_paper_completed={c['mean']:.5f} ± {c['sem']:.5f})" if result["cut_episodes"] and c else "")
     )
 
 

@@ -7,8 +7,8 @@ episode of every learner), with the columns
 - ``iteration``: 1, 2, …;
 - ``env_steps``: env steps collected so far, summed over the batch's envs;
 - ``episodes``: whole training episodes completed so far. An episode that
-  ``collector.desynchronize`` cut short (each env's first) is not counted: its return
-  is partial;
+  ``collector.desynchronize`` truncated short of T (each env's first) is not counted:
+  its return is partial; one cut at ``max_separation`` is (its return until the cut);
 - ``mean_return``: the mean return (the paper's metric, the undiscounted sum of the
   step rewards, of the stochastic training policy) of the whole episodes that ended in
   this iteration; empty where none did;
@@ -140,7 +140,7 @@ def plot_learning_curve(curve: LearningCurve, path: str | Path, title: str, refe
     ax.set_title(title)
     ax.legend(fontsize=8)
     if not episodes:
-        message = "no whole training episode yet\n(collector.desynchronize cuts each env's first one)"
+        message = "no whole training episode yet\n(collector.desynchronize truncates each env's first one)"
         ax.text(0.5, 0.5, message, transform=ax.transAxes, ha="center", va="center")
     if gains:
         ax_gain = axes[1]

@@ -54,8 +54,13 @@ def _result(path: Path) -> dict | str:
         result = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         return f"unreadable {path.name}: {err}"
-    missing = [m for m in (*METRICS, "terminated_episodes") if m not in result]
-    return f"{path.name} lacks {', '.join(missing)}" if missing else result
+    missing = [m for m in (*METRICS, "cut_episodes") if m not in result]
+    stale = (
+        " (written by an earlier pirl, with terminated_episodes: re-run the job)"
+        if "terminated_episodes" in result
+        else ""
+    )
+    return f"{path.name} lacks {', '.join(missing)}{stale}" if missing else result
 
 
 def collect(sweep_dir: str | Path) -> tuple[list[dict], list[dict], list[str]]:
@@ -81,7 +86,7 @@ def collect(sweep_dir: str | Path) -> tuple[list[dict], list[dict], list[str]]:
 def grouped(rows: list[dict], swept: list[str]) -> tuple[list[str], dict[tuple, dict]]:
     """The finished jobs grouped by the swept keys other than ``seed``: the group keys,
     and per group (its key values, sorted) its ``seeds``, each metric's ``(mean, SE)``
-    over the seeds' means, and its ``terminated`` episodes."""
+    over the seeds' means, and its ``cut`` episodes."""
     group_keys = [k for k in swept if k != "seed"]
     groups: dict[tuple, list[dict]] = defaultdict(list)
     for row in rows:
@@ -90,7 +95,7 @@ def grouped(rows: list[dict], swept: list[str]) -> tuple[list[str], dict[tuple, 
         key: {
             "seeds": len(members),
             **{metric: mean_se([m["result"][metric]["mean"] for m in members]) for metric in METRICS},
-            "terminated": sum(m["result"]["terminated_episodes"] for m in members),
+            "cut": sum(m["result"]["cut_episodes"] for m in members),
         }
         for key, members in sorted(groups.items())
     }
@@ -99,11 +104,11 @@ def grouped(rows: list[dict], swept: list[str]) -> tuple[list[str], dict[tuple, 
 def markdown(rows: list[dict], failed: list[dict], swept: list[str]) -> str:
     """The grouped table (mean over seeds ± SE), then the failed jobs."""
     group_keys, groups = grouped(rows, swept)
-    header = [*group_keys, "seeds", *(f"{m} (mean ± SE)" for m in METRICS), "terminated"]
+    header = [*group_keys, "seeds", *(f"{m} (mean ± SE)" for m in METRICS), "cut"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for key, group in groups.items():
         cells = [*key, str(group["seeds"]), *(f"{group[m][0]:.5f} ± {group[m][1]:.5f}" for m in METRICS)]
-        lines.append("| " + " | ".join([*cells, str(group["terminated"])]) + " |")
+        lines.append("| " + " | ".join([*cells, str(group["cut"])]) + " |")
     if failed:
         lines += ["", "Failed jobs:", ""]
         lines += [f"- `{f['job']}` ({', '.join(f'{k}={f[k]}' for k in swept if k in f)}): {f['error']}" for f in failed]
@@ -113,14 +118,14 @@ def markdown(rows: list[dict], failed: list[dict], swept: list[str]) -> str:
 def write_csv(rows: list[dict], swept: list[str]) -> str:
     buffer = io.StringIO()
     fields = ["job", *swept, *(f"{m}_{s}" for m in METRICS for s in ("mean", "sem", "median"))]
-    fields += ["episodes", "terminated_episodes", "flow", "agent", "baseline", "phi"]
+    fields += ["episodes", "cut_episodes", "flow", "agent", "baseline", "phi"]
     writer = csv.DictWriter(buffer, fieldnames=fields)
     writer.writeheader()
     for row in rows:
         result = row["result"]
         out = {"job": row["job"], **{k: row.get(k, "") for k in swept}}
         out |= {f"{m}_{s}": result[m][s] for m in METRICS for s in ("mean", "sem", "median")}
-        out |= {k: result.get(k) for k in ("episodes", "terminated_episodes", "flow", "agent", "baseline", "phi")}
+        out |= {k: result.get(k) for k in ("episodes", "cut_episodes", "flow", "agent", "baseline", "phi")}
         writer.writerow(out)
     return buffer.getvalue()
 

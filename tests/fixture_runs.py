@@ -8,7 +8,7 @@ from pirl.io import write_json
 
 
 def write_eval(
-    job: Path, paper: float, *, discounted: float | None = None, terminated: int = 0, sem: float = 0.01, seed: int = 0
+    job: Path, paper: float, *, discounted: float | None = None, cut: int = 0, sem: float = 0.01, seed: int = 0
 ):
     """An ``eval.json`` of seed ``seed`` with the per-seed means ``paper`` (``return_paper``)
     and ``discounted`` (``return_discounted``, default ``paper``) over 500 episodes."""
@@ -17,7 +17,7 @@ def write_eval(
         "return_paper": {"mean": paper, "sem": sem, "median": paper},
         "return_discounted": {"mean": paper if discounted is None else discounted, "sem": sem, "median": paper},
         "episodes": 500,
-        "terminated_episodes": terminated,
+        "cut_episodes": cut,
     }
     return write_json(Path(job) / "eval.json", result)
 

@@ -12,9 +12,9 @@ from tensordict import TensorDict
 from torch import nn
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from pirl import PhysicistValue, flow_config
+from pirl import PhysicistValue, SwimmerEnv, flow_config
 from pirl.agents import make_agent
-from pirl.agents.ap_paper import PaperUpdate
+from pirl.agents.ap_paper import APPaper, PaperUpdate
 from pirl.evaluate import run as evaluate
 from pirl.modules.actor import LearnerPool, StackedMLP, learner_actor
 from pirl.modules.paper_actor import ClippedNormal, paper_actor
@@ -159,6 +159,57 @@ def test_each_learner_update_is_their_update(cross_terms):
     assert frozen is not None and any(not torch.equal(f, p[1]) for f, p in zip(frozen, mlp.parameters(), strict=True))
 
 
+class _Recorder:
+    """A stand-in for :class:`PaperUpdate` in ``APPaper._episode``: fixed gains, and each
+    step's advantages and alive mask recorded (no update)."""
+
+    def __init__(self, gains: torch.Tensor):
+        self.gains, self.advantages, self.alive = gains, [], []
+
+    def start_episode(self) -> None:
+        pass
+
+    def act(self, observation, generator):
+        return self.gains.clone(), self.gains.clone()
+
+    def record(self, k, observation, sample, advantage, alive) -> None:
+        self.advantages.append(advantage.clone())
+        self.alive.append(alive.clone())
+
+    def step(self, k, alive, episode) -> None:
+        pass
+
+
+def test_a_cut_learner_bootstraps_at_the_cut_then_sits_out_its_episode():
+    """Learner 0 pushes its pair apart (φ = −5) past max_separation; the others hold it.
+    The cut is a truncation: the cut step's advantage is r + V_φ(s_cut) − V_φ(s), the
+    physicist's value of the cut state (not r − V_φ(s)), by hand from a twin env of the
+    same seed; from the next step learner 0 is masked out, its return the rewards until
+    the cut."""
+    flow = flow_config("bk", horizon=1.0, max_separation=1.0)
+    gains = torch.tensor([-5.0, 1.0, 1.0])
+    value = PhysicistValue.from_config(flow, [1.0, 1.0, 1.0])
+    env, twin = SwimmerEnv(flow, num_envs=3, seed=2), SwimmerEnv(flow, num_envs=3, seed=2)
+    recorder = _Recorder(gains)
+    returns, _ = APPaper._episode(env, value, recorder, torch.Generator().manual_seed(0), episode=1)
+    td = twin.reset()
+    state, rewards = (td["observation"], td["time"]), []
+    for k in range(flow.n_steps):  # noqa: B007 (k is the step that was cut)
+        step = twin.advance(gains.unsqueeze(-1))
+        rewards.append(step.reward[0, 0].item())
+        if step.cut[0]:
+            break
+        state = (step.observation, step.time)
+    assert step.cut[0] and not step.terminated.any() and 0 < k < flow.n_steps - 1
+    before = value.module(*state)[0, 0]
+    after = value.module(step.observation, step.time)[0, 0]
+    assert abs(after) > 0.1 * abs(before)  # the bootstrap matters
+    assert recorder.advantages[k][0].item() == pytest.approx((step.reward[0, 0] + after - before).item(), rel=1e-6)
+    assert all(alive[0] for alive in recorder.alive[: k + 1]) and not any(a[0] for a in recorder.alive[k + 1 :])
+    assert all(alive[1:].all() for alive in recorder.alive) and len(recorder.alive) == flow.n_steps
+    assert returns[0] == pytest.approx(sum(rewards), rel=1e-6)
+
+
 def test_the_actions_are_the_normal_sample_clipped():
     actor = paper_actor(FLOW, learners=4, seeds=[0, 1, 2, 3])
     mlp = actor.module[0].module.mlp
@@ -227,7 +278,7 @@ def test_many_learners_write_their_own_checkpoints_and_evaluations(tmp_path):
     checkpoint = tmp_path / "learners" / "1" / "checkpoint.pt"
     cfg = _compose(f"agent.checkpoint={checkpoint}", "seed=6", "baseline.phi=0.574", config="evaluate")
     again = evaluate(cfg, tmp_path / "again", progress=False)
-    for key in ("return_paper", "return_discounted", "episodes", "terminated_episodes", "phi"):
+    for key in ("return_paper", "return_discounted", "episodes", "cut_episodes", "phi"):
         assert again[key] == learners[1][key], key
     assert again["seed"] == learners[1]["learner_seed"]
     # the job's checkpoint holds all four: pirl.evaluate asks for one of them
@@ -239,11 +290,11 @@ def test_many_learners_write_their_own_checkpoints_and_evaluations(tmp_path):
 def test_one_learner_is_the_single_learner_run(tmp_path):
     """learners=1: the run's checkpoint.pt still loads in pirl.evaluate (as its one
     learner's does) and its eval.json is that learner's (to float32 rounding: the
-    pooled policy computes through the stacked actor); early terminations end episodes."""
+    pooled policy computes through the stacked actor); cuts at max_separation end episodes."""
     result = train(_compose("train.episodes=2", "flow.max_separation=0.7"), tmp_path, progress=False)
     alone = json.loads((tmp_path / "learners" / "0" / "eval.json").read_text())
     assert result["learners"] == 1 and result["phi"] == alone["phi"] == pytest.approx(0.574, abs=5e-4)
-    assert result["episodes"] == alone["episodes"] == 16 and alone["terminated_episodes"] > 0
+    assert result["episodes"] == alone["episodes"] == 16 and alone["cut_episodes"] > 0
     for metric in ("return_paper", "return_discounted"):
         assert result[metric] == pytest.approx(alone[metric], rel=1e-5)
     cfg = _compose(f"agent.checkpoint={tmp_path / 'checkpoint.pt'}", "flow.max_separation=0.7", config="evaluate")

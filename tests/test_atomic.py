@@ -29,7 +29,7 @@ def _result(which: str) -> dict:
         "return_paper": summary,
         "return_discounted": summary,
         "episodes": 10,
-        "terminated_episodes": 0,
+        "cut_episodes": 0,
         "flow": "bk",
         "agent": "pc",
         "baseline": "physicist",

@@ -60,6 +60,28 @@ def test_transforms_and_collector(flow):
     assert sum(int(b["next", "truncated"].sum()) for b in batches) == 8
 
 
+def test_a_state_past_max_separation_is_cut_a_truncation_and_the_env_restarts():
+    """The cut at max_separation is a truncation (the problem has no terminal state):
+    truncated, cut and done, not terminated; only there. step_and_maybe_reset restarts
+    that env alone (time 0, |s| = s0) and RewardSum's episode return starts again."""
+    env = TransformedEnv(SwimmerEnv("bk", num_envs=3, seed=0), RewardSum())
+    base = env.base_env
+    td = env.reset()
+    base._state["separation"][:, 1] = torch.tensor([150.0, 0.0])  # env 1 beyond max_separation = 100
+    td, after = env.step_and_maybe_reset(prescribed_control(base.config, 1.0)(td))
+    flags = {key: td["next", key].squeeze(-1).tolist() for key in ("truncated", "terminated", "cut", "done")}
+    assert flags == {
+        "truncated": [False, True, False],
+        "terminated": [False, False, False],
+        "cut": [False, True, False],
+        "done": [False, True, False],
+    }
+    assert after["time"].squeeze(-1).tolist() == [pytest.approx(0.05), 0.0, pytest.approx(0.05)]
+    assert after["observation"][1].norm().item() == pytest.approx(base.config.s0, rel=1e-6)
+    assert after["episode_reward"][1].item() == 0.0 and after["episode_reward"][0].item() < 0.0
+    assert not after["cut"].any()
+
+
 @pytest.mark.parametrize("flow", FLOWS)
 def test_time_and_horizon(flow):
     env = SwimmerEnv(flow, num_envs=3, seed=0)
@@ -160,9 +182,9 @@ def test_no_nan_over_full_horizon(flow, action_mode, action):
         assert torch.isfinite(td["next", key]).all(), key
     assert (td["next", "reward"] <= 0).all()
     if action == -5.0 and action_mode == "gain":
-        # |s| grows like e^{5t}: every episode hits max_separation and is terminated, not clipped.
-        assert td["next", "terminated"].any(1).all()
-        hit = td["next", "observation"][..., : env.config.dim].norm(dim=-1)[td["next", "terminated"].squeeze(-1)]
+        # |s| grows like e^{5t}: every episode hits max_separation and is cut, not clipped.
+        assert td["next", "cut"].any(1).all()
+        hit = td["next", "observation"][..., : env.config.dim].norm(dim=-1)[td["next", "cut"].squeeze(-1)]
         assert (hit > env.config.max_separation).all()
 
 

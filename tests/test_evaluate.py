@@ -6,13 +6,15 @@ import subprocess
 import sys
 
 import pytest
+import torch
 from hydra import compose, initialize_config_module
 from scipy.integrate import solve_ivp
 
-from pirl import SwimmerEnv
+from pirl import SwimmerEnv, flow_config
 from pirl.evaluate import run
-from pirl.evaluation import episode_returns
+from pirl.evaluation import completed_returns, episode_returns
 from pirl.modules.policies import optimal_control, prescribed_control
+from pirl.stats import mean_se
 
 #: DESIGN.md, Table II: prescribed control, the paper's figures.
 PAPER_PC = [
@@ -25,7 +27,7 @@ PAPER_PC = [
     ("abc", 1.6, -0.40041),
     ("abc", 2.1, -0.49141),
 ]
-KEYS = {"return_paper", "return_discounted", "episodes", "terminated_episodes"}
+KEYS = {"return_paper", "return_discounted", "return_paper_completed", "episodes", "cut_episodes"}
 KEYS |= {"flow", "agent", "baseline", "phi", "seed"}
 #: DESIGN.md: the initial separation |s0| = 2π/10.
 S0 = 2 * math.pi / 10
@@ -52,7 +54,8 @@ def test_table_ii_prescribed_control(tmp_path, flow, phi, paper, device):
     assert set(result) == KEYS
     assert json.loads((tmp_path / "eval.json").read_text()) == result
     r = result["return_paper"]
-    assert result["episodes"] == 1000 and result["terminated_episodes"] == 0
+    assert result["episodes"] == 1000 and result["cut_episodes"] == 0
+    assert result["return_paper_completed"] == r  # no cut: nothing to complete
     assert abs(r["mean"] - paper) < 4 * math.sqrt(2) * r["sem"]
     # the discounted return weighs late steps less: smaller in magnitude
     assert r["mean"] < result["return_discounted"]["mean"] < 0
@@ -96,7 +99,7 @@ def test_optimal_agent_attains_the_riccati_cost_to_go_on_white_bk(tmp_path, dim,
     overrides = ("flow=bk", f"flow.dim={dim}", "flow.max_separation=1e5", "agent=optimal")
     overrides += (f"eval.episodes={episodes}", f"eval.num_envs={episodes}")
     result = run(_compose(*overrides, "seed=0"), tmp_path, progress=False)
-    assert result["phi"] is None and result["agent"] == "optimal" and result["terminated_episodes"] == 0
+    assert result["phi"] is None and result["agent"] == "optimal" and result["cut_episodes"] == 0
     riccati = _riccati(dim)
     P0, q0 = riccati(0.0)
     expected = -(P0 * S0**2 + q0)
@@ -126,6 +129,32 @@ def test_optimal_control_beats_prescribed_phi_star_on_the_same_noise():
     difference = returns(optimal_control(config)) - returns(prescribed_control(config, phi_star))
     se = difference.std().item() / math.sqrt(episodes)
     assert difference.mean().item() > 4 * se, (difference.mean().item(), se)
+
+
+def test_the_completed_return_of_cut_episodes_is_the_uncut_return_on_white_bk():
+    """On white BK the physicist's V_φ (ν = 0) is the exact expected cost to go of
+    prescribed control at φ, so cut episodes completed with it average what the same
+    control pays with no cut (max_separation 10⁵, other noise): within 4 SE of the
+    difference, while the paper's return of the cut episodes (the rewards until the cut)
+    falls short of it by more. Uncut episodes keep their return; a list of L gains is
+    read as episode e's gain phi[e mod L]."""
+    episodes, phi = 2000, 1.0
+    cut_flow, whole_flow = flow_config("bk", max_separation=0.7), flow_config("bk", max_separation=1e5)
+    cut = episode_returns(
+        SwimmerEnv(cut_flow, num_envs=episodes, seed=3), prescribed_control(cut_flow, phi), episodes, progress=False
+    )
+    whole = episode_returns(
+        SwimmerEnv(whole_flow, num_envs=episodes, seed=4), prescribed_control(whole_flow, phi), episodes, progress=False
+    )
+    completed = completed_returns(cut, cut_flow, phi)
+    assert cut.cut.sum() > 100 and not whole.cut.any()
+    assert torch.equal(completed[~cut.cut], cut.paper[~cut.cut]) and (completed[cut.cut] < cut.paper[cut.cut]).all()
+    (m, se), (m_paper, _), (m_whole, se_whole) = mean_se(completed), mean_se(cut.paper), mean_se(whole.paper)
+    tolerance = 4 * math.hypot(se, se_whole)
+    assert abs(m - m_whole) < tolerance < abs(m_paper - m_whole)
+    assert torch.equal(completed_returns(cut, cut_flow, [phi, phi]), completed)
+    other = completed_returns(cut, cut_flow, [phi, 2.0])  # odd episodes completed at φ = 2
+    assert torch.equal(other[0::2], completed[0::2]) and not torch.equal(other[1::2], completed[1::2])
 
 
 def test_optimal_on_other_flows_is_an_error(tmp_path):

@@ -160,7 +160,7 @@ def test_sep_reads_the_curves_of_curve_csv_and_recomputes_when_it_changes(tmp_pa
 
 # ---------------------------------------------------------------- library pieces
 def test_recorded_trajectories_are_the_evaluated_episodes():
-    """Same draws as episode_returns (terminations included); the return-to-go is the
+    """Same draws as episode_returns (cuts included); the return-to-go is the
     discounted sum of the recorded rewards G_k = r_k + γ G_{k+1} (G_K = 0), computed here
     by a plain loop, and the returns are those of episode_returns on the same seed."""
     env_kwargs = dict(num_envs=16, seed=4, max_separation=0.7)
@@ -169,7 +169,7 @@ def test_recorded_trajectories_are_the_evaluated_episodes():
     returns = episode_returns(SwimmerEnv("bk", **env_kwargs), policy, 40, progress=False)
     paths = record_trajectories(SwimmerEnv("bk", **env_kwargs), policy, 40)
     assert paths.separation.shape == (40, 201, 2) and paths.reward.shape == (40, 200)
-    assert returns.terminated.any() and torch.equal(paths.terminated, returns.terminated)
+    assert returns.cut.any() and torch.equal(paths.cut, returns.cut)
     rewards, gamma = paths.reward.numpy(), paths.gamma
     assert gamma == pytest.approx(math.exp(-config.nu * config.delta), rel=1e-12)
     expected = np.zeros_like(rewards)
@@ -182,7 +182,7 @@ def test_recorded_trajectories_are_the_evaluated_episodes():
     np.testing.assert_allclose(returns.discounted.numpy(), expected[:, 0], rtol=1e-12, atol=1e-15)
     assert torch.equal(paths.accumulated(discounted=False)[:, -1], returns.paper)
     assert torch.equal(paths.accumulated()[:, -1], returns.discounted)
-    assert (~paths.alive[returns.terminated].all(-1)).any() and paths.alive[~returns.terminated].all()
+    assert (~paths.alive[returns.cut].all(-1)).any() and paths.alive[~returns.cut].all()
     assert (paths.reward[~paths.alive] == 0).all()
     torch.testing.assert_close(paths.distance[:, 0], torch.full((40,), paths.distance[0, 0].item()))
 

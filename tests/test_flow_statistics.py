@@ -35,11 +35,11 @@ def _discrete_discounted_return(env: SwimmerEnv, phi: float) -> float:
 
 @pytest.mark.parametrize(("dim", "num_envs"), [(2, 5000), (3, 20000)])
 def test_white_bk_second_moment_and_value(dim, num_envs):
-    # max_separation is raised so that no episode of the heavy 3-D tail terminates.
+    # max_separation is raised so that no episode of the heavy 3-D tail is cut.
     env = SwimmerEnv("bk", num_envs=num_envs, dim=dim, seed=1, max_separation=1e5)
     cfg = env.config
     td = env.rollout(cfg.n_steps, prescribed_control(cfg, PHI))
-    assert td.shape == (num_envs, cfg.n_steps) and not td["next", "terminated"].any()
+    assert td.shape == (num_envs, cfg.n_steps) and not td["next", "cut"].any()
     dt_ = theory.dtilde(cfg.D, dim)
     s2 = td["next", "observation"].double().square().sum(-1)
     for k in (9, 39, 79, 119, 159, 199):
@@ -108,5 +108,5 @@ def test_abc_uncontrolled_pairs_separate_exponentially_controlled_stay_bounded()
     env = SwimmerEnv("abc", num_envs=2000, seed=3)
     td = env.rollout(env.config.n_steps, prescribed_control(env.config, 1.1))
     sep = td["next", "observation"].norm(dim=-1)
-    assert not td["next", "terminated"].any()
+    assert not td["next", "cut"].any()
     assert sep[:, 100:].max() < 1.0  # bounded: the controlled pair never drifts apart

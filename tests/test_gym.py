@@ -137,7 +137,7 @@ def test_spaces_and_info():
     for k in range(1, 4):
         obs, reward, terminated, truncated, info = env.step(np.array([0.5, -0.5, 1.0], np.float32))
         assert isinstance(reward, float) and reward < 0
-        assert terminated is False and truncated is False
+        assert terminated is False and truncated is False and info["cut"] is False
         assert info["time"] == pytest.approx(0.05 * k) and obs[-1] == np.float32(info["time"])
         np.testing.assert_array_equal(info["separation"], obs[:3])
 
@@ -167,7 +167,7 @@ def test_single_env_episode_equals_swimmer_env(env_id):
 
 def _steer(obs, mode, outward, jitter):
     """A gain or force from the separation (the observation's first d entries): toward the
-    passive particle, or away from it (``outward``) so that the episode terminates."""
+    passive particle, or away from it (``outward``) so that the episode is cut."""
     if mode == "gain":
         return np.array([-5.0 if outward else 2.0 + jitter], np.float32)
     s = obs[: obs.shape[0] // 2]
@@ -176,9 +176,9 @@ def _steer(obs, mode, outward, jitter):
 
 @pytest.mark.parametrize("flow", FLOWS)
 @pytest.mark.parametrize("mode", ["gain", "vector"])
-def test_single_env_equals_swimmer_env_through_a_termination_a_truncation_and_resets(flow, mode):
+def test_single_env_equals_swimmer_env_through_a_cut_a_truncation_and_resets(flow, mode):
     """The gymnasium env steps its SwimmerEnv through ``advance``, not TorchRL's ``step``:
-    episode after episode (truncated at T, terminated past max_separation, then reset) its
+    episode after episode (truncated at T, cut past max_separation, then reset) its
     observations, rewards, flags and info equal SwimmerEnv(num_envs=1)'s, bit for bit."""
     seed, jitter = 13, np.random.default_rng(13).uniform(0.0, 1.0, 3 * 20)
     kwargs = {"action_mode": mode, "horizon": 1.0, "max_separation": 1.0}
@@ -200,11 +200,12 @@ def test_single_env_equals_swimmer_env_through_a_termination_a_truncation_and_re
             np.testing.assert_array_equal(obs, td["observation"][0].numpy())
             assert reward == float(td["reward"]) and isinstance(reward, float)
             assert (terminated, truncated) == (bool(td["terminated"]), bool(td["truncated"]))
+            assert terminated is False and info["cut"] is bool(td["cut"])
             assert info["time"] == float(td["time"])
             np.testing.assert_array_equal(info["separation"], ref.flow.separation(ref._state)[0].numpy())
-            done, k = terminated or truncated, k + 1
-        ends.append("terminated" if terminated else "truncated")
-    assert ends == ["truncated", "terminated", "truncated"]
+            done, k = truncated, k + 1
+        ends.append("cut" if info["cut"] else "truncated")
+    assert ends == ["truncated", "cut", "truncated"]
 
 
 def test_gym_envs_pass_compile_flow_to_the_swimmer_env():
@@ -264,20 +265,22 @@ def test_sync_mode_seeds_sub_env_i_with_seed_plus_i():
         np.testing.assert_array_equal(np.stack(observed)[:, i], ref_obs[:, 0])
 
 
-def test_vector_env_autoresets_a_terminated_sub_env_on_the_next_step():
+def test_vector_env_autoresets_a_cut_sub_env_on_the_next_step():
     """Sub-env 0 is pushed apart (φ = −5) past max_separation; the others contract."""
     envs = gymnasium.make_vec("pirl/BK-v0", num_envs=4, max_separation=1.0)
     actions = np.array([[-5.0], [1.0], [1.0], [1.0]], np.float32)
     envs.reset(seed=0)
-    for k in range(1, 50):  # noqa: B007 (k is the step that terminated)
+    for k in range(1, 50):  # noqa: B007 (k is the step that was cut)
         obs, reward, terminated, truncated, info = envs.step(actions)
-        if terminated[0]:
+        if info["cut"][0]:
             break
-    assert terminated[0] and not terminated[1:].any() and not truncated.any()
+    assert info["cut"][0] and truncated[0] and not info["cut"][1:].any() and not truncated[1:].any()
+    assert not terminated.any() and info["_cut"].all()
     assert np.linalg.norm(info["separation"][0]) > 1.0 and info["time"][0] == pytest.approx(0.05 * k)
     obs, reward, terminated, truncated, info = envs.step(actions)
     np.testing.assert_allclose(np.linalg.norm(obs[0]), 2 * np.pi / 10, rtol=1e-6)
     assert info["time"][0] == 0.0 and reward[0] == 0.0 and not terminated[0] and not truncated[0]
+    assert not info["cut"].any()
     np.testing.assert_allclose(info["time"][1:], 0.05 * (k + 1), rtol=1e-6)
     assert (reward[1:] < 0).all()
     obs, reward, *_, info = envs.step(actions)

@@ -1,7 +1,7 @@
 """Nothing NaN: for every flow in float32 over the full horizon, with the actions pinned
 at the bounds, at 0 and random, at κ = 0, D = 0 and the largest allowed parameters, the
 observations, rewards, physicist values, GAE advantages, A2C losses and gradients are
-finite; an episode that leaves max_separation is terminated and counted, never clipped."""
+finite; an episode that leaves max_separation is cut (truncated) and counted, never clipped."""
 
 import json
 
@@ -102,12 +102,13 @@ def test_no_nan_anywhere(configs, name, setting, action_mode):
         _assert_finite(str(key), rollout[key])
     assert (rollout["next", "reward"] <= 0).all()
 
-    # terminated exactly where |s| left max_separation, with the separation as it was
+    # cut exactly where |s| left max_separation, with the separation as it was; never terminated
     s = rollout["next", "observation"][..., : flow.dim]
     outside = s.square().sum(-1, keepdim=True) > flow.max_separation**2
-    assert torch.equal(rollout["next", "terminated"], outside)
+    assert torch.equal(rollout["next", "cut"], outside) and not rollout["next", "terminated"].any()
+    assert not (rollout["next", "cut"] & ~rollout["next", "truncated"]).any()
     if action_mode == "gain" and setting != "every bound":  # (10 steps of Δ = 1 stay inside 10⁶)
-        assert rollout["next", "terminated"][:GROUP].any(1).all(), "φ = −5 pushes every pair apart"
+        assert rollout["next", "cut"][:GROUP].any(1).all(), "φ = −5 pushes every pair apart"
 
     gamma = flow.gamma
     agent = make_agent(cfg, flow)
@@ -128,25 +129,26 @@ def test_no_nan_anywhere(configs, name, setting, action_mode):
 
 
 @pytest.mark.parametrize("name", list(FLOW_CONFIGS))
-def test_an_escaping_pair_is_terminated_and_counted(name):
+def test_an_escaping_pair_is_cut_and_counted(name):
     """φ = −5 doubles |s| every 0.14: every episode leaves max_separation and is counted;
     its return stops there (finite), the stable gain's episodes all run to T."""
     flow = flow_config(name)
     env = SwimmerEnv(flow, num_envs=16, seed=1)
     escaping = episode_returns(env, prescribed_control(flow, -ACTION_BOUND), 16, progress=False)
-    assert escaping.terminated.all()
+    assert escaping.cut.all()
     assert torch.isfinite(escaping.paper).all() and torch.isfinite(escaping.discounted).all()
     stable = episode_returns(env, prescribed_control(flow, 1.0), 16, progress=False)
-    assert not stable.terminated.any()
+    assert not stable.cut.any()
 
 
-def test_eval_json_reports_terminated_episodes(tmp_path):
+def test_eval_json_reports_cut_episodes(tmp_path):
     register_configs()
     overrides = ["flow=bk", "agent=pc", "agent.phi=-5", "eval.episodes=20", "eval.num_envs=8", "flow.horizon=2.0"]
     with initialize_config_module(config_module="pirl.conf", version_base="1.3"):
         cfg = compose("evaluate", overrides=overrides)
     result = evaluate(cfg, tmp_path, progress=False)
     written = json.loads((tmp_path / "eval.json").read_text())
-    assert written["terminated_episodes"] == result["terminated_episodes"] == result["episodes"] == 20
+    assert written["cut_episodes"] == result["cut_episodes"] == result["episodes"] == 20
+    assert written["return_paper_completed"] is None  # no physicist values φ = −5
     for metric in ("return_paper", "return_discounted"):
         assert all(torch.isfinite(torch.tensor(v)) for v in written[metric].values())

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from tensordict import TensorDict
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torchrl.collectors import Collector
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal
@@ -17,7 +18,7 @@ from pirl import PhysicistValue, SwimmerEnv, flow_config
 from pirl.objectives import ActorPhysicistLoss, PhysicistPPOLoss
 
 # A short horizon (20 steps) and a small max_separation so that a batch of 40 steps
-# holds both truncations (bootstrapped) and terminations (not bootstrapped).
+# holds both truncations at T and cuts at max_separation (truncations too: both bootstrapped).
 FLOW = flow_config("bk", horizon=1.0, max_separation=0.9)
 NUM_ENVS, STEPS = 16, 40
 
@@ -52,7 +53,8 @@ def batch():
     data = next(iter(collector))
     collector.shutdown()
     assert data.shape == (NUM_ENVS, STEPS)
-    assert data["next", "terminated"].any() and data["next", "truncated"].any()
+    cut, truncated = data["next", "cut"], data["next", "truncated"]
+    assert cut.any() and (truncated & ~cut).any() and not data["next", "terminated"].any()
     return data
 
 
@@ -150,6 +152,61 @@ def test_gae_by_argument(batch, physicist, cls):
     td = batch.clone()
     loss.value_estimator(td)
     torch.testing.assert_close(td["advantage"], expected)
+
+
+def _cut_batch(terminated_at_cut: bool = False) -> TensorDict:
+    """One env, three steps of FLOW (Δ = 0.05): from s_0 at t = 0; from s_1 at Δ to
+    s_cut at 2Δ, |s_cut| = 1 > max_separation = 0.9 (the env's cut: truncated and done);
+    then the next episode's first step from t = 0. Known rewards. With
+    ``terminated_at_cut`` the cut step is marked terminated, as the env once marked it."""
+    delta = FLOW.delta
+    observation = torch.tensor([[[0.3, 0.1], [0.5, 0.2], [0.2, 0.0]]])
+    next_observation = torch.tensor([[[0.5, 0.2], [0.8, 0.6], [0.25, 0.1]]])
+    time = torch.tensor([[[0.0], [delta], [0.0]]])
+    flag = torch.tensor([[[False], [True], [False]]])
+    assert (next_observation.norm(dim=-1) > FLOW.max_separation).tolist() == flag.squeeze(-1).tolist()
+    return TensorDict(
+        {
+            "observation": observation,
+            "time": time,
+            "next": {
+                "observation": next_observation,
+                "time": time + delta,
+                "reward": torch.tensor([[[-0.1], [-0.2], [-0.05]]]),
+                "truncated": flag,
+                "cut": flag,
+                "terminated": flag if terminated_at_cut else torch.zeros_like(flag),
+                "done": flag,
+            },
+        },
+        batch_size=[1, 3],
+    )
+
+
+@pytest.mark.parametrize("lmbda", [None, 0.0, 0.9])
+def test_the_advantage_at_a_cut_bootstraps_on_the_physicist_value_of_the_cut_state(physicist, lmbda):
+    """The cut at max_separation is a truncation: through the physicist loss's estimator
+    (TD(0) by default; the GAE(λ) the physicist agents build otherwise) the cut step's
+    advantage is r + γV(2Δ, s_cut) − V(Δ, s_1), by hand; marked terminated, it would be
+    r − V(Δ, s_1), short of γV(s_cut), the value of losing the target. The steps around
+    it: A_0 = δ_0 + γλ A_1 (the cut is in the same episode), A_2 = δ_2 (the next one)."""
+    estimator = {} if lmbda is None else {"value_estimator": "gae", "lmbda": lmbda}
+    loss = ActorPhysicistLoss(_actor(), physicist, **estimator)
+    batch = _cut_batch()
+    value = physicist(batch.select("observation", "time"))["state_value"][0, :, 0]
+    next_value = physicist(batch["next"].select("observation", "time"))["state_value"][0, :, 0]
+    reward, gamma = batch["next", "reward"][0, :, 0], physicist.gamma
+    delta = reward + gamma * next_value - value  # every step bootstraps: none is terminal
+    by_hand = torch.stack([delta[0] + gamma * (lmbda or 0.0) * delta[1], delta[1], delta[2]])
+    assert abs(gamma * next_value[1]) > 0.1  # the bootstrap at the cut is not negligible
+
+    advantage = loss.value_estimator(batch.clone())["advantage"][0, :, 0]
+    torch.testing.assert_close(advantage, by_hand, rtol=1e-6, atol=1e-7)
+    assert advantage[1] == pytest.approx(reward[1] + gamma * next_value[1] - value[1], rel=1e-6)
+
+    terminal = loss.value_estimator(_cut_batch(terminated_at_cut=True))["advantage"][0, :, 0]
+    assert terminal[1] == pytest.approx(reward[1] - value[1], rel=1e-6)
+    torch.testing.assert_close(advantage[1] - terminal[1], gamma * next_value[1], rtol=1e-5, atol=1e-6)
 
 
 @pytest.mark.parametrize(

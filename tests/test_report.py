@@ -124,14 +124,12 @@ REGRET_RUNS = {
 @pytest.fixture
 def fixture_plan(tmp_path):
     """The small experiment at its full sizes (3 seeds, the references' gains) over :data:`FIXTURE_RUNS`;
-    AP's seed 1 on bk_colored had 3 episodes terminated at max_separation."""
+    AP's seed 1 on bk_colored had 3 episodes cut at max_separation."""
     plan = Plan(compose_config("report", SMALL), tmp_path / "jobs")
     for (method, flow, phi), seeds in FIXTURE_RUNS.items():
         for seed, (paper, discounted) in enumerate(seeds):
-            terminated = 3 if (method, seed) == ("ap", 1) else 0
-            write_eval(
-                Job(method, flow, phi, seed).path(plan.jobs_dir), paper, discounted=discounted, terminated=terminated
-            )
+            cut = 3 if (method, seed) == ("ap", 1) else 0
+            write_eval(Job(method, flow, phi, seed).path(plan.jobs_dir), paper, discounted=discounted, cut=cut)
     for (method, flow), returns in REGRET_RUNS.items():
         for seed, discounted in enumerate(returns):
             write_eval(Job(method, flow, None, seed).path(plan.jobs_dir), -1.0, discounted=discounted, seed=seed)
@@ -194,13 +192,28 @@ def test_references_pick_the_best_pc_by_return_paper(fixture_plan):
     ]
 
 
-def test_divergence_counts_the_seeds_with_terminated_episodes(fixture_plan):
+def test_divergence_counts_the_seeds_with_cut_episodes(fixture_plan):
     """A regret-table method is named as such (its label may be a Table II column's)."""
-    write_eval(Job("r_pc", "bk", None, 2).path(fixture_plan.jobs_dir), -1.0, discounted=-0.3, terminated=1, seed=2)
+    write_eval(Job("r_pc", "bk", None, 2).path(fixture_plan.jobs_dir), -1.0, discounted=-0.3, cut=1, seed=2)
     assert divergence(fixture_plan, results(load_results(fixture_plan))) == (
-        "Seeds whose evaluation had episodes terminated at `max_separation` (a policy that lost "
+        "Seeds whose evaluation had episodes cut at `max_separation` (a policy that lost "
         "its target, whose cost then dominates the mean): actor-physicist 1 of 3, PC at φ* (regret table) 1 of 5."
     )
+
+
+def test_an_eval_json_of_an_earlier_pirl_is_named_before_any_job_runs(fixture_plan, monkeypatch):
+    """An eval.json with terminated_episodes and no cut_episodes (before the cut became a
+    truncation): a ValueError naming the file and saying to re-run, before any job is launched."""
+    path = Job("pc", "bk_colored", 0.4, 0).path(fixture_plan.jobs_dir) / "eval.json"
+    stale = json.loads(path.read_text())
+    stale["terminated_episodes"] = stale.pop("cut_episodes")
+    path.write_text(json.dumps(stale))
+    monkeypatch.setattr(pirl.report, "run_jobs", lambda *args: pytest.fail("a job was launched"))
+    message = re.escape(f"{path} was written by an earlier pirl (no cut_episodes, terminated_episodes instead)")
+    with pytest.raises(ValueError, match=message + ".*re-run"):
+        load_results(fixture_plan)
+    with pytest.raises(ValueError, match=message):
+        pirl.report.write_report(fixture_plan.cfg, fixture_plan.jobs_dir.parent, progress=False)
 
 
 @pytest.mark.parametrize(

@@ -10,7 +10,7 @@ import yaml
 
 from pirl.summarize import main, summarize
 
-#: (job, phi, seed, return_paper mean, return_discounted mean, terminated episodes),
+#: (job, phi, seed, return_paper mean, return_discounted mean, cut episodes),
 #: the jobs numbered out of the order of their groups.
 JOBS = [
     ("0", "0.9", 1, -0.36, -0.18, 4),
@@ -22,24 +22,24 @@ JOBS = [
 
 #: By hand. φ = 0.5: paper −0.20, −0.22, −0.27: mean −0.23, deviations 0.03, 0.01,
 #: −0.04, variance 0.0026/2 = 0.0013, SE √(0.0013/3) = 0.020817; discounted −0.10,
-#: −0.11, −0.15: mean −0.12, variance 0.0014/2, SE √(0.0007/3) = 0.015275; 3 terminated.
+#: −0.11, −0.15: mean −0.12, variance 0.0014/2, SE √(0.0007/3) = 0.015275; 3 cut.
 #: φ = 0.9: paper −0.36, −0.30: mean −0.33, variance 2·0.03², SE 0.03; discounted
-#: −0.18, −0.16: mean −0.17, SE 0.01; 4 terminated.
+#: −0.18, −0.16: mean −0.17, SE 0.01; 4 cut.
 TABLE = [
-    "| agent.phi | seeds | return_paper (mean ± SE) | return_discounted (mean ± SE) | terminated |",
+    "| agent.phi | seeds | return_paper (mean ± SE) | return_discounted (mean ± SE) | cut |",
     "|---|---|---|---|---|",
     "| 0.5 | 3 | -0.23000 ± 0.02082 | -0.12000 ± 0.01528 | 3 |",
     "| 0.9 | 2 | -0.33000 ± 0.03000 | -0.17000 ± 0.01000 | 4 |",
 ]
 
 
-def _result(paper: float, discounted: float, terminated: int, phi: str, seed: int) -> dict:
+def _result(paper: float, discounted: float, cut: int, phi: str, seed: int) -> dict:
     return {
         # sem and median are the job's own (over its episodes); the table's SE is over seeds
         "return_paper": {"mean": paper, "sem": 0.5, "median": paper + 0.01},
         "return_discounted": {"mean": discounted, "sem": 0.25, "median": discounted + 0.01},
         "episodes": 1000,
-        "terminated_episodes": terminated,
+        "cut_episodes": cut,
         "flow": "bk",
         "agent": "pc",
         "baseline": "physicist",
@@ -49,11 +49,11 @@ def _result(paper: float, discounted: float, terminated: int, phi: str, seed: in
 
 
 def _sweep(root):
-    for job, phi, seed, paper, discounted, terminated in JOBS:
+    for job, phi, seed, paper, discounted, cut in JOBS:
         (root / job / ".hydra").mkdir(parents=True)
         overrides = ["flow=bk", f"agent.phi={phi}", f"seed={seed}"]  # flow is the same in every job: not swept
         (root / job / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(overrides))
-        (root / job / "eval.json").write_text(json.dumps(_result(paper, discounted, terminated, phi, seed)))
+        (root / job / "eval.json").write_text(json.dumps(_result(paper, discounted, cut, phi, seed)))
     return root
 
 
@@ -70,13 +70,13 @@ def test_summary_csv_has_each_job_with_its_own_values(tmp_path):
         rows = list(reader)
     assert reader.fieldnames[:4] == ["job", "agent.phi", "seed", "return_paper_mean"]  # flow=bk is not swept
     assert [row["job"] for row in rows] == ["0", "1", "2", "3", "4"]
-    for row, (job, phi, seed, paper, discounted, terminated) in zip(rows, JOBS, strict=True):
+    for row, (job, phi, seed, paper, discounted, cut) in zip(rows, JOBS, strict=True):
         assert (row["job"], row["agent.phi"], row["seed"]) == (job, phi, str(seed))
         assert float(row["return_paper_mean"]) == paper and float(row["return_discounted_mean"]) == discounted
         assert float(row["return_paper_sem"]) == 0.5 and float(row["return_discounted_sem"]) == 0.25
         assert float(row["return_paper_median"]) == paper + 0.01
         assert float(row["return_discounted_median"]) == discounted + 0.01
-        assert int(row["terminated_episodes"]) == terminated and int(row["episodes"]) == 1000
+        assert int(row["cut_episodes"]) == cut and int(row["episodes"]) == 1000
         assert (row["flow"], row["agent"], row["baseline"], float(row["phi"])) == ("bk", "pc", "physicist", float(phi))
 
 

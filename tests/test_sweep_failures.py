@@ -54,7 +54,7 @@ def _job(sweep, name: str, phi: str):
 
 def test_summarize_lists_unreadable_and_unfinished_jobs(tmp_path):
     summary = {"mean": -0.2, "sem": 0.01, "median": -0.19}
-    good = {"return_paper": summary, "return_discounted": summary, "terminated_episodes": 0}
+    good = {"return_paper": summary, "return_discounted": summary, "cut_episodes": 0}
     (_job(tmp_path, "0", "0.5") / "eval.json").write_text(json.dumps(good))
     (_job(tmp_path, "1", "0.6") / "eval.json").write_text(json.dumps(good)[:20])
     (_job(tmp_path, "2", "0.7") / "eval.json").write_text(json.dumps({"return_paper": summary}))
@@ -62,5 +62,5 @@ def test_summarize_lists_unreadable_and_unfinished_jobs(tmp_path):
     lines = summarize(tmp_path).splitlines()
     assert "| 0.5 | 1 | -0.20000 ± nan | -0.20000 ± nan | 0 |" in lines
     assert any(line.startswith("- `1` (agent.phi=0.6): unreadable eval.json: ") for line in lines)
-    assert "- `2` (agent.phi=0.7): eval.json lacks return_discounted, terminated_episodes" in lines
+    assert "- `2` (agent.phi=0.7): eval.json lacks return_discounted, cut_episodes" in lines
     assert "- `3` (agent.phi=0.8): no eval.json and no error in the job log (still running, or killed)" in lines

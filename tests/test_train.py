@@ -77,17 +77,19 @@ def test_every_valid_combination_trains_and_evaluates(tmp_path, flow, agent, bas
 
 def test_the_learning_curve_leaves_out_the_desynchronized_first_episodes():
     """A first episode truncated before T by ``collector.desynchronize`` has a partial
-    return: the curve counts and averages the episodes that ran to T or were terminated."""
+    return: the curve counts and averages the episodes that ran to T or were cut at
+    max_separation (truncated too, short of T)."""
     flow = flow_config("bk_colored", horizon=1.0)
-    truncated = torch.tensor([[True], [True], [False], [False]])
-    terminated = torch.tensor([[False], [False], [True], [False]])
+    truncated = torch.tensor([[True], [True], [True], [False]])
+    cut = torch.tensor([[False], [False], [True], [False]])
     data = TensorDict(
         {
             "next": {
                 "time": torch.tensor([[0.5], [1.0], [0.3], [0.7]]),
                 "truncated": truncated,
-                "terminated": terminated,
-                "done": truncated | terminated,
+                "terminated": torch.zeros_like(cut),
+                "cut": cut,
+                "done": truncated,
             }
         },
         batch_size=[4],

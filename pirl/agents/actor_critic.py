@@ -117,11 +117,13 @@ def nonfinite_source(batch: TensorDictBase, keys: tuple[NestedKey, ...]) -> str 
 
 
 def whole_episodes(data: TensorDictBase, flow: FlowConfig) -> torch.Tensor:
-    """The steps of a collected batch that end a whole episode: terminated, or truncated
-    at the horizon T; a first episode that ``collector.desynchronize`` cut short has a
-    partial return, and is neither counted nor averaged in the learning curve."""
-    cut = data["next", "truncated"] & (data["next", "time"] < flow.horizon - flow.delta / 2)
-    return (data["next", "done"] & ~cut).squeeze(-1)
+    """The steps of a collected batch that end a whole episode: truncated at the horizon T
+    or cut at ``max_separation`` (the env's ``cut``, whose return counts, as evaluation
+    counts it); a first episode that ``collector.desynchronize`` truncated short of T
+    otherwise has a partial return, and is neither counted nor averaged in the learning curve."""
+    next_ = data["next"]
+    short = next_["truncated"] & ~next_["cut"] & (next_["time"] < flow.horizon - flow.delta / 2)
+    return (next_["done"] & ~short).squeeze(-1)
 
 
 def _total_loss(losses: TensorDictBase, iteration: int) -> torch.Tensor:

@@ -26,13 +26,15 @@ per step from the physicist's value of the new state (the old one's is the previ
 step's): the physicist is fixed, so each step's advantage and the running sums are final.
 All envs share the horizon: the episodes run in step.
 
-Early termination (|s| > ``flow.max_separation``; the authors' env has none). A learner
-alone ends its episode there and starts the next. Here the others go on, so a learner
-whose env terminated is masked out for the rest of the episode: its loss (hence its
-gradient) is zero, its env restarts and its later steps count neither in its data nor
-in its return. Its Adam still applies its momentum on those steps (the stacked
-parameters share one step counter), which a learner alone would not do; terminations
-are rare at the default ``max_separation``.
+The cut at |s| > ``flow.max_separation`` (the authors' env has none) is a truncation:
+the step's advantage bootstraps with the physicist's value of the cut state,
+:math:`r_k + V_φ(s_{\rm cut}) − V_φ(s_k)`, as any other step's. A learner alone ends
+its episode there and starts the next. Here the others go on, so a learner whose env
+was cut is masked out for the rest of the episode: its loss (hence its gradient) is
+zero, its env restarts and its later steps count neither in its data nor in its
+return. Its Adam still applies its momentum on those steps (the stacked parameters
+share one step counter), which a learner alone would not do; cuts are rare at the
+default ``max_separation``.
 
 The actions' normals are drawn from a generator of the run's own, seeded
 ``seed + ACTION_SEED_OFFSET`` (apart from the env's noise and the evaluation's).
@@ -368,20 +370,20 @@ class APPaper(Agent):
         for k in range(env.config.n_steps):
             sample, gain = update.act(observation, generator)
             step = env.advance(gain.unsqueeze(-1))
-            terminated = step.terminated.squeeze(-1)
+            cut = step.cut.squeeze(-1)
             reward = step.reward.squeeze(-1)
-            next_value = torch.where(terminated, 0.0, value.module(step.observation, step.time).squeeze(-1))
+            next_value = value.module(step.observation, step.time).squeeze(-1)  # a cut bootstraps, as a truncation
             update.record(k, observation, sample, reward + next_value - state_value, alive)
             update.step(k + 1, alive, episode)
             total += torch.where(alive, reward, 0.0)
             gain_sum += torch.where(alive, gain, 0.0)
             taken += alive
-            alive = alive & ~terminated
+            alive = alive & ~cut
             if not alive.any():
                 break
             observation, state_value = step.observation, next_value
-            if terminated.any():  # the env restarts (its states stay finite); its learner sits out the episode
-                fresh = env.reset(TensorDict({"_reset": terminated.unsqueeze(-1)}, batch_size=[n], device=env.device))
+            if cut.any():  # the env restarts (its states stay finite); its learner sits out the episode
+                fresh = env.reset(TensorDict({"_reset": cut.unsqueeze(-1)}, batch_size=[n], device=env.device))
                 observation = fresh.get("observation")
         return total.tolist(), (gain_sum / taken).tolist()
 

@@ -458,14 +458,14 @@ def train_population(members: Sequence[Member], progress: bool = True) -> list[d
     references = [None] * len(members)
     if members[0].cfg.eval.reference and None not in gains:
         policy = prescribed_control(members[0].flow, [g for g in gains for _ in range(rows)])
-        results = _member_results(members, policy, progress)
+        results = _member_results(members, policy, gains, progress)
         references = [reference_result(g, r) for g, r in zip(gains, results, strict=True)]
     for m, reference in zip(members, references, strict=True):
         atomic_write_bytes(m.out_dir / "resolved_config.yaml", OmegaConf.to_yaml(m.cfg).encode())
         curve = LearningCurve(**load_checkpoint(m.out_dir / "checkpoint.pt")["curve"])
         title = f"{m.cfg.agent.name} + {m.cfg.baseline.name} on {m.flow.name}"
         plot_learning_curve(curve, m.out_dir / "learning_curve.png", title, reference)
-    results = _member_results(members, population.policy(rows), progress)
+    results = _member_results(members, population.policy(rows), [m.agent.phi for m in members], progress)
     final_phis = population.agent.baseline.final_gains(population.value, population.size)
     return [
         m.agent.write_evaluation(
@@ -493,7 +493,7 @@ def evaluate_population(members: Sequence[Member], progress: bool = True, **extr
         generators = MemberGenerators([torch.get_rng_state()] * len(members))  # unused: deterministic
         actor = member_actor([a.evaluation_actor() for a in agents], generators, return_log_prob=False)
     policy = type(agents[0]).population_policy(agents, rows, actor)
-    results = _member_results(members, policy, progress)
+    results = _member_results(members, policy, [a.phi for a in agents], progress)
     return [
         m.agent.write_evaluation(result, m.out_dir, population=len(members), **extra_of(m, extra))
         for m, result in zip(members, results, strict=True)
@@ -512,9 +512,10 @@ def evaluation_rows(members: Sequence[Member]) -> int:
     return min(cfg.eval.episodes, cfg.eval.num_envs)
 
 
-def _member_results(members: Sequence[Member], policy, progress: bool) -> list[dict]:
+def _member_results(members: Sequence[Member], policy, phis: Sequence, progress: bool) -> list[dict]:
     """Each member's :func:`~pirl.agents.evaluation.evaluation_returns` (its own evaluation
-    env, seeded apart from training), all members' evaluation envs stepped as one."""
+    env, seeded apart from training; ``phis``: the members' gains), all members'
+    evaluation envs stepped as one."""
     cfg = members[0].cfg
     env = _population_env(members, evaluation_rows(members), [int(m.cfg.seed) + EVAL_SEED_OFFSET for m in members])
     if "previous_reward" in policy.in_keys:
@@ -527,4 +528,4 @@ def _member_results(members: Sequence[Member], policy, progress: bool) -> list[d
         deterministic=cfg.eval.deterministic,
         progress=progress,
     )
-    return [evaluation_result(r) for r in returns]
+    return [evaluation_result(r, m.flow, phi) for r, m, phi in zip(returns, members, phis, strict=True)]

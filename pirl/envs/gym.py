@@ -44,7 +44,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from tensordict import TensorDict, TensorDictBase
 
-from pirl.envs.swimmer import SwimmerEnv, action_range_error, resolve_dtype
+from pirl.envs.swimmer import SwimmerEnv, action_range_error, is_cut, resolve_dtype
 from pirl.physics.config import ACTION_BOUND, FlowConfig
 from pirl.physics.flows import FLOWS, flow_config
 from pirl.physics.flows.base import ScalarState
@@ -112,7 +112,8 @@ class _Batch:
     """A :class:`SwimmerEnv` of ``num_envs`` with the numpy boundary both gymnasium envs share.
 
     Observation: the SwimmerEnv ``observation`` with the time appended when
-    ``observe_time``; info: ``time`` [N] and ``separation`` [N, d] after the step.
+    ``observe_time``; info: ``time`` [N] and ``separation`` [N, d] after the step, and
+    ``cut`` [N] (the step truncated the episode at ``max_separation``; False after a reset).
     """
 
     def __init__(
@@ -142,11 +143,17 @@ class _Batch:
         self.observation_space = spaces.Box(low, high, dtype=np_dtype)
         self.action_space = spaces.Box(-ACTION_BOUND, ACTION_BOUND, (self.env.flow.action_dim,), dtype=np_dtype)
 
-    def _outputs(self, observation: torch.Tensor, time: torch.Tensor) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    def _outputs(
+        self, observation: torch.Tensor, time: torch.Tensor, cut: torch.Tensor | None = None
+    ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         if self.observe_time:
             observation = torch.cat((observation, time), -1)
         separation = self.env.flow.separation(self.env._state)
-        info = {"time": time.squeeze(-1).numpy(force=True), "separation": separation.numpy(force=True).copy()}
+        info = {
+            "time": time.squeeze(-1).numpy(force=True),
+            "separation": separation.numpy(force=True).copy(),
+            "cut": np.zeros(len(time), dtype=bool) if cut is None else cut.squeeze(-1).numpy(force=True),
+        }
         return observation.numpy(force=True), info
 
     def reset(self, seed: int | None = None, mask: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
@@ -169,7 +176,7 @@ class _Batch:
             raise gymnasium.error.ResetNeeded("call reset() before step()")
         self._action["action"] = action.to(self.env.device)
         td = self._last = self.env.step(self._action)["next"]
-        obs, info = self._outputs(td["observation"], td["time"])
+        obs, info = self._outputs(td["observation"], td["time"], td["cut"])
         reward = td["reward"].squeeze(-1).numpy(force=True).astype(np.float64)
         terminated = td["terminated"].squeeze(-1).numpy(force=True)
         truncated = td["truncated"].squeeze(-1).numpy(force=True)
@@ -182,7 +189,7 @@ class _Batch:
         if self._last is None:
             raise gymnasium.error.ResetNeeded("call reset() before step()")
         step = self.env.advance(action.to(self.env.device))
-        obs, info = self._outputs(step.observation, step.time)
+        obs, info = self._outputs(step.observation, step.time, step.cut)
         return obs, float(step.reward), bool(step.terminated), bool(step.truncated), info
 
 
@@ -192,10 +199,11 @@ class SwimmerGymEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     Spaces: observation ``Box(-inf, inf, (d·len(observe),))`` (the separation, and the
     relative velocity if ``observe`` asks), with the time ``k Δ ∈ [0, T]`` appended when
     ``observe_time``; action ``Box(-5, 5, (1,))`` for the gain φ or ``Box(-5, 5, (d,))``
-    for the force. ``reward`` = −cost of the step; ``terminated`` when |s| exceeds
-    ``max_separation``, ``truncated`` at the horizon T (the env's own step counter,
-    so no ``TimeLimit`` is registered). ``info``: ``time`` (float) and ``separation``
-    ([d], after the step).
+    for the force. ``reward`` = −cost of the step; ``truncated`` at the horizon T (the
+    env's own step counter, so no ``TimeLimit`` is registered) and when |s| exceeds
+    ``max_separation`` (the cut: ``info["cut"]`` is True), ``terminated`` never (the
+    problem has no terminal state: bootstrap at a truncation). ``info``: ``time`` (float),
+    ``separation`` ([d], after the step) and ``cut`` (bool).
 
     Args:
         flow: ``bk``, ``bk_colored``, ``abc`` or a :class:`FlowConfig`.
@@ -286,25 +294,26 @@ class SwimmerGymEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         time = dtype.type(self._steps) * dtype.type(config.delta)  # k Δ in the env's dtype, as SwimmerEnv's
         if self._batch.observe_time:
             parts.append(np.array([time], dtype))
-        terminated = bool((separation * separation).sum() > config.max_separation**2)
-        truncated = self._steps >= config.n_steps
+        cut = bool(is_cut(separation, config.max_separation))
+        truncated = self._steps >= config.n_steps or cut
         reward = float(dtype.type(-cost))
-        return np.concatenate(parts), reward, terminated, truncated, {"time": float(time), "separation": separation}
+        info = {"time": float(time), "separation": separation, "cut": cut}
+        return np.concatenate(parts), reward, False, truncated, info
 
     @staticmethod
     def _info(info: dict[str, np.ndarray]) -> dict[str, Any]:
-        return {"time": float(info["time"][0]), "separation": info["separation"][0]}
+        return {"time": float(info["time"][0]), "separation": info["separation"][0], "cut": bool(info["cut"][0])}
 
 
 class SwimmerVectorEnv(VectorEnv):
     """``num_envs`` swimmers as one natively batched ``gymnasium.vector.VectorEnv``.
 
     A :class:`SwimmerEnv` of ``num_envs`` stepped in one call; spaces, rewards and
-    flags as :class:`SwimmerGymEnv`, batched (rewards float64 and infos with ``_time``
-    and ``_separation`` masks, as gymnasium's own vector envs give them).
+    flags as :class:`SwimmerGymEnv`, batched (rewards float64 and infos with ``_time``,
+    ``_separation`` and ``_cut`` masks, as gymnasium's own vector envs give them).
     Autoreset is gymnasium's next-step mode: the call after a sub-env's episode
     ends resets it (its action is ignored, its reward 0, its flags False). When every
-    sub-env ended on the same step (all reach T together when none terminates) that
+    sub-env ended on the same step (all reach T together when none is cut) that
     call is a plain full reset, so seeded consecutive episodes equal those of
     ``SwimmerEnv(num_envs=n, seed=s)`` reset after each one.
 
@@ -369,7 +378,9 @@ class SwimmerVectorEnv(VectorEnv):
         else:
             obs, rewards, terminated, truncated, info = self._batch.step(action)
             if self._autoreset.any():
+                cut = info["cut"]
                 obs, info = self._batch.reset(mask=self._autoreset)
+                info["cut"] = cut & ~self._autoreset
                 rewards[self._autoreset] = 0.0
                 terminated[self._autoreset] = False
                 truncated[self._autoreset] = False
@@ -378,4 +389,4 @@ class SwimmerVectorEnv(VectorEnv):
 
     def _info(self, info: dict[str, np.ndarray]) -> dict[str, Any]:
         present = np.ones(self.num_envs, dtype=bool)
-        return {**info, "_time": present, "_separation": present.copy()}
+        return {**info, "_time": present, "_separation": present.copy(), "_cut": present.copy()}

@@ -34,6 +34,13 @@ def action_range_error() -> ValueError:
     return ValueError(f"action must be finite and within [-{ACTION_BOUND:g}, {ACTION_BOUND:g}]")
 
 
+def is_cut(separation, max_separation: float):
+    """Whether the episode is cut: |s| > ``max_separation`` over the last axis of ``separation``
+    (a torch tensor [N, d] gives [N], a numpy array [d] a numpy bool). The one test of the cut,
+    for every env (:meth:`SwimmerEnv.advance`, the gymnasium single env's scalar step)."""
+    return (separation * separation).sum(-1) > max_separation**2
+
+
 class Transition(NamedTuple):
     """One step of :meth:`SwimmerEnv.advance`: the keys of its ``step`` output but ``done``, [N, ·] each."""
 
@@ -42,6 +49,7 @@ class Transition(NamedTuple):
     reward: torch.Tensor
     terminated: torch.Tensor
     truncated: torch.Tensor
+    cut: torch.Tensor
 
 
 class SwimmerEnv(EnvBase):
@@ -51,8 +59,17 @@ class SwimmerEnv(EnvBase):
     flow velocity if ``observe`` asks for it, shape [N, d·len(observe)]), ``time``
     ([N, 1], k Δ from an integer step counter), ``action`` (the gain φ ∈ [−5, 5],
     shape [N, 1], or a force in [−5, 5]^d with ``action_mode="vector"``),
-    ``reward`` = −cost of the step ([N, 1]), ``truncated`` at the horizon T and
-    ``terminated`` when |s| exceeds ``max_separation``.
+    ``reward`` = −cost of the step ([N, 1]); the done entries, [N, 1] each: ``truncated``
+    at the horizon T and when |s| exceeds ``max_separation``, ``cut`` in the latter case
+    alone, ``terminated`` never (the problem has no terminal state).
+
+    The cut at ``max_separation`` keeps the numbers finite; the paper's problem has none,
+    so it is a truncation (gymnasium's "out of bounds"): TorchRL's estimators bootstrap
+    there with the critic's value of the cut state, as at the horizon. ``cut`` is a leaf
+    of the done spec, so collectors, ``step_mdp`` and partial resets carry it (resetting
+    on it as on any done leaf, which changes nothing: a cut step is truncated), and
+    evaluation counts the cut episodes and training curves keep them (a truncation short
+    of T that is no cut is ``collector.desynchronize``'s).
 
     Args:
         flow: a flow name (``bk``, ``bk_colored``, ``abc``), a :class:`FlowConfig`
@@ -132,7 +149,9 @@ class SwimmerEnv(EnvBase):
         )
         self.reward_spec = Unbounded((n, 1), dtype=dtype, device=self.device)
         flag = Categorical(2, (n, 1), dtype=torch.bool, device=self.device)
-        self.done_spec = Composite(done=flag, terminated=flag.clone(), truncated=flag.clone(), shape=(n,))
+        self.done_spec = Composite(
+            done=flag, terminated=flag.clone(), truncated=flag.clone(), cut=flag.clone(), shape=(n,)
+        )
 
     # ------------------------------------------------------------------ seeding
     def _set_seed(self, seed: int | list[int] | None) -> None:
@@ -242,7 +261,7 @@ class SwimmerEnv(EnvBase):
         self._limits = torch.where(mask, self.config.n_steps, self._limits)
         out = self._observe()
         flag = torch.zeros((self.num_envs, 1), dtype=torch.bool, device=self.device)
-        out.update({"done": flag, "terminated": flag.clone(), "truncated": flag.clone()})
+        out.update({"done": flag, "terminated": flag.clone(), "truncated": flag.clone(), "cut": flag.clone()})
         return out
 
     def advance(self, action: torch.Tensor) -> Transition:
@@ -258,10 +277,9 @@ class SwimmerEnv(EnvBase):
         self._state, cost = self.flow.step(self._state, action, self.rng)
         self._steps = self._steps + 1
         observation, time = self._observation()
-        separation = self.flow.separation(self._state)
-        terminated = separation.square().sum(-1, keepdim=True) > self.config.max_separation**2
-        truncated = (self._steps >= self._limits).unsqueeze(-1)
-        return Transition(observation, time, (-cost).unsqueeze(-1), terminated, truncated)
+        cut = is_cut(self.flow.separation(self._state), self.config.max_separation).unsqueeze(-1)
+        truncated = (self._steps >= self._limits).unsqueeze(-1) | cut
+        return Transition(observation, time, (-cost).unsqueeze(-1), torch.zeros_like(cut), truncated, cut)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         step = self.advance(tensordict.get("action"))

@@ -5,7 +5,8 @@ method of :class:`~torchrl.objectives.A2CLoss` and
 :class:`~torchrl.objectives.ClipPPOLoss` still applies) with three settings fixed:
 the critic is a :class:`~pirl.modules.PhysicistValue`, its loss is switched off
 (nothing is learned there), and the value estimator uses the physicist's discount
-γ = e^{−νΔ}: TD(0), :math:`A_k = r_k + γ(1 − \mathrm{terminated})V(s_{k+1}) − V(s_k)`,
+γ = e^{−νΔ}: TD(0), :math:`A_k = r_k + γ(1 − \mathrm{terminated})V(s_{k+1}) − V(s_k)`
+(a swimmer env never terminates: its cut at ``max_separation`` is a truncation, bootstrapped),
 by default (the paper's actor-physicist), or GAE / TD(λ) by argument.
 """
 

@@ -32,7 +32,7 @@ MAX_DT = 0.05
 MAX_HORIZON = 1e4
 #: Smallest initial separation s0 (s0² stays a normal float32).
 MIN_SEPARATION = 1e-6
-#: Largest separation an episode may reach before it terminates.
+#: The largest max_separation allowed.
 MAX_SEPARATION = 1e6
 
 
@@ -53,7 +53,7 @@ class FlowConfig:
             physicist uses, D̃ = D (d+2)(d−1)).
         nu: discount rate ν; the per-step discount is γ = e^{−νΔ}.
         s0: length of the initial separation (random direction).
-        max_separation: an episode terminates when |s| exceeds it.
+        max_separation: an episode is cut (truncated) when |s| exceeds it.
         action_mode: ``gain`` (scalar φ, force φ s) or ``vector`` (force in R^d).
         observe: observation parts, from ``separation`` and ``relative_velocity``, in
             that order (the physicist and the policies read s from the first d components).

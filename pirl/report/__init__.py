@@ -107,6 +107,7 @@ def write_report(
     torch.set_num_threads(cfg.threads)
     start = time.perf_counter()
     plan = Plan(cfg, out_dir / "jobs", tuple(launcher_options))
+    load_results(plan)  # an eval.json of an earlier pirl fails here, before any job runs
     counts = run_jobs(plan, progress)
     loaded = load_results(plan)
     res = results(loaded)

@@ -18,14 +18,28 @@ Loaded = dict[str, dict[tuple[str, float | None], list[dict]]]
 Results = dict[str, dict[tuple[str, float | None], dict]]
 
 
+def read_eval(path: Path) -> dict:
+    """The ``eval.json`` at ``path``; ``ValueError`` naming it where an earlier pirl wrote
+    it (``terminated_episodes``, no ``cut_episodes``): its run ended a cut episode as
+    terminal, so its numbers are not comparable with this pirl's."""
+    result = json.loads(path.read_text())
+    if "cut_episodes" not in result:
+        raise ValueError(
+            f"{path} was written by an earlier pirl (no cut_episodes"
+            + (", terminated_episodes instead" if "terminated_episodes" in result else "")
+            + f"): its job must be re-run; delete {path.parent} and run the report again"
+        )
+    return result
+
+
 def _load(path: Path) -> dict | None:
-    """The JSON at ``path``, or None where the job has not finished."""
-    return json.loads(path.read_text()) if path.is_file() else None
+    """The ``eval.json`` at ``path`` (:func:`read_eval`), or None where the job has not finished."""
+    return read_eval(path) if path.is_file() else None
 
 
 def cell(values: list[float], diverged: int = 0) -> dict[str, float] | None:
     """Mean ± SE and median over seeds (None where no seed finished); ``diverged``: the
-    seeds with episodes terminated at ``max_separation``."""
+    seeds with episodes cut at ``max_separation``."""
     if not values:
         return None
     stats = summary(values)
@@ -46,7 +60,7 @@ def load_results(plan: Plan) -> Loaded:
         for job in plan.jobs(method):
             if spec.learners:
                 for learner in sorted((job.path(plan.jobs_dir) / "learners").glob("*/eval.json")):
-                    result = json.loads(learner.read_text())
+                    result = read_eval(learner)
                     cells[(job.flow, float(result["phi"]))].append(result)
             elif (result := _load(job.path(plan.jobs_dir) / "eval.json")) is not None:
                 cells[(job.flow, job.phi)].append(result)
@@ -59,7 +73,7 @@ def results(loaded: Loaded, metric: str = "return_paper") -> Results:
     of :func:`load_results`' eval.json files."""
     return {
         method: {
-            key: cell([r[metric]["mean"] for r in rs], sum(r["terminated_episodes"] > 0 for r in rs))
+            key: cell([r[metric]["mean"] for r in rs], sum(r["cut_episodes"] > 0 for r in rs))
             for key, rs in cells.items()
         }
         for method, cells in loaded.items()

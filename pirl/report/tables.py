@@ -15,7 +15,7 @@ from pirl.stats import mean_se
 
 
 def divergence(plan: Plan, res: Results) -> str:
-    """Which methods lost the target in some seeds (episodes terminated at max_separation),
+    """Which methods lost the target in some seeds (episodes cut at max_separation),
     a method of the regret table named as such (its labels repeat Table II's)."""
     counts = []
     for method, spec in plan.cfg.experiment.methods.items():
@@ -25,9 +25,9 @@ def divergence(plan: Plan, res: Results) -> str:
             where = " (regret table)" if spec.table == "regret" else ""
             counts.append(f"{spec.label}{where} {diverged} of {seeds}")
     if not counts:
-        return "No evaluation episode of any seed was terminated at `max_separation`."
+        return "No evaluation episode of any seed was cut at `max_separation`."
     return (
-        "Seeds whose evaluation had episodes terminated at `max_separation` (a policy that lost "
+        "Seeds whose evaluation had episodes cut at `max_separation` (a policy that lost "
         f"its target, whose cost then dominates the mean): {', '.join(counts)}."
     )
 

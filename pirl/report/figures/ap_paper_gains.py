@@ -2,14 +2,13 @@ r"""Fig. ap_paper_gains: the gain trajectories of the authors' loop (``agent=ap_
 each learner's mean gain per training episode, one panel per Table II row.
 
 What the ``ap_paper`` cells of Table II average: learners whose gain wanders away from
-their physicist's φ, and those that lost the target (an evaluation episode terminated at
+their physicist's φ, and those that lost the target (an evaluation episode cut at
 ``max_separation``). Read from the jobs' ``learners/<i>/curve.csv`` and ``eval.json``;
 nothing is simulated.
 """
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Mapping
 from pathlib import Path
@@ -20,6 +19,7 @@ from matplotlib.figure import Figure as MplFigure
 from pirl.curve import read_curve
 from pirl.io import save_png
 from pirl.report.figures.common import Figure
+from pirl.report.results import read_eval
 
 
 def _learners(job: Path) -> list[dict]:
@@ -27,12 +27,12 @@ def _learners(job: Path) -> list[dict]:
     whether its evaluation lost the target."""
     out = []
     for path in sorted((job / "learners").iterdir(), key=lambda p: int(p.name)):
-        result = json.loads((path / "eval.json").read_text())
+        result = read_eval(path / "eval.json")
         out.append(
             {
                 "phi": float(result["phi"]),
                 "gain": np.asarray(read_curve(path).mean_gain, dtype=float),
-                "diverged": result["terminated_episodes"] > 0,
+                "diverged": result["cut_episodes"] > 0,
             }
         )
     return out
@@ -68,7 +68,7 @@ def make_ap_paper_gains(out_dir: Path, *, jobs: Mapping[str, Path]) -> Figure:
     png = save_png(fig, out_dir / "ap_paper_gains.png")
     caption = (
         "The authors' published update (`agent=ap_paper`): each learner's mean gain per training "
-        "episode (blue; red: a learner whose evaluation lost the target, an episode terminated at "
+        "episode (blue; red: a learner whose evaluation lost the target, an episode cut at "
         "`max_separation`), the physicist's fixed φ dashed. " + "; ".join(parts) + ". These are "
         "the learners the `ap_paper` cells of Table II average (their median and diverged share "
         "beside the mean). `docs/ap_paper.md` compares them with a literal port of the authors' "
