@@ -11,7 +11,7 @@ of ``ap_paper_port.py`` or a ``--summary`` json of an earlier run of this script
 draws), each ``--variant`` (``label=path``) another of either kind. Per
 row and method: the median and quartiles of the final gain (the mean gain the learner
 took over its last training episode), the share of learners that diverged (an
-evaluation episode terminated at max_separation, or a crashed run), the share at a
+evaluation episode cut at max_separation, or a crashed run), the share at a
 bound (|gain| ≥ 4.5), the median evaluation return; and, each method against ours (and
 each variant against the port), the two-sample Mann–Whitney U and Kolmogorov–Smirnov
 tests of the final gains and Fisher's exact test of the diverged shares. Writes the
@@ -44,7 +44,7 @@ def load_ours(run: Path) -> dict:
         phis.append(result["phi"])
         returns.append(result["return_paper"]["mean"])
         medians.append(result["return_paper"]["median"])
-        terminated.append(result["terminated_episodes"] / result["episodes"])
+        terminated.append(result["cut_episodes"] / result["episodes"])
     return {
         "gain": np.array(gains),
         "phi": np.array(phis),
@@ -61,8 +61,8 @@ def load_port(path: Path) -> dict:
 
 
 def diverged(result: dict) -> np.ndarray:
-    """Per learner: it crashed, or an episode of its evaluation terminated at
-    max_separation (a crashed learner has no evaluation: its share is NaN)."""
+    """Per learner: it crashed, or an episode of its evaluation ended at
+    max_separation (cut in pirl, terminated in the port) (a crashed learner has no evaluation: its share is NaN)."""
     return (result["crashed"] >= 0) | ~(result["eval_terminated"] == 0)
 
 
