@@ -453,7 +453,7 @@ def _rollout(flow: str, phi: float, paths: int, seed: int):
     env = SwimmerEnv(cfg, num_envs=paths, seed=seed)
     with torch.no_grad():
         td = env.rollout(cfg.n_steps, prescribed_control(cfg, phi))
-    assert td.shape == (paths, cfg.n_steps) and not td["next", "terminated"].any()
+    assert td.shape == (paths, cfg.n_steps) and not td["next", "cut"].any()
     G = reward2go(td["next", "reward"].double(), td["next", "done"], cfg.gamma, time_dim=-2)[:, STEPS, 0]
     states = td[:, STEPS].select("observation", "time").double()
     V = PhysicistValue.from_config(cfg, phi=phi, dtype=torch.float64)(states)["state_value"][..., 0]

@@ -24,7 +24,7 @@ D: 0.1
 nu: 0.99
 # length of the initial separation (random direction).
 s0: 0.6283185307179586
-# an episode terminates when |s| exceeds it.
+# an episode is cut (truncated) when |s| exceeds it.
 max_separation: 100.0
 # `gain` (scalar φ, force φ s) or `vector` (force in R^d).
 action_mode: gain
