@@ -83,13 +83,14 @@ def _rollout(flow: FlowConfig, num_envs: int, dtype: str, seed: int, steps: int,
         out = env.step(td.set("action", action.to(env._float)))
         nxt = out["next"]
         assert nxt["observation"].shape == (n, width) and nxt["observation"].dtype == env._float
-        for key in ("reward", "time", "done", "terminated", "truncated"):
+        for key in ("reward", "time", "done", "terminated", "truncated", "cut"):
             assert nxt[key].shape == (n, 1), key
         assert torch.isfinite(nxt["reward"]).all() and (nxt["reward"] <= 0).all()
         assert torch.isfinite(nxt["observation"]).all()
         # one step of Δ later, whatever the env's time was
         assert torch.allclose(nxt["time"].double(), td["time"].double() + flow.delta, rtol=1e-6, atol=1e-6)
         assert torch.equal(nxt["done"], nxt["terminated"] | nxt["truncated"])
+        assert not nxt["terminated"].any() and not (nxt["cut"] & ~nxt["truncated"]).any()
         mask = nxt["done"] | (torch.rand((n, 1), generator=generator) < reset_probability)
         td = env.reset(nxt.clone().set("_reset", mask))
         assert td["observation"].shape == (n, width) and td["time"].shape == (n, 1)
@@ -133,12 +134,14 @@ def test_random_configs_and_resets(flow, num_envs, dtype, seed, reset_probabilit
 @given(**ROLLOUTS)
 def test_time_counts_steps_since_the_last_reset(flow, num_envs, dtype, seed):
     """Without random resets, each env's time is k Δ, k the steps since its episode
-    began, in the env's dtype; it reaches T exactly where the episode is truncated."""
+    began, in the env's dtype; the episode is truncated exactly where it reaches T or
+    is cut at max_separation."""
     rollout = _rollout(flow, num_envs, dtype, seed, min(flow.n_steps + 3, 15), reset_probability=0.0)
     float_type = rollout["next", "time"].dtype
     since = torch.zeros(num_envs, dtype=torch.int64)
     for k in range(rollout.shape[1]):
         since += 1
         assert torch.equal(rollout["next", "time"][:, k, 0], since.to(float_type) * flow.delta)
-        assert torch.equal(rollout["next", "truncated"][:, k, 0], since == flow.n_steps)
+        cut = rollout["next", "cut"][:, k, 0]
+        assert torch.equal(rollout["next", "truncated"][:, k, 0], (since == flow.n_steps) | cut)
         since = torch.where(rollout["next", "done"][:, k, 0], 0, since)
