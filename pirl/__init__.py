@@ -2,7 +2,7 @@
 
 from pirl.envs import SwimmerEnv
 from pirl.envs.gym import register_gym_envs
-from pirl.modules import PhysicistValue
+from pirl.modules import PhysicistResidualValue, PhysicistValue
 from pirl.physics.config import FlowConfig
 from pirl.physics.flows import flow_config, make_flow
 from pirl.physics.flows.abc import ABCConfig
@@ -16,6 +16,7 @@ __all__ = [
     "BKColoredConfig",
     "BKConfig",
     "FlowConfig",
+    "PhysicistResidualValue",
     "PhysicistValue",
     "SwimmerEnv",
     "flow_config",

@@ -19,6 +19,7 @@ from pirl.physics.flows.registry import check_known_optimum
 
 # importing an agent's module registers it
 from pirl.agents import a2c, ap_paper, hybrid, optimal, pc, ppo  # noqa: F401  isort: skip
+from pirl.agents import baseline_residual  # noqa: F401  isort: skip
 
 
 def make_agent(cfg: DictConfig, flow: FlowConfig) -> Agent:

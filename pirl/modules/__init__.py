@@ -2,5 +2,6 @@
 
 from pirl.modules.physicist import PhysicistValue
 from pirl.modules.policies import optimal_control, prescribed_control
+from pirl.modules.residual import PhysicistResidualValue
 
-__all__ = ["PhysicistValue", "optimal_control", "prescribed_control"]
+__all__ = ["PhysicistResidualValue", "PhysicistValue", "optimal_control", "prescribed_control"]

@@ -64,13 +64,20 @@ class _PhysicistCritic:
         lmbda: float | None = None,
         **kwargs,
     ):
-        _check_physicist(physicist, kwargs)
-        super().__init__(actor_network, physicist, critic_coeff=self._critic_off, **kwargs)
+        critic_coeff = self._critic_coeff(physicist, kwargs)
+        super().__init__(actor_network, physicist, critic_coeff=critic_coeff, **kwargs)
         # LossModule.make_value_estimator defaults γ to ``self.gamma`` when it exists,
         # so a later ``loss.make_value_estimator(...)`` keeps the physicist's discount.
         self.gamma = physicist.gamma
         value_type, hyperparams = _estimator_hyperparams(value_estimator, lmbda)
         self.make_value_estimator(value_type, **hyperparams)
+
+    @classmethod
+    def _critic_coeff(cls, physicist: PhysicistValue, kwargs: dict) -> float | None:
+        """The loss's ``critic_coeff`` (here: off), once the critic and ``kwargs`` are checked;
+        a subclass whose critic learns pops it from ``kwargs``."""
+        _check_physicist(physicist, kwargs)
+        return cls._critic_off
 
 
 class ActorPhysicistLoss(_PhysicistCritic, A2CLoss):
