@@ -90,11 +90,12 @@ def test_the_estimators_see_the_physicist_until_the_residual_moves(batch):
         for key in ("advantage", "value_target"):
             assert torch.equal(ours[key], theirs[key]), key
     with torch.no_grad():
-        value.residual.module.mlp[-1].bias.fill_(0.01)
+        value.residual.module.mlp[-2].bias.fill_(1.0)  # f = σ: the residual's scale
     moved = TD0Estimator(gamma=value.gamma, value_network=value)(batch.clone())["advantage"]
     fixed = TD0Estimator(gamma=value.gamma, value_network=physicist)(batch.clone())["advantage"]
-    # A = r + γ(1 − term)(V' + b) − (V + b): the constant shifts it by b(γ(1 − term) − 1)
+    # A = r + γ(1 − term)(V' + σ) − (V + σ): the constant shifts it by σ(γ(1 − term) − 1)
     alive = (~batch["next", "terminated"]).to(moved.dtype)
+    assert value.residual.module.mlp[-1].scale == 0.01
     torch.testing.assert_close(moved - fixed, 0.01 * (value.gamma * alive - 1))
 
 
@@ -127,7 +128,7 @@ def test_the_losses_train_the_residual_and_never_the_physicist(batch, build):
         optim.zero_grad()
         out["loss_critic"].backward()
         if len(critic) == 1:
-            last = value.residual.module.mlp[-1]
+            last = value.residual.module.mlp[-2]
             assert last.weight.grad.abs().sum() > 0 and last.bias.grad.abs() > 0
         optim.step()
     for name, p in value.named_parameters():

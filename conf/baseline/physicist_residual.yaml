@@ -26,3 +26,5 @@ hidden:
 activation: tanh
 # weight of the critic's loss (the residual's TD error)
 coeff: 1.0
+# σ of f_θ = σ·MLP_θ, in units of the value: how fast Adam can move the residual
+scale: 0.01

@@ -45,6 +45,8 @@ methods:
   a2c: {label: A2C (critic), entry: train, overrides: [agent=a2c, baseline=critic], phi_key: agent.actor.init_gain}
   ppo: {label: PPO (critic), entry: train, overrides: [agent=ppo, baseline=critic], phi_key: agent.actor.init_gain}
   ppo_physicist: {label: PPO-physicist, entry: train, overrides: [agent=ppo, baseline=physicist], phi_key: baseline.phi}
+  # the physicist plus a learned residual V_phi + f_theta, f_theta trained on the same GAE targets
+  ap_resid: {label: actor-physicist (residual), entry: train, overrides: [agent=a2c, baseline=physicist_residual], phi_key: baseline.phi}
   hybrid: {label: hybrid, entry: evaluate, overrides: [agent=hybrid], phi_key: baseline.phi, checkpoint_from: ap}
   # the regret table: white BK (d = 2, 3) trained and scored under the discounted objective
   optimal: {label: "optimal a = P(t)s (Riccati)", entry: evaluate, overrides: [agent=optimal], flows: [bk, bk_d3], table: regret}
@@ -59,6 +61,12 @@ methods:
     label: actor-physicist (tracking, TD(0))
     entry: train
     overrides: [agent=a2c, baseline=physicist, baseline.dtilde=null, baseline.track=true, loss.gamma=null, loss.lmbda=0.0, optim.lr=0.001]
+    flows: [bk, bk_d3]
+    table: regret
+  r_ap_resid:
+    label: actor-physicist (residual)
+    entry: train
+    overrides: [agent=a2c, baseline=physicist_residual, baseline.dtilde=null, loss.gamma=null]
     flows: [bk, bk_d3]
     table: regret
   r_a2c: {label: A2C (critic), entry: train, overrides: [agent=a2c, baseline=critic, loss.gamma=null], flows: [bk, bk_d3], table: regret}

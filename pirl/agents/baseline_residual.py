@@ -39,11 +39,14 @@ class PhysicistResidualBaselineConfig(PhysicistBaselineConfig):
     activation: str = "tanh"
     #: weight of the critic's loss (the residual's TD error)
     coeff: float = 1.0
+    #: σ of f_θ = σ·MLP_θ, in units of the value: how fast Adam can move the residual
+    scale: float = 0.01
 
     def validate(self, prefix: str = "baseline") -> PhysicistResidualBaselineConfig:
         check_layers(f"{prefix}.hidden", self.hidden)
         check_choice(f"{prefix}.activation", self.activation, ACTIVATIONS)
         check_real(f"{prefix}.coeff", self.coeff, low=0.0, low_open=True)
+        check_real(f"{prefix}.scale", self.scale, low=0.0, low_open=True, high=100.0)
         if self.track is not False:
             raise ValueError(
                 f"{prefix}.track must be false with {prefix}.name=physicist_residual (the residual is learned "
@@ -65,7 +68,9 @@ class PhysicistResidualBaseline(PhysicistBaseline):
         """:meth:`PhysicistBaseline.value` plus the residual, drawn from torch's global RNG."""
         physicist = super().value(gamma, cache_dir, phi)
         baseline = self.cfg.baseline
-        residual = residual_mlp(self.flow, baseline.hidden, baseline.activation).to(resolve_dtype(self.cfg.dtype))
+        residual = residual_mlp(self.flow, baseline.hidden, baseline.activation, baseline.scale).to(
+            resolve_dtype(self.cfg.dtype)
+        )
         return PhysicistResidualValue(physicist, residual)
 
     def loss(self, agent, actor, value, gamma, lmbda, **kwargs):

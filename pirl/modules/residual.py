@@ -3,17 +3,23 @@ r"""The physicist with a learned residual: :math:`V(t, \mathbf s) = V_φ(t, \mat
 :math:`V_φ` is a :class:`~pirl.modules.PhysicistValue` (its buffers, its input contract),
 :math:`f_θ` a small TorchRL ``MLP`` over scale-free features of the state
 (:class:`~pirl.modules.actor.SwimmerFeatures`: :math:`\log(|\mathbf s|/s_0)`, the time
-to go (T − t)/T, and the velocity rates where the flow observes them). Its last layer
-starts at zero, so that before any update V is the physicist to the bit; the loss's
-critic term then trains :math:`f_θ` on the value targets (TD(0): the TD error), so that
-the residual learns what the closed form misses in a flow where it is only a model.
+to go (T − t)/T, and the velocity rates where the flow observes them), times a fixed
+scale σ. Its last layer starts at zero, so that before any update V is the physicist to
+the bit; the loss's critic term then trains :math:`f_θ` on the value targets (TD(0): the
+TD error), so that the residual learns what the closed form misses in a flow where it is
+only a model.
 
 Why these inputs: V_φ depends on |s| over decades (from s₀ = 2π/10 down to the
 controlled stationary scale and up to the cut at ``max_separation``); the logarithm keeps
 that range within the tanh units' working range, and the separation s = 0 gives a finite
-input (|s|² is clamped at the dtype's smallest normal). The residual's output is then
-bounded where the data are not (a tanh MLP's last layer of a bounded input), so it can
-never make V non-finite where V_φ is finite.
+input (|s|² is clamped at the dtype's smallest normal). With tanh hidden units (the
+default) the residual is bounded at every state, |f_θ| ≤ σ(‖w‖₁ + |b|) for the last
+layer's w and b, so it never makes V non-finite where V_φ is finite.
+
+Why σ: Adam moves each weight by about its learning rate per step, whatever the
+gradient's size, so σ (in units of the value) is how fast f_θ can move against V_φ. A
+residual that outruns its targets is what the actor climbs (with σ = 1 an A2C run on
+bk_colored at φ = 0.9 ended far below prescribed control; docs/residual.md).
 """
 
 from __future__ import annotations
@@ -30,7 +36,7 @@ from pirl.modules.baselines import mlp_critic
 from pirl.modules.physicist import PhysicistValue, _transforms
 from pirl.physics.config import FlowConfig
 from pirl.physics.flows import flow_config
-from pirl.validation import check_choice, check_int, check_layers
+from pirl.validation import check_choice, check_int, check_layers, check_real
 
 
 class _ResidualNet(nn.Module):
@@ -54,16 +60,37 @@ class _ResidualNet(nn.Module):
         return value + self.residual.module(observation, time)
 
 
-def residual_mlp(flow: FlowConfig, hidden: Sequence[int] = (32, 32), activation: str = "tanh") -> TensorDictModuleBase:
-    """The residual f_θ: :func:`~pirl.modules.baselines.mlp_critic` over the swimmer
-    features and the time to go, its last ``Linear`` zeroed (f_θ ≡ 0 until trained).
-    Its hidden layers are drawn from torch's global RNG, as the critic's are."""
+class _Scale(nn.Module):
+    """x ↦ σx, σ fixed (no parameter: a population stacks it as it is)."""
+
+    def __init__(self, scale: float):
+        super().__init__()
+        self.scale = scale
+
+    def forward(self, x: Tensor) -> Tensor:
+        return x * self.scale
+
+    def extra_repr(self) -> str:
+        return f"scale={self.scale:g}"
+
+
+def residual_mlp(
+    flow: FlowConfig, hidden: Sequence[int] = (32, 32), activation: str = "tanh", scale: float = 0.01
+) -> TensorDictModuleBase:
+    """The residual f_θ = σ·MLP_θ: :func:`~pirl.modules.baselines.mlp_critic` over the
+    swimmer features and the time to go, its last ``Linear`` zeroed (f_θ ≡ 0 until trained),
+    its output times ``scale`` σ > 0. Adam moves each weight by about its learning rate per
+    step whatever the gradient's size, so σ, in units of the value, sets how fast f_θ can
+    move against V_φ (an actor exploits a residual that outruns its targets). The hidden
+    layers are drawn from torch's global RNG, as the critic's are."""
     check_layers("hidden", list(hidden))
     check_choice("activation", activation, ACTIVATIONS)
+    check_real("scale", scale, low=0.0, low_open=True)
     residual = mlp_critic(flow, list(hidden), activation)
-    last = residual.module.mlp[-1]
-    nn.init.zeros_(last.weight)
-    nn.init.zeros_(last.bias)
+    mlp = residual.module.mlp
+    nn.init.zeros_(mlp[-1].weight)
+    nn.init.zeros_(mlp[-1].bias)
+    mlp.append(_Scale(float(scale)))
     return residual
 
 
@@ -130,14 +157,15 @@ class PhysicistResidualValue(TensorDictModule):
         *,
         hidden: Sequence[int] = (32, 32),
         activation: str = "tanh",
+        scale: float = 0.01,
         nu: float | None = None,
         dtype: torch.dtype | None = None,
     ) -> PhysicistResidualValue:
         """:meth:`PhysicistValue.from_config` (``flow``, ``phi``, ``dtilde``, ``nu``,
-        ``dtype``) plus :func:`residual_mlp` (``hidden``, ``activation``) of the flow."""
+        ``dtype``) plus :func:`residual_mlp` (``hidden``, ``activation``, ``scale``) of the flow."""
         physicist = PhysicistValue.from_config(flow, phi, dtilde, nu=nu, dtype=dtype)
         config = flow_config(flow) if isinstance(flow, str) else flow
-        return cls(physicist, residual_mlp(config, hidden, activation).to(physicist.module.phi.dtype))
+        return cls(physicist, residual_mlp(config, hidden, activation, scale).to(physicist.module.phi.dtype))
 
     @classmethod
     def from_env(
@@ -148,12 +176,13 @@ class PhysicistResidualValue(TensorDictModule):
         *,
         hidden: Sequence[int] = (32, 32),
         activation: str = "tanh",
+        scale: float = 0.01,
         **kwargs,
     ) -> PhysicistResidualValue:
         """:meth:`PhysicistValue.from_env` (its checks of the env's transforms: the residual
         reads the same keys) plus :func:`residual_mlp` of the env's flow, on its device."""
         physicist = PhysicistValue.from_env(env, phi, dtilde, **kwargs)
-        residual = residual_mlp(_transforms(env)[0].config, hidden, activation)
+        residual = residual_mlp(_transforms(env)[0].config, hidden, activation, scale)
         return cls(physicist, residual.to(physicist.module.phi))
 
     @property
