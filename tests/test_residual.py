@@ -5,10 +5,9 @@ its config refused before compute, resume-exact, and a population of its singles
 import copy
 
 import pytest
+import test_objectives
 import torch
-from tensordict.nn import NormalParamExtractor, TensorDictModule
-from torchrl.collectors import Collector
-from torchrl.modules import MLP, ProbabilisticActor, TanhNormal
+from test_objectives import FLOW, _actor
 from torchrl.objectives import A2CLoss, ClipPPOLoss, ValueEstimators
 from torchrl.objectives.value import GAE, TD0Estimator
 
@@ -20,35 +19,8 @@ from pirl.objectives import ResidualA2CLoss, ResidualPPOLoss
 from pirl.schema import compose_config
 from pirl.train import run as train
 
-FLOW = flow_config("bk", horizon=1.0, max_separation=0.9)
-NUM_ENVS, STEPS = 8, 20
-
-
-def _actor() -> ProbabilisticActor:
-    net = torch.nn.Sequential(MLP(in_features=2, out_features=2, num_cells=[16]), NormalParamExtractor())
-    return ProbabilisticActor(
-        TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"]),
-        in_keys=["loc", "scale"],
-        distribution_class=TanhNormal,
-        distribution_kwargs={"low": -5.0, "high": 5.0},
-        return_log_prob=True,
-    )
-
-
-@pytest.fixture(scope="module")
-def batch():
-    torch.manual_seed(0)
-    env = SwimmerEnv(FLOW, num_envs=NUM_ENVS, seed=1)
-    collector = Collector(
-        env,
-        _actor(),
-        frames_per_batch=NUM_ENVS * STEPS,
-        total_frames=NUM_ENVS * STEPS,
-        auto_register_policy_transforms=False,
-    )
-    data = next(iter(collector))
-    collector.shutdown()
-    return data
+#: test_objectives' fixture: a collected bk batch with terminations (cuts) and truncations
+batch = test_objectives.batch
 
 
 @pytest.mark.parametrize("flow", ["bk", "abc"])
@@ -65,7 +37,8 @@ def test_an_untrained_residual_is_the_physicist_to_the_bit(flow, dtype):
     expected = physicist(td.clone())["state_value"]
     assert torch.equal(value(td.clone())["state_value"], expected) and expected.dtype == dtype
     assert torch.isfinite(expected).all()
-    assert value.phi == physicist.phi and value.dtilde == physicist.dtilde and value.gamma == physicist.gamma
+    assert value.physicist.phi == physicist.phi and value.physicist.dtilde == physicist.dtilde
+    assert value.gamma == physicist.gamma
 
 
 def test_from_env_checks_the_env_as_the_physicist_does():
@@ -73,7 +46,7 @@ def test_from_env_checks_the_env_as_the_physicist_does():
 
     env = SwimmerEnv(FLOW, num_envs=4)
     value = PhysicistResidualValue.from_env(env, phi=0.9)
-    assert value.phi == pytest.approx(0.9) and value(env.reset())["state_value"].shape == (4, 1)
+    assert value.physicist.phi == pytest.approx(0.9) and value(env.reset())["state_value"].shape == (4, 1)
     normed = TransformedEnv(env, ObservationNorm(loc=0.0, scale=2.0, in_keys=["observation"]))
     with pytest.raises(ValueError, match="rewrites 'observation' in place"):
         PhysicistResidualValue.from_env(normed)

@@ -73,6 +73,9 @@ class PhysicistResidualBaseline(PhysicistBaseline):
         )
         return PhysicistResidualValue(physicist, residual)
 
+    def gains(self, value, members=1):
+        return super().gains(value.physicist, members)
+
     def loss(self, agent, actor, value, gamma, lmbda, **kwargs):
         loss_class = RESIDUAL_LOSSES.get(agent.loss_class)
         if loss_class is None:

@@ -194,13 +194,3 @@ class PhysicistResidualValue(TensorDictModule):
     def residual(self) -> TensorDictModuleBase:
         """f_θ."""
         return self.module.residual
-
-    @property
-    def phi(self) -> float | Tensor:
-        """The physicist's gain φ (:attr:`PhysicistValue.phi`)."""
-        return self.physicist.phi
-
-    @property
-    def dtilde(self) -> float | Tensor:
-        """The physicist's D̃ (:attr:`PhysicistValue.dtilde`)."""
-        return self.physicist.dtilde
