@@ -298,3 +298,15 @@ def test_differences_are_paired_by_seed(tmp_path):
 def test_bad_differences_and_wide_methods_are_named(override, message):
     with pytest.raises(ValueError, match=re.escape(message)):
         validate(compose_config("report", [*SMALL, override]))
+
+
+def test_a_run_directory_with_an_equals_sign_reaches_the_jobs_quoted(tmp_path):
+    """The default quick run directory (``.../quick=True``) holds an '=': the jobs' cache
+    directory override is quoted, so Hydra's override grammar reads it back whole."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    jobs = tmp_path / "quick=True" / "jobs"
+    plan = Plan(compose_config("report", QUICK), jobs)
+    (cache,) = [o for o in plan.common_overrides(plan.cfg.experiment.methods.ap) if o.startswith("baseline.cache_dir")]
+    parsed = OverridesParser.create().parse_override(cache)
+    assert parsed.value() == str(jobs / "cache")

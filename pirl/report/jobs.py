@@ -19,6 +19,7 @@ from tqdm.auto import tqdm
 
 from pirl.io import write_json
 from pirl.report.plan import Plan
+from pirl.schema import override
 
 log = logging.getLogger(__name__)
 
@@ -90,8 +91,8 @@ def run_jobs(plan: Plan, progress: bool = True) -> dict[str, int]:
                 job_file = write_json(logs / f"{name}.json", jobs)
                 cmd = [sys.executable, "-m", f"pirl.{entry}", "-m", "hydra/sweeper=pirl_jobs"]
                 cmd += [
-                    f"hydra.sweeper.jobs={job_file}",
-                    f"hydra.sweep.dir={plan.jobs_dir}",
+                    override("hydra.sweeper.jobs", str(job_file)),
+                    override("hydra.sweep.dir", str(plan.jobs_dir)),
                     *plan.launcher_overrides(),
                 ]
                 futures[pool.submit(_launch, cmd, logs / f"{name}.log")] = (name, len(jobs))

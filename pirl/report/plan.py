@@ -9,6 +9,8 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
+from pirl.schema import override
+
 
 def phi_str(phi: float) -> str:
     """φ as it appears in overrides and job directory names (Hydra prints floats so)."""
@@ -120,7 +122,8 @@ class Plan:
             episodes = self.sizes.ap_paper_episodes if spec.learners else self.sizes.train_episodes
             out.append(f"train.episodes={episodes}")
         if not any(o in ("baseline=critic", "baseline=none") for o in spec.overrides):
-            out.append(f"baseline.cache_dir={self.jobs_dir / 'cache'}")
+            # quoted: a run directory such as the default quick=True holds an '='
+            out.append(override("baseline.cache_dir", str(self.jobs_dir / "cache")))
         return out
 
     def launcher_overrides(self) -> list[str]:
