@@ -4,10 +4,11 @@ defaults:
   - run_schema
   - flow: bk_colored
   - agent: pc
-  - baseline: physicist
   - collector: default
   - optim: default
   - loss: default
+  # after optim and loss: a baseline preset (baseline=tracking) sets their defaults
+  - baseline: physicist
   - logger: csv
   - train: default
   - eval: default

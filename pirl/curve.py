@@ -15,7 +15,9 @@ episode of every learner), with the columns
 - ``mean_gain``: the mean gain φ the actor took in the iteration (gain actions; empty
   for vector actions);
 - ``physicist_phi``: the physicist's gain at the iteration (``baseline=physicist``;
-  empty otherwise).
+  empty otherwise);
+- ``physicist_dtilde``, ``physicist_kappa``: the calibrated physicist's D̃ and κ at the
+  iteration (``baseline.calibrate=true``; empty otherwise).
 
 Empty cells read back as NaN. ``agent=ap_paper`` writes one such file per learner
 (``learners/<i>/curve.csv``) and their mean at the top of the run directory.
@@ -49,6 +51,8 @@ class LearningCurve:
     mean_return: list[float] = field(default_factory=list)
     mean_gain: list[float] = field(default_factory=list)
     physicist_phi: list[float] = field(default_factory=list)
+    physicist_dtilde: list[float] = field(default_factory=list)
+    physicist_kappa: list[float] = field(default_factory=list)
 
     def append(
         self,
@@ -59,6 +63,8 @@ class LearningCurve:
         mean_return: float = math.nan,
         mean_gain: float = math.nan,
         physicist_phi: float = math.nan,
+        physicist_dtilde: float = math.nan,
+        physicist_kappa: float = math.nan,
     ) -> None:
         """Add the row of one iteration (NaN: no value)."""
         self.iteration.append(int(iteration))
@@ -67,6 +73,8 @@ class LearningCurve:
         self.mean_return.append(float(mean_return))
         self.mean_gain.append(float(mean_gain))
         self.physicist_phi.append(float(physicist_phi))
+        self.physicist_dtilde.append(float(physicist_dtilde))
+        self.physicist_kappa.append(float(physicist_kappa))
 
     def __len__(self) -> int:
         return len(self.iteration)

@@ -64,8 +64,7 @@ def run(cfg: DictConfig, out_dir: Path, progress: bool = True) -> dict:
     title = f"{cfg.agent.name} + {cfg.baseline.name} on {flow.name}"
     plot_learning_curve(trained.curve, out_dir / "learning_curve.png", title, reference)
     extra = {"train_seconds": trained.seconds} | ({"reference": reference} if reference else {})
-    if trained.final_phi is not None:
-        extra["final_phi"] = trained.final_phi
+    extra |= trained.final
     return agent.evaluate(agent.policy(trained.actor, cache_dir=out_dir), out_dir, progress, **extra)
 
 

@@ -14,13 +14,22 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 def test_a_curve_reads_back_as_written_with_empty_cells_for_nan(tmp_path):
     curve = LearningCurve()
     curve.append(iteration=1, env_steps=640, episodes=0, mean_gain=0.5)
-    curve.append(iteration=2, env_steps=1280, episodes=3, mean_return=-0.25, mean_gain=0.625, physicist_phi=0.3)
+    curve.append(
+        iteration=2,
+        env_steps=1280,
+        episodes=3,
+        mean_return=-0.25,
+        mean_gain=0.625,
+        physicist_phi=0.3,
+        physicist_dtilde=0.45,
+        physicist_kappa=0.125,
+    )
     curve.write(tmp_path)
     text = (tmp_path / CURVE_FILE).read_text()
     assert text.splitlines() == [
-        "iteration,env_steps,episodes,mean_return,mean_gain,physicist_phi",
-        "1,640,0,,0.5,",
-        "2,1280,3,-0.25,0.625,0.3",
+        "iteration,env_steps,episodes,mean_return,mean_gain,physicist_phi,physicist_dtilde,physicist_kappa",
+        "1,640,0,,0.5,,,",
+        "2,1280,3,-0.25,0.625,0.3,0.45,0.125",
     ]
     again = read_curve(tmp_path)
     assert again.to_csv() == text and again.returns() == ([3], [-0.25]) and math.isnan(again.mean_return[0])

@@ -376,9 +376,9 @@ def _counting_closed_form(monkeypatch) -> list:
     calls = []
     original = type(PhysicistValue(0.5, **KWARGS).module).coefficients
 
-    def counted(self, tau, phi, dtilde):
+    def counted(self, tau, phi, dtilde, kappa):
         calls.append(tuple(tau.shape))
-        return original(self, tau, phi, dtilde)
+        return original(self, tau, phi, dtilde, kappa)
 
     monkeypatch.setattr(type(PhysicistValue(0.5, **KWARGS).module), "coefficients", counted)
     return calls

@@ -16,6 +16,7 @@ from tensordict import TensorDict
 
 from pirl import SwimmerEnv
 from pirl.agents.population import evaluate_population, member, populations, train_population
+from pirl.curve import read_curve
 from pirl.evaluate import run as evaluate
 from pirl.io import load_checkpoint
 from pirl.schema import compose_config
@@ -74,15 +75,17 @@ MEMBERS = [["seed=0", "{key}=0.6"], ["seed=1", "{key}=0.9"], ["seed=2", "{key}=1
     ("agent", "key"),
     [
         (["agent=a2c", "baseline=physicist", "baseline.dtilde=null", "baseline.track=true"], "baseline.phi"),
+        (["agent=a2c", "baseline=tracking", "baseline.dtilde=null", "baseline.calibrate_kappa=true"], "baseline.phi"),
         (["agent=ppo", "baseline=critic", "loss.entropy_coeff=0.01"], "agent.actor.init_gain"),
         (["agent=ppo", "baseline=physicist", "loss.normalize_advantage=true", "baseline.dtilde=null"], "baseline.phi"),
     ],
-    ids=["a2c-physicist-tracking", "ppo-critic-entropy", "ppo-physicist-normalised"],
+    ids=["a2c-physicist-tracking", "a2c-physicist-calibrated", "ppo-critic-entropy", "ppo-physicist-normalised"],
 )
 def test_members_after_three_updates_are_their_separate_runs(tmp_path, agent, key):
     """In float64, each member's actor after its 3 updates equals its separate run's to
     1e-10 (the stacked matmuls round in another order), at its own seed, gain and lr;
-    so does a tracking physicist's gain, at every iteration and at the end."""
+    so do a tracking physicist's gain and a calibrated one's D̃ and κ (each member fits its
+    own), at every iteration and at the end."""
     configs = [compose_config("train", [*TINY, *agent, *(o.format(key=key) for o in over)]) for over in MEMBERS]
     separate = []
     for i, cfg in enumerate(configs):
@@ -99,12 +102,15 @@ def test_members_after_three_updates_are_their_separate_runs(tmp_path, agent, ke
             torch.testing.assert_close(actor[name], value, rtol=1e-10, atol=1e-12)
         alone = json.loads((tmp_path / f"alone{i}" / "eval.json").read_text())
         assert results[i]["return_paper"]["mean"] == pytest.approx(alone["return_paper"]["mean"], rel=1e-9)
-        if "baseline.track=true" in agent:
-            assert results[i]["final_phi"] == pytest.approx(alone["final_phi"], rel=1e-9)
-            assert results[i]["final_phi"] != results[i]["phi"]
-            curves = [(tmp_path / d / "curve.csv").read_text().splitlines() for d in (f"member{i}", f"alone{i}")]
-            phis = [[float(line.split(",")[-1]) for line in c[1:]] for c in curves]
-            assert phis[0] == pytest.approx(phis[1], rel=1e-9) and len(set(phis[0])) == 3
+        curves = [read_curve(tmp_path / d) for d in (f"member{i}", f"alone{i}")]
+        own = configs[i].baseline
+        calibrated = own.name == "physicist" and own.calibrate
+        tracked = [n for n, on in (("phi", own.get("track")), ("dtilde", calibrated), ("kappa", calibrated)) if on]
+        assert [n for n in ("phi", "dtilde", "kappa") if f"final_{n}" in alone] == tracked
+        for name in tracked:
+            assert results[i][f"final_{name}"] == pytest.approx(alone[f"final_{name}"], rel=1e-9)
+            column = [getattr(c, f"physicist_{name}") for c in curves]
+            assert column[0] == pytest.approx(column[1], rel=1e-9) and len(set(column[0])) == 3
         assert results[i]["population"] == 3 and results[i]["seed"] == i
 
 

@@ -31,9 +31,11 @@ TINY = [
 ]
 #: (agent overrides, iterations) of the killed run: A2C's 10 collector iterations
 #: (20 episodes), its physicist tracking the actor's gain (a buffer of the loss's
-#: state); ap_paper's 6 episodes (an iteration each) of two learners
+#: state); the same with its D̃ and κ calibrated (buffers too); ap_paper's 6 episodes (an
+#: iteration each) of two learners
 AGENTS = {
     "a2c": (["train.episodes=20", "baseline.track=true"], 10),
+    "a2c-calibrated": (["train.episodes=20", "baseline=tracking", "baseline.calibrate_kappa=true"], 10),
     "ap_paper": (["agent=ap_paper", "agent.learners=2", "agent.phis=[0.574,0.9]", "train.episodes=6"], 6),
 }
 
@@ -101,8 +103,10 @@ def test_sigkilled_run_resumes_bit_identical(tmp_path, spawn, agent):
         assert torch.equal(value, run["actor"][key]), key
     assert (tmp_path / "full" / "curve.csv").read_text() == (tmp_path / "run" / "curve.csv").read_text()
     assert _without_time(eval_full) == _without_time(eval_run)
-    if "baseline.track=true" in overrides:
+    if "baseline.track=true" in overrides or "baseline=tracking" in overrides:
         assert eval_run["final_phi"] != eval_run["phi"]
+    if "baseline=tracking" in overrides:
+        assert eval_run["final_dtilde"] != 0.4  # it moved from bk_colored's D(d+2)(d-1) (dtilde=null)
     assert json.loads((tmp_path / "run" / "eval.json").read_text()) == eval_run
 
     # Resuming a finished run only evaluates it again (its checkpoint stays as it is).

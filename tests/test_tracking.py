@@ -59,11 +59,11 @@ def test_each_member_moves_to_its_actor_mean_deterministic_gain_within_the_bound
     baseline, value, _ = _physicist(*overrides, phis=[0.6, 1.2], rows=3)
     baseline.after_update(value, ACTOR, _batch([[0.9, 1.0, 1.1], [0.0, 0.1, 0.2]]), members=2)
     torch.testing.assert_close(value.phi.squeeze(-1), torch.tensor(expected).repeat_interleave(3))
-    assert baseline.gains(value, members=2) == pytest.approx(expected)
+    assert [c["physicist_phi"] for c in baseline.constants(value, members=2)] == pytest.approx(expected)
 
 
 def test_a_single_run_physicist_tracks_up_to_the_action_bound():
     baseline, _, gamma = _physicist(phis=[0.6], rows=1)
     single = baseline.value(gamma)  # the scalar physicist of one run
     baseline.after_update(single, ACTOR, _batch([[7.0, 9.0]]))
-    assert single.phi == 5.0 and baseline.gains(single) == [5.0]
+    assert single.phi == 5.0 and baseline.constants(single) == [{"physicist_phi": 5.0}]

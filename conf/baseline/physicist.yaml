@@ -25,3 +25,13 @@ track_rate: 1.0
 # with `track`, the tracked φ stays this far above the bound of a value that stays bounded
 # as T grows, 2φ + ν > D̃ (ν the physicist's discount rate), and at most 5
 track_margin: 0.05
+# the calibrated physicist: after each update its D̃ moves toward the least-squares fit of
+# the closed form to the batch's value targets (D̃ then starts at `dtilde`)
+calibrate: false
+# with `calibrate`, fit the effective noise κ in C as well as D̃
+calibrate_kappa: false
+# with `calibrate`, the share of the way to the batch's fit moved per update (1: all)
+calibrate_rate: 0.1
+# with `calibrate`, the fit's targets: td1 (the batch's discounted returns-to-go,
+# bootstrapped with V where the batch cuts an episode) or td0 (r + γV(s'))
+calibrate_target: td1

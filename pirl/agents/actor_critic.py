@@ -314,7 +314,9 @@ class ActorCriticAgent(Agent):
             log.info("%s is of a finished run: evaluating its actor without training", path)
             actor.load_state_dict(state["actor"])
             loss_module.load_state_dict(state["loss"])  # a tracking physicist's final gain
-            return Trained(actor, restored_curve(state), state["train_seconds"], self.baseline.final_gains(value)[0])
+            return Trained(
+                actor, restored_curve(state), state["train_seconds"], self.baseline.final_constants(value)[0]
+            )
         frames_per_batch = cfg.collector.num_envs * cfg.collector.rollout_steps
         collector = Collector(
             env,
@@ -390,7 +392,7 @@ class ActorCriticAgent(Agent):
                 episodes=episodes,
                 mean_return=mean_return,
                 mean_gain=mean_action if gain_mode else math.nan,
-                physicist_phi=self.baseline.gains(value)[0],
+                **self.baseline.constants(value)[0],
             )
             if ended:
                 bar.set_postfix(episodes=episodes, mean_return=f"{mean_return:.4f}")
@@ -406,4 +408,4 @@ class ActorCriticAgent(Agent):
         run_log.update(curve, final=True)
         checkpoint(finished=True)
         collector.shutdown()
-        return Trained(actor, curve, seconds(), self.baseline.final_gains(value)[0])
+        return Trained(actor, curve, seconds(), self.baseline.final_constants(value)[0])

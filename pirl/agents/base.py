@@ -10,7 +10,7 @@ alike; it builds the policy that is evaluated, and, if it learns, trains.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
 
@@ -43,7 +43,9 @@ class Trained:
     actor: TensorDictModuleBase  #: the trained actor (one module, or the learners stacked)
     curve: LearningCurve  #: its learning curve (``curve.csv``)
     seconds: float  #: training seconds, over every session of a resumed run
-    final_phi: float | None = None  #: a tracking physicist's gain at the end (``baseline.track``)
+    #: ``eval.json``'s ``final_phi`` (a tracking physicist's gain at the end) and
+    #: ``final_dtilde``, ``final_kappa`` (a calibrated one's constants), where they apply
+    final: dict[str, float] = field(default_factory=dict)
 
 
 class Agent:

@@ -24,11 +24,12 @@ from torchrl.objectives import LossModule, ValueEstimators
 
 from pirl.envs.swimmer import resolve_dtype
 from pirl.modules.baselines import mlp_critic, zero_value
+from pirl.modules.calibration import TARGETS, fit_constants, per_member, set_per_member, value_targets
 from pirl.modules.physicist import PhysicistValue
 from pirl.modules.population import member_critic
 from pirl.physics import theory
 from pirl.physics.config import ACTION_BOUND, FlowConfig
-from pirl.validation import check_layers, check_option, check_real
+from pirl.validation import check_choice, check_layers, check_option, check_real
 
 if TYPE_CHECKING:
     from pirl.agents.actor_critic import ActorCriticAgent
@@ -77,14 +78,17 @@ class Baseline:
         """The agent's loss over ``value``, with GAE(γ, λ) (λ = 0 is TD(0))."""
         raise NotImplementedError
 
-    def gains(self, value: TensorDictModuleBase, members: int = 1) -> list[float]:
-        """The gain φ ``value`` holds now, one per member of a population (NaN: no physicist)."""
-        return [math.nan] * members
+    def constants(self, value: TensorDictModuleBase, members: int = 1) -> list[dict[str, float]]:
+        """The physicist's constants ``value`` holds now, one dict per member of a population,
+        as ``curve.csv``'s columns (``physicist_phi``, ``physicist_dtilde``,
+        ``physicist_kappa``); those left out are NaN there (none: no physicist)."""
+        return [{} for _ in range(members)]
 
-    def final_gains(self, value: TensorDictModuleBase, members: int = 1) -> list[float | None]:
-        """The gains ``eval.json`` reports as ``final_phi``, one per member: a tracking
-        physicist's at the end of training, None otherwise."""
-        return [None] * members
+    def final_constants(self, value: TensorDictModuleBase, members: int = 1) -> list[dict[str, float]]:
+        """What ``eval.json`` reports of the constants at the end of training, one dict per
+        member: ``final_phi`` (a tracking physicist's), ``final_dtilde`` and ``final_kappa``
+        (a calibrated one's); empty otherwise."""
+        return [{} for _ in range(members)]
 
     def after_update(self, value: TensorDictModuleBase, actor, data: TensorDictBase, members: int = 1) -> None:
         """What the baseline does after each update of the actor on the collected batch
@@ -136,6 +140,16 @@ class PhysicistBaselineConfig(BaselineConfig):
     #: with ``track``, the tracked φ stays this far above the bound of a value that stays
     #: bounded as T grows, 2φ + ν > D̃ (ν the physicist's discount rate), and at most 5
     track_margin: float = 0.05
+    #: the calibrated physicist: after each update its D̃ moves toward the least-squares
+    #: fit of the closed form to the batch's value targets (pirl.modules.calibration)
+    calibrate: bool = False
+    #: with ``calibrate``, fit the effective noise κ in C as well as D̃
+    calibrate_kappa: bool = False
+    #: with ``calibrate``, the share of the way to the batch's fit moved per update (1: all)
+    calibrate_rate: float = 0.1
+    #: with ``calibrate``, the fit's targets: ``td1`` (the batch's discounted returns-to-go,
+    #: bootstrapped with V where the batch cuts an episode) or ``td0`` (r + γV(s'))
+    calibrate_target: str = "td1"
 
     def validate(self, prefix: str = "baseline") -> PhysicistBaselineConfig:
         if self.phi is not None:
@@ -149,10 +163,22 @@ class PhysicistBaselineConfig(BaselineConfig):
             raise ValueError(f"{prefix}.track must be true or false, got {self.track!r}")
         check_real(f"{prefix}.track_rate", self.track_rate, low=0.0, high=1.0, low_open=True)
         check_real(f"{prefix}.track_margin", self.track_margin, low=0.0, high=ACTION_BOUND)
-        if not self.track:
-            for key in ("track_rate", "track_margin"):
+        for key in ("calibrate", "calibrate_kappa"):
+            if not isinstance(getattr(self, key), bool):
+                raise ValueError(f"{prefix}.{key} must be true or false, got {getattr(self, key)!r}")
+        check_real(f"{prefix}.calibrate_rate", self.calibrate_rate, low=0.0, high=1.0, low_open=True)
+        check_choice(f"{prefix}.calibrate_target", self.calibrate_target, TARGETS)
+        for switch, keys in (
+            ("track", ("track_rate", "track_margin")),
+            ("calibrate", ("calibrate_kappa", "calibrate_rate", "calibrate_target")),
+        ):
+            if getattr(self, switch):
+                continue
+            for key in keys:
                 if getattr(self, key) != getattr(PhysicistBaselineConfig, key):
-                    raise ValueError(f"{prefix}.{key} is read with {prefix}.track=true only, got {getattr(self, key)}")
+                    raise ValueError(
+                        f"{prefix}.{key} is read with {prefix}.{switch}=true only, got {getattr(self, key)}"
+                    )
         return super().validate(prefix)
 
 
@@ -185,35 +211,53 @@ class PhysicistBaseline(Baseline):
             return estimate_dtilde(self.flow, seed=int(self.cfg.seed), cache_dir=cache)
         return float(value)
 
-    def gains(self, value, members=1):
-        phi = torch.as_tensor(value.phi, dtype=torch.float64).reshape(members, -1)
-        return phi[:, 0].tolist()
+    def constants(self, value, members=1):
+        like = torch.as_tensor(value.phi)
+        names = ("phi", "dtilde", "kappa") if self.cfg.baseline.calibrate else ("phi",)
+        columns = {name: per_member(getattr(value, name), members, like).tolist() for name in names}
+        return [{f"physicist_{name}": column[i] for name, column in columns.items()} for i in range(members)]
 
-    def final_gains(self, value, members=1):
-        return self.gains(value, members) if self.cfg.baseline.track else super().final_gains(value, members)
+    def final_constants(self, value, members=1):
+        baseline = self.cfg.baseline
+        kept = {"physicist_phi": baseline.track, "physicist_dtilde": baseline.calibrate}
+        kept["physicist_kappa"] = baseline.calibrate
+        return [
+            {key.replace("physicist_", "final_"): v for key, v in row.items() if kept[key]}
+            for row in self.constants(value, members)
+        ]
 
     @torch.no_grad()
     def after_update(self, value, actor, data, members=1):
-        """``baseline.track``: each member's φ ← φ + rate·(ḡ − φ), ḡ the mean over its
+        """``baseline.calibrate`` first, at the constants that valued ``data``: each member's
+        D̃ (and κ) ← D̃ + rate·(D̃_fit − D̃), D̃_fit the least-squares fit of the closed form
+        to its frames' value targets (:mod:`pirl.modules.calibration`) within
+        [0, 2φ + ν − 2·margin] (``track_margin``: the bound tracking keeps).
+
+        Then ``baseline.track``: each member's φ ← φ + rate·(ḡ − φ), ḡ the mean over its
         frames of ``data`` of its actor's deterministic gain (the actor just updated),
         clipped to [max(0, (D̃ − ν)/2 + margin), 5]: policy iteration with the analytic
-        critic of the current policy, the closed form rebuilt at the new gain."""
+        critic of the current policy, the closed form rebuilt at the new gain (and D̃)."""
         baseline = self.cfg.baseline
+        like = torch.as_tensor(value.phi)
+        nu, margin = float(value.module.nu), float(baseline.track_margin)
+        if baseline.calibrate:
+            targets = value_targets(value, data, baseline.calibrate_target)
+            phi = per_member(value.phi, members, like)
+            high = 2 * phi + nu - 2 * margin
+            fit, kappa_fit = fit_constants(value, data, targets, members, high=high, fit_kappa=baseline.calibrate_kappa)
+            rate = float(baseline.calibrate_rate)
+            for name, target in (("dtilde", fit), ("kappa", kappa_fit)):
+                old = per_member(getattr(value, name), members, like)
+                set_per_member(value, name, old + rate * (target.to(old) - old))
         if not baseline.track:
             return
         states = data.reshape(-1).select(*actor.in_keys)
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             gain = actor(states)["action"].double().reshape(members, -1).mean(1)
-        current = torch.as_tensor(value.phi, dtype=torch.float64)
-        rows = current.numel() // members
-
-        def per_member(x) -> Tensor:
-            return torch.as_tensor(x, dtype=torch.float64).expand(current.shape).reshape(members, rows)[:, 0]
-
-        phi, dtilde = per_member(current), per_member(value.dtilde)
-        low = ((dtilde - float(value.module.nu)) / 2 + float(baseline.track_margin)).clamp_min(0.0)
-        new = torch.maximum(phi + float(baseline.track_rate) * (gain - phi), low).clamp_max(ACTION_BOUND)
-        value.phi = new.item() if current.ndim == 0 else new.repeat_interleave(rows).reshape(current.shape)
+        phi, dtilde = per_member(value.phi, members, like), per_member(value.dtilde, members, like)
+        low = ((dtilde - nu) / 2 + margin).clamp_min(0.0)
+        new = torch.maximum(phi + float(baseline.track_rate) * (gain.to(phi) - phi), low).clamp_max(ACTION_BOUND)
+        set_per_member(value, "phi", new)
 
     def value(self, gamma: float, cache_dir: Path | None = None, phi: Any = None) -> PhysicistValue:
         """V_φ at the estimator's discount rate ν = −ln(γ)/Δ, so that it values the return
@@ -230,7 +274,7 @@ class PhysicistBaseline(Baseline):
         return agent.physicist_loss_class(actor, value, value_estimator="gae", lmbda=lmbda, **kwargs)
 
     def stack(self, values, rows, gamma, over_time=True):
-        """One physicist with each member's gain and D̃ on its rows."""
+        """One physicist with each member's gain, D̃ and κ on its rows."""
 
         def per_row(name: str) -> Tensor:
             column = torch.tensor([float(getattr(v, name)) for v in values], dtype=torch.float64)
@@ -241,6 +285,7 @@ class PhysicistBaseline(Baseline):
             self.flow,
             per_row("phi"),
             per_row("dtilde"),
+            kappa=per_row("kappa"),
             nu=-math.log(gamma) / self.flow.delta,
             dtype=resolve_dtype(self.cfg.dtype),
         )

@@ -373,7 +373,7 @@ class Population:
             for iteration, data in enumerate(collector, start=resumed_at + 1):
                 done = whole_episodes(data, flow)
                 rewards = data["next", "episode_reward"].squeeze(-1)
-                physicist_phis = self.agent.baseline.gains(self.value, self.size)
+                constants = self.agent.baseline.constants(self.value, self.size)
                 for i in range(self.size):
                     rows = slice(i * num_envs, (i + 1) * num_envs)
                     member_done = done[rows]
@@ -385,7 +385,7 @@ class Population:
                         episodes=episodes[i],
                         mean_return=returns.mean().item() if returns.numel() else math.nan,
                         mean_gain=data["action"][rows].mean().item() if gain_mode else math.nan,
-                        physicist_phi=physicist_phis[i],
+                        **constants[i],
                     )
                     logs[i].update(curves[i])
                 self._optimise(data, iteration)
@@ -466,7 +466,7 @@ def train_population(members: Sequence[Member], progress: bool = True) -> list[d
         title = f"{m.cfg.agent.name} + {m.cfg.baseline.name} on {m.flow.name}"
         plot_learning_curve(curve, m.out_dir / "learning_curve.png", title, reference)
     results = _member_results(members, population.policy(rows), progress)
-    final_phis = population.agent.baseline.final_gains(population.value, population.size)
+    finals = population.agent.baseline.final_constants(population.value, population.size)
     return [
         m.agent.write_evaluation(
             result,
@@ -474,9 +474,9 @@ def train_population(members: Sequence[Member], progress: bool = True) -> list[d
             train_seconds=seconds,
             population=len(members),
             **({"reference": r} if r else {}),
-            **({"final_phi": phi} if phi is not None else {}),
+            **final,
         )
-        for m, result, r, phi in zip(members, results, references, final_phis, strict=True)
+        for m, result, r, final in zip(members, results, references, finals, strict=True)
     ]
 
 

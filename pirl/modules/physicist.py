@@ -11,7 +11,9 @@ module holds buffers only, so it drops into TorchRL's estimators and losses as a
 fixed critic. φ may differ per batch element (one physicist per env of a batch).
 
 Times on the env's step grid t = kΔ read B_k and C_k from a table computed once per
-gain (and D̃) for k = 0…T/Δ, rebuilt when one changes; other times get the closed form.
+gain (and D̃, κ) for k = 0…T/Δ, rebuilt when one changes; other times get the closed form.
+φ, D̃ and κ may each be set in place (:attr:`PhysicistValue.phi`, ``.dtilde``, ``.kappa``):
+the calibrated physicist (:mod:`pirl.modules.calibration`) refits D̃ and κ to its batches.
 """
 
 from __future__ import annotations
@@ -61,7 +63,7 @@ class _BKValue(nn.Module):
         self,
         phi: Tensor,
         beta: float,
-        kappa: float,
+        kappa: Tensor,
         nu: float,
         horizon: float,
         delta: float,
@@ -81,20 +83,26 @@ class _BKValue(nn.Module):
         self._table_key: tuple | None = None
         self.register_buffer("phi", phi.to(dtype))
         self.register_buffer("dtilde", dtilde.to(dtype))
-        for name, value in (("beta", beta), ("kappa", kappa), ("nu", nu), ("horizon", horizon)):
+        self.register_buffer("kappa", kappa.to(dtype))
+        for name, value in (("beta", beta), ("nu", nu), ("horizon", horizon)):
             self.register_buffer(name, torch.tensor(float(value), dtype=dtype))
 
-    def check_horizon_values(self, phi: Tensor) -> None:
-        """Raise ``ValueError`` unless B(T) and C(T) at the gains ``phi`` are finite in the
-        module's dtype: where 2φ + ν < D̃ they grow as e^{(D̃ − 2φ − ν)T} (both are ≥ 0
-        and grow with τ, so t = 0 is the worst case)."""
+    def check_horizon_values(
+        self, phi: Tensor, dtilde: Tensor | None = None, kappa: Tensor | None = None, name: str = "phi"
+    ) -> None:
+        """Raise ``ValueError`` (naming ``name``, the constant being set) unless B(T) and
+        C(T) at the gains ``phi`` and the rates ``dtilde`` and noises ``kappa`` (default:
+        the module's) are finite in the module's dtype: where 2φ + ν < D̃ they grow as
+        e^{(D̃ − 2φ − ν)T} (both are ≥ 0 and grow with τ, so t = 0 is the worst case)."""
         f64 = torch.float64
-        B, C = self.coefficients(self.horizon.to(f64), phi.to(f64), self.dtilde.to(f64))
+        dtilde = (self.dtilde if dtilde is None else dtilde).to(f64)
+        kappa = (self.kappa if kappa is None else kappa).to(f64)
+        B, C = self.coefficients(self.horizon.to(f64), phi.to(f64), dtilde, kappa)
         worst = torch.maximum(B, C).max()
         if not worst < torch.finfo(self.phi.dtype).max:
-            g = (2 * phi.to(f64) + self.nu.to(f64) - self.dtilde.to(f64)).min().item()
+            g = (2 * phi.to(f64) + self.nu.to(f64) - dtilde).min().item()
             raise ValueError(
-                f"phi: V_phi overflows {self.phi.dtype} over the horizon T = {self.horizon.item():g} "
+                f"{name}: V_phi overflows {self.phi.dtype} over the horizon T = {self.horizon.item():g} "
                 f"(2*phi + nu - dtilde = {g:g}: V_phi grows as exp({-g:g}*T)); use a larger phi or a shorter horizon"
             )
 
@@ -163,20 +171,19 @@ class _BKValue(nn.Module):
             f"{worst.item()!r} ({int(bad.sum())} of {bad.numel()} entries {side})"
         )
 
-    def coefficients(self, tau: Tensor, phi: Tensor, dtilde: Tensor) -> tuple[Tensor, Tensor]:
-        """B(τ) and C(τ) in float64 at the gains ``phi`` and growth rates ``dtilde`` (the closed form)."""
+    def coefficients(self, tau: Tensor, phi: Tensor, dtilde: Tensor, kappa: Tensor) -> tuple[Tensor, Tensor]:
+        """B(τ) and C(τ) in float64 at the gains ``phi``, growth rates ``dtilde`` and noises
+        ``kappa`` (the closed form)."""
         f64 = torch.float64
-        return theory.value_coefficients_unchecked(
-            tau, phi, self.beta.to(f64), self.kappa.to(f64), self.nu.to(f64), dtilde, self.d
-        )
+        return theory.value_coefficients_unchecked(tau, phi, self.beta.to(f64), kappa, self.nu.to(f64), dtilde, self.d)
 
     def table(self, time_dtype: torch.dtype) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """The step grid t_k = kΔ, k = 0…T/Δ, computed in ``time_dtype`` as the env computes
         its time (the step count in that dtype times Δ), as float64 [K]; B_k and C_k at
-        τ = T − t_k, float64 [G, K], for each of the G distinct pairs (φ, D̃); and each
-        element's pair (φ's shape). Rebuilt when a buffer changes (``phi`` set in place,
-        ``load_state_dict``, ``.to``): a population's physicist holds a pair per env but
-        few distinct ones, so the table has G rows."""
+        τ = T − t_k, float64 [G, K], for each of the G distinct triples (φ, D̃, κ); and each
+        element's triple (the elements' shape). Rebuilt when a buffer changes (``phi`` set
+        in place, ``load_state_dict``, ``.to``): a population's physicist holds a triple per
+        env but few distinct ones, so the table has G rows."""
         # the buffers themselves (held, so that a new tensor cannot reuse an old one's id),
         # which TorchRL's functional losses swap in and out, and their in-place versions
         buffers = list(self.buffers())
@@ -184,11 +191,13 @@ class _BKValue(nn.Module):
         built = old is not None and old[0] == key[0] and old[2] == key[2]
         if not (built and all(a is b for a, b in zip(old[1], buffers, strict=True))):
             f64 = torch.float64
-            phi, dtilde = torch.broadcast_tensors(self.phi.to(f64), self.dtilde.to(f64))
-            pairs, index = torch.unique(torch.stack([phi.flatten(), dtilde.flatten()], -1), dim=0, return_inverse=True)
+            phi, dtilde, kappa = torch.broadcast_tensors(self.phi.to(f64), self.dtilde.to(f64), self.kappa.to(f64))
+            triples = torch.stack([phi.flatten(), dtilde.flatten(), kappa.flatten()], -1)
+            triples, index = torch.unique(triples, dim=0, return_inverse=True)
             steps = torch.arange(self.n_grid + 1, device=phi.device)
             grid = (steps.to(time_dtype) * self.delta).to(f64)
-            B, C = self.coefficients((self.horizon.to(f64) - grid).clamp_min(0.0), pairs[:, :1], pairs[:, 1:])
+            tau = (self.horizon.to(f64) - grid).clamp_min(0.0)
+            B, C = self.coefficients(tau, triples[:, :1], triples[:, 1:2], triples[:, 2:])
             self._table, self._table_key = (grid, B, C, index.reshape(phi.shape)), key
         return self._table
 
@@ -218,37 +227,39 @@ class _BKValue(nn.Module):
         """B and C at the float64 times ``t`` by the closed form, at the module's gains."""
         # τ ≥ −(slack)·T: clamped, the float32 rounding of t = T gives V = 0 exactly
         tau = (self.horizon.to(torch.float64) - t).clamp_min(0.0)
-        return self.coefficients(tau, self.phi.to(torch.float64), self.dtilde.to(torch.float64))
+        f64 = torch.float64
+        return self.coefficients(tau, self.phi.to(f64), self.dtilde.to(f64), self.kappa.to(f64))
 
 
 def _per_element(name: str, value: float | Sequence[float] | Tensor) -> Tensor:
-    """``value`` as a float64 tensor: a scalar, or one value per batch element."""
+    """``value`` as a float64 tensor: a scalar, or one value per batch element, each
+    checked to be real and ≥ 0 (a bad one's index named)."""
     if isinstance(value, str) or not isinstance(value, (Tensor, Sequence)):
-        return torch.tensor(check_real(name, value), dtype=torch.float64)
-    values = torch.as_tensor(value, dtype=torch.float64).detach().cpu()
-    if values.ndim and values.numel() == 0:
-        raise ValueError(f"{name} must hold at least one value, got an empty tensor")
+        values = torch.tensor(check_real(name, value), dtype=torch.float64)
+    else:
+        values = torch.as_tensor(value, dtype=torch.float64).detach().cpu()
+        if values.ndim and values.numel() == 0:
+            raise ValueError(f"{name} must hold at least one value, got an empty tensor")
+    bad = ~(values >= 0) | ~values.isfinite()
+    if bad.any():
+        where = "" if values.ndim == 0 else str(bad.nonzero()[0].tolist())
+        raise ValueError(f"{name}{where} must be in [0, inf), got {values[bad][0].item()!r}")
     return values
 
 
-def _gains(phi: float | Sequence[float] | Tensor, dtilde: float | Sequence[float] | Tensor) -> tuple[Tensor, Tensor]:
-    """φ and D̃ as float64 tensors, each a scalar or one per batch element (then with a
-    trailing 1, to broadcast with the [..., 1] value); every gain checked to be a real
-    φ ≥ 0 and every D̃ ≥ 0, a bad one's index named."""
-    gains, dtildes = _per_element("phi", phi), _per_element("dtilde", dtilde)
-    if dtildes.ndim and dtildes.shape != gains.shape:
-        raise ValueError(
-            f"dtilde of shape {list(dtildes.shape)} (one per batch element) must have the shape of phi, "
-            f"{list(gains.shape)}"
-        )
-    for name, values in (("phi", gains), ("dtilde", dtildes)):
-        bad = ~(values >= 0) | ~values.isfinite()
-        if bad.any():
-            where = "" if values.ndim == 0 else str(bad.nonzero()[0].tolist())
-            raise ValueError(f"{name}{where} must be in [0, inf), got {values[bad][0].item()!r}")
-    if gains.ndim == 0:
-        return gains, dtildes
-    return gains.unsqueeze(-1), dtildes.unsqueeze(-1) if dtildes.ndim else dtildes
+def _gains(phi: float | Sequence[float] | Tensor, **constants: float | Sequence[float] | Tensor) -> tuple[Tensor, ...]:
+    """φ and the ``constants`` (D̃, κ) as float64 tensors, each a scalar or one per batch
+    element (then with a trailing 1, to broadcast with the [..., 1] value), checked by
+    :func:`_per_element`; a per-element constant must have phi's shape."""
+    gains = _per_element("phi", phi)
+    values = {name: _per_element(name, value) for name, value in constants.items()}
+    for name, value in values.items():
+        if value.ndim and value.shape != gains.shape:
+            raise ValueError(
+                f"{name} of shape {list(value.shape)} (one per batch element) must have the shape of phi, "
+                f"{list(gains.shape)}"
+            )
+    return tuple(v.unsqueeze(-1) if v.ndim and gains.ndim else v for v in (gains, *values.values()))
 
 
 def _layout(d: int, separation_slice: slice | None, observation_width: int | None) -> tuple[slice, int]:
@@ -329,7 +340,8 @@ class PhysicistValue(TensorDictModule):
             dimensions of the input (``[N]`` for a batch ``[T, N]`` of ``N`` envs);
             each gain is checked and a bad one named by its index.
         beta: weight β ≥ 0 of |s|² in the cost.
-        kappa: separation diffusivity κ ≥ 0.
+        kappa: separation diffusivity κ ≥ 0; a sequence or tensor of phi's shape gives
+            one per batch element (the calibrated physicist's effective κ per member).
         nu: discount rate ν ≥ 0.
         horizon: episode length T > 0.
         delta: environment step Δ > 0 (for :attr:`gamma`).
@@ -357,7 +369,7 @@ class PhysicistValue(TensorDictModule):
         phi: float | Sequence[float] | Tensor,
         *,
         beta: float,
-        kappa: float,
+        kappa: float | Sequence[float] | Tensor,
         nu: float,
         horizon: float,
         delta: float,
@@ -369,9 +381,10 @@ class PhysicistValue(TensorDictModule):
         out_keys: Sequence[NestedKey] = ("state_value",),
         dtype: torch.dtype | None = None,
     ):
-        gains, dtildes = _gains(phi, dtilde)
-        # every gain is checked by now: the first stands for them in the other checks
-        theory.check_physicist(gains.flatten()[0].item(), beta, kappa, nu, dtildes.flatten()[0].item(), d)
+        gains, dtildes, kappas = _gains(phi, dtilde=dtilde, kappa=kappa)
+        # every gain, D̃ and κ is checked by now: the first stands for them in the other checks
+        first = [float(x.flatten()[0]) for x in (gains, kappas, dtildes)]
+        theory.check_physicist(first[0], beta, first[1], nu, first[2], d)
         check_real("horizon", horizon, low=0.0, low_open=True)
         check_real("delta", delta, low=0.0, low_open=True, high=horizon)
         separation, width = _layout(d, separation_slice, observation_width)
@@ -383,7 +396,7 @@ class PhysicistValue(TensorDictModule):
         dtype = torch.get_default_dtype() if dtype is None else dtype
         if not dtype.is_floating_point:
             raise ValueError(f"dtype must be a floating-point dtype, got {dtype}")
-        core = _BKValue(gains, beta, kappa, nu, horizon, delta, dtildes, d, separation, width, tuple(in_keys), dtype)
+        core = _BKValue(gains, beta, kappas, nu, horizon, delta, dtildes, d, separation, width, tuple(in_keys), dtype)
         core.check_horizon_values(core.phi)
         super().__init__(core, in_keys=in_keys, out_keys=out_keys)
         self.delta = float(delta)
@@ -398,6 +411,7 @@ class PhysicistValue(TensorDictModule):
         phi: float | Sequence[float] | Tensor | None = None,
         dtilde: float | Sequence[float] | Tensor | None = None,
         *,
+        kappa: float | Sequence[float] | Tensor | None = None,
         nu: float | None = None,
         in_keys: Sequence[NestedKey] = ("observation", "time"),
         out_keys: Sequence[NestedKey] = ("state_value",),
@@ -408,7 +422,8 @@ class PhysicistValue(TensorDictModule):
         (``flow.observe``: the separation's components and the width d·len(observe))
         from ``flow``, D̃ = D(d+2)(d−1) unless ``dtilde`` is given,
         :math:`φ = φ^* = (\tilde D + \sqrt{\tilde D^2 + 4β})/2` unless ``phi`` is, and
-        the flow's ν unless ``nu`` is (the discount rate of the return it values)."""
+        the flow's κ unless ``kappa`` is, and the flow's ν unless ``nu`` is (the discount
+        rate of the return it values)."""
         if isinstance(flow, str):
             flow = flow_config(flow)
         elif isinstance(flow, FlowConfig):
@@ -425,7 +440,7 @@ class PhysicistValue(TensorDictModule):
         return cls(
             phi,
             beta=flow.beta,
-            kappa=flow.kappa,
+            kappa=flow.kappa if kappa is None else kappa,
             nu=flow.nu if nu is None else nu,
             horizon=flow.horizon,
             delta=flow.delta,
@@ -479,32 +494,58 @@ class PhysicistValue(TensorDictModule):
             raise ValueError(f"env: its observations lack the physicist's in_keys {missing}")
         return value.to(env.device)
 
+    def _set(self, name: str, value: float | Sequence[float] | Tensor) -> None:
+        """Set the buffer ``name`` (φ, D̃ or κ) in place, in the shape given at construction,
+        checked as there (the estimators and losses that hold this module see the new
+        value at once)."""
+        buffer = getattr(self.module, name)
+        shape = buffer.shape
+        values = _per_element(name, value)
+        if values.ndim:
+            values = values.unsqueeze(-1)
+        if values.numel() != shape.numel() or values.ndim != len(shape):
+            raise ValueError(
+                f"{name} must have the shape {list(shape[:-1]) if shape else []} given at construction, "
+                f"got {list(torch.as_tensor(value).shape)}"
+            )
+        values = values.reshape(shape).to(buffer)
+        current = {"phi": self.module.phi, "dtilde": self.module.dtilde, "kappa": self.module.kappa}
+        self.module.check_horizon_values(**(current | {name: values}), name=name)
+        buffer.copy_(values)
+
+    def _get(self, name: str) -> float | Tensor:
+        value = getattr(self.module, name)
+        return value.item() if value.ndim == 0 else value.squeeze(-1)
+
     @property
     def phi(self) -> float | Tensor:
-        """The prescribed gain φ: a float, or the per-element gains in the shape given."""
-        phi = self.module.phi
-        return phi.item() if phi.ndim == 0 else phi.squeeze(-1)
+        """The prescribed gain φ: a float, or the per-element gains in the shape given;
+        settable in place (checked: finite, ≥ 0, V_φ finite over the horizon)."""
+        return self._get("phi")
 
     @phi.setter
     def phi(self, value: float | Sequence[float] | Tensor) -> None:
-        """Set the gain(s) in place, in the shape given at construction, checked as there
-        (the estimators and losses that hold this module see the new value at once)."""
-        shape = self.module.phi.shape
-        gains, _ = _gains(value, 0.0)
-        if gains.numel() != shape.numel() or gains.ndim != len(shape):
-            raise ValueError(
-                f"phi must have the shape {list(shape[:-1]) if shape else []} given at construction, "
-                f"got {list(torch.as_tensor(value).shape)}"
-            )
-        gains = gains.reshape(shape).to(self.module.phi)
-        self.module.check_horizon_values(gains)
-        self.module.phi.copy_(gains)
+        self._set("phi", value)
 
     @property
     def dtilde(self) -> float | Tensor:
-        """The growth rate D̃ of E|s|²: a float, or the per-element values in the shape given."""
-        dtilde = self.module.dtilde
-        return dtilde.item() if dtilde.ndim == 0 else dtilde.squeeze(-1)
+        """The growth rate D̃ of E|s|²: a float, or the per-element values in the shape
+        given; settable in place, checked as :attr:`phi`."""
+        return self._get("dtilde")
+
+    @dtilde.setter
+    def dtilde(self, value: float | Sequence[float] | Tensor) -> None:
+        self._set("dtilde", value)
+
+    @property
+    def kappa(self) -> float | Tensor:
+        """The separation diffusivity κ in C: a float, or the per-element values in the
+        shape given; settable in place, checked as :attr:`phi`."""
+        return self._get("kappa")
+
+    @kappa.setter
+    def kappa(self, value: float | Sequence[float] | Tensor) -> None:
+        self._set("kappa", value)
 
     @property
     def observation_width(self) -> int:
