@@ -22,9 +22,10 @@ def write_eval(
     return write_json(Path(job) / "eval.json", result)
 
 
-def write_curve(job: Path, episodes: list[int], mean_return: list[float]) -> Path:
-    """A ``curve.csv`` of one row per iteration (NaN ``mean_return``: no whole episode ended in it)."""
+def write_curve(job: Path, episodes: list[int], mean_return: list[float], **columns: list[float]) -> Path:
+    """A ``curve.csv`` of one row per iteration (NaN ``mean_return``: no whole episode ended
+    in it), with the other ``columns`` given (e.g. a calibrated physicist's constants)."""
     curve = LearningCurve()
     for i, (e, r) in enumerate(zip(episodes, mean_return, strict=True)):
-        curve.append(iteration=i + 1, env_steps=0, episodes=e, mean_return=r)
+        curve.append(iteration=i + 1, env_steps=0, episodes=e, mean_return=r, **{k: v[i] for k, v in columns.items()})
     return curve.write(job)

@@ -210,3 +210,28 @@ def test_fit_of_the_separation_law_recovers_its_tail_exponent(d, b):
     assert abs(alpha - (2 * b + 1)) < 4 * se and 0 < se < 0.1 * alpha
     _, clustered = s_dist.fit_separation_law(np.repeat(s, 4, axis=1), d)
     assert clustered == pytest.approx(se, rel=1e-4)
+
+
+def test_sep_draws_a_calibrated_physicists_dtilde_and_phi_against_training_episodes(tmp_path):
+    """The calibrated physicist's constants, binned on the episodes as the returns are; their
+    last iteration's mean over the two seeds ± their SE in the caption."""
+    jobs = [tmp_path / "jobs" / "a", tmp_path / "jobs" / "b"]
+    for job, mean, (dtilde, phi) in zip(jobs, (-0.4, -0.6), ((0.5, 1.0), (0.7, 1.2)), strict=True):
+        write_eval(job, mean)
+        write_curve(
+            job,
+            [1, 2, 3, 4],
+            [-0.9, -0.8, -0.7, -0.6],
+            physicist_dtilde=[1.0, 0.8, 0.6, dtilde],
+            physicist_phi=[1.1, 1.1, 1.05, phi],
+        )
+    write_eval(tmp_path / "jobs" / "c", -0.5)
+    write_curve(tmp_path / "jobs" / "c", [1, 2, 3, 4], [-0.9, -0.8, -0.7, -0.6])
+    runs = {"abc": {"calibrated": jobs, "fixed": [tmp_path / "jobs" / "c"]}}
+    figure = sep.make_sep(tmp_path / "out", quick=True, runs=runs)
+    assert "abc, calibrated: D̃ = 0.600 ± 0.100, φ = 1.100 ± 0.100" in figure.caption
+    assert "fixed:" not in figure.caption.split("Third row")[1]
+    with np.load(tmp_path / "out" / "data" / "sep.npz") as data:
+        # the last bin holds episodes 3 and 4
+        np.testing.assert_allclose(data["abc|calibrated|physicist_dtilde"][:, -1], [0.55, 0.65])
+        assert "abc|fixed|physicist_dtilde" not in data

@@ -41,6 +41,8 @@ methods:
     entry: train
     overrides: [agent=a2c, baseline=physicist, baseline.track=true]
     phi_key: baseline.phi
+  # the calibrated self-consistent physicist: phi follows the actor, D̃ the flow under it
+  ap_calib: {label: actor-physicist (calibrated), entry: train, overrides: [agent=a2c, baseline=tracking], phi_key: baseline.phi}
   ap_paper: {label: ap_paper, entry: train, overrides: [agent=ap_paper, baseline=physicist], learners: true}
   a2c: {label: A2C (critic), entry: train, overrides: [agent=a2c, baseline=critic], phi_key: agent.actor.init_gain}
   ppo: {label: PPO (critic), entry: train, overrides: [agent=ppo, baseline=critic], phi_key: agent.actor.init_gain}
@@ -59,6 +61,12 @@ methods:
     label: actor-physicist (tracking, TD(0))
     entry: train
     overrides: [agent=a2c, baseline=physicist, baseline.dtilde=null, baseline.track=true, loss.gamma=null, loss.lmbda=0.0, optim.lr=0.001]
+    flows: [bk, bk_d3]
+    table: regret
+  r_ap_calib:
+    label: actor-physicist (calibrated)
+    entry: train
+    overrides: [agent=a2c, baseline=tracking, baseline.dtilde=null, loss.gamma=null]
     flows: [bk, bk_d3]
     table: regret
   r_a2c: {label: A2C (critic), entry: train, overrides: [agent=a2c, baseline=critic, loss.gamma=null], flows: [bk, bk_d3], table: regret}
@@ -82,4 +90,4 @@ quick: {seeds: 1, eval_episodes: 32, train_episodes: 4, ap_paper_episodes: 1, ex
 figures:
   flow: abc
   phi: {bk_colored: 0.574, abc: 1.1}
-  sep_methods: [ap, ap_track, a2c, ppo]
+  sep_methods: [ap, ap_track, ap_calib, a2c, ppo]

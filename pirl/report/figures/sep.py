@@ -1,5 +1,6 @@
 r"""Fig. sep: the post-training return of each method and its learning curves, from
-finished training jobs: their ``eval.json`` and ``curve.csv`` (:mod:`pirl.curve`).
+finished training jobs: their ``eval.json`` and ``curve.csv`` (:mod:`pirl.curve`); for a
+calibrated physicist (``baseline.calibrate``), its D̃ and φ against training episodes.
 Nothing is simulated.
 """
 
@@ -32,14 +33,20 @@ def _binned_curve(episodes: np.ndarray, values: np.ndarray, edges: np.ndarray) -
     return np.where(count > 0, total / np.maximum(count, 1), np.nan)
 
 
+#: The physicist's constants a calibrated run's ``curve.csv`` holds, drawn in Fig. sep.
+CONSTANTS = ("physicist_dtilde", "physicist_phi")
+
+
 def _read_sep(runs: Mapping[str, Mapping[str, Sequence[Path]]]) -> dict[str, np.ndarray]:
     """Per flow and method: each seed's final return (mean, SE, episodes of its
-    ``eval.json``) and its learning curve (``curve.csv``) binned on common episode bins."""
+    ``eval.json``) and its learning curve (``curve.csv``) binned on common episode bins;
+    for a calibrated physicist, its D̃ and φ on the same bins."""
     out = {}
     for flow, methods in runs.items():
         for method, jobs in methods.items():
             evals = [json.loads((Path(job) / "eval.json").read_text()) for job in jobs]
-            curves = [read_curve(job).returns() for job in jobs]
+            full = [read_curve(job) for job in jobs]
+            curves = [curve.returns() for curve in full]
             # a tiny budget may end before any whole episode (its curve is then empty)
             last = max(1, *(max(episodes, default=0) for episodes, _ in curves))
             edges = np.linspace(0, last, min(25, last) + 1)
@@ -53,7 +60,31 @@ def _read_sep(runs: Mapping[str, Mapping[str, Sequence[Path]]]) -> dict[str, np.
                 f"{flow}|{method}|curve_episodes": (edges[1:] + edges[:-1]) / 2,
                 f"{flow}|{method}|curve": binned,
             }
+            if not np.isnan(full[0].physicist_dtilde).all():
+                for name in CONSTANTS:
+                    columns = [np.asarray(getattr(c, name)) for c in full]
+                    out[f"{flow}|{method}|{name}"] = np.stack(
+                        [_binned_curve(np.asarray(c.episodes), x, edges) for c, x in zip(full, columns, strict=True)]
+                    )
+                    out[f"{flow}|{method}|{name}_last"] = np.array([x[~np.isnan(x)][-1] for x in columns])
     return out
+
+
+def _draw_constants(ax, data: Mapping[str, np.ndarray], flow: str, method: str, colour: str) -> str:
+    """Draw a calibrated physicist's D̃ and φ (mean over seeds, the seeds' range) on ``ax``;
+    return the caption's summary of their values at the last iteration."""
+    last = []
+    for name, style in zip(CONSTANTS, ("-", "--"), strict=True):
+        values = data[f"{flow}|{method}|{name}"]
+        seen = ~np.isnan(values).all(0)
+        x, values = data[f"{flow}|{method}|curve_episodes"][seen], values[:, seen]
+        symbol = "D̃" if name == CONSTANTS[0] else "φ"
+        ax.plot(x, np.nanmean(values, 0), style, color=colour, label=f"{method}: {symbol}")
+        ax.fill_between(x, np.nanmin(values, 0), np.nanmax(values, 0), color=colour, alpha=0.15)
+        final = data[f"{flow}|{method}|{name}_last"]
+        mean, error = _mean_and_error(final, np.zeros(len(final)))
+        last.append(f"{symbol} = {mean:.3f} ± {error:.3f}")
+    return f"{flow}, {method}: {', '.join(last)}"
 
 
 def _mean_and_error(values: np.ndarray, sems: np.ndarray) -> tuple[float, float]:
@@ -74,9 +105,10 @@ def make_sep(out_dir: Path, *, quick: bool, runs: Mapping[str, Mapping[str, Sequ
     }
     data = cached(out_dir / "data" / "sep.npz", cache_key(runs=stamps), lambda: _read_sep(runs))
 
-    fig = MplFigure(figsize=(5 * len(runs), 7.5), layout="constrained")
-    axes = fig.subplots(2, len(runs), squeeze=False)
-    parts, episodes = [], set()
+    calibrated = any(key.endswith(f"|{CONSTANTS[0]}") for key in data)
+    fig = MplFigure(figsize=(5 * len(runs), 11 if calibrated else 7.5), layout="constrained")
+    axes = fig.subplots(3 if calibrated else 2, len(runs), squeeze=False)
+    parts, episodes, fitted = [], set(), []
     for column, (flow, methods) in enumerate(runs.items()):
         ax_final, ax_curve = axes[0, column], axes[1, column]
         summaries = []
@@ -92,6 +124,8 @@ def make_sep(out_dir: Path, *, quick: bool, runs: Mapping[str, Mapping[str, Sequ
                 x, curve = data[f"{flow}|{method}|curve_episodes"][seen], curve[:, seen]
                 ax_curve.plot(x, -np.nanmean(curve, 0), color=colour, label=method)
                 ax_curve.fill_between(x, -np.nanmin(curve, 0), -np.nanmax(curve, 0), color=colour, alpha=0.2)
+            if f"{flow}|{method}|{CONSTANTS[0]}" in data:
+                fitted.append(_draw_constants(axes[2, column], data, flow, method, colour))
             episodes.update(data[f"{flow}|{method}|eval_episodes"].tolist())
             summaries.append(f"{method} {mean:.4f} ± {error:.4f} ({len(final)} seed{'s' * (len(final) > 1)})")
         ax_final.set_xticks(range(len(methods)), list(methods), rotation=20)
@@ -103,6 +137,10 @@ def make_sep(out_dir: Path, *, quick: bool, runs: Mapping[str, Mapping[str, Sequ
             ax_curve.set_yscale("log")
             ax_curve.legend(fontsize=8)
         parts.append(f"{flow}: " + ", ".join(summaries))
+        if calibrated:
+            axes[2, column].set(xlabel="training episodes", ylabel="the physicist's constant")
+            if axes[2, column].lines:
+                axes[2, column].legend(fontsize=8)
     png = save_png(fig, out_dir / "sep.png")
     counts = "–".join(f"{n:,}" for n in sorted({min(episodes), max(episodes)}))
     caption = (
@@ -114,4 +152,10 @@ def make_sep(out_dir: Path, *, quick: bool, runs: Mapping[str, Mapping[str, Sequ
         f"ahead of A2C and PPO on both flows (its Fig. sep: BK at φ* = 0.574, ABC at φ = 1.1), A2C and PPO "
         f"failing to converge within 250 training episodes."
     )
+    if fitted:
+        caption += (
+            " Third row: the calibrated physicist's D̃ (solid) and φ (dashed) against training episodes, mean over "
+            f"seeds (line) and the seeds' range (band); at the end — {'; '.join(fitted)} (the Lyapunov estimate of "
+            "D̃ is 0.450 ± 0.002 on ABC, 0.29 on colored BK; the authors take 1.0 and 0.4)."
+        )
     return Figure("sep", png, caption)
