@@ -439,6 +439,36 @@ def test_a_new_gain_rebuilds_the_table(monkeypatch):
     torch.testing.assert_close(value(td.clone())["state_value"], other(td.clone())["state_value"], rtol=1e-14, atol=0)
 
 
+def test_new_dtilde_and_kappa_per_element_rebuild_the_table_and_are_checked():
+    """The calibrated physicist's setters: D̃ and κ set per element in place give the values
+    of a physicist built with them (the table keyed on each element's (φ, D̃, κ)); a bad
+    value, a wrong shape or a D̃ whose V overflows is named and changes nothing."""
+    kwargs = {k: v for k, v in KWARGS.items() if k not in ("dtilde", "kappa")}
+    value = PhysicistValue(
+        [[0.3], [0.6]], dtilde=[[0.4], [0.4]], kappa=[[0.001], [0.001]], dtype=torch.float64, **kwargs
+    )
+    times = torch.arange(0, 200, 20, dtype=torch.float64).expand(2, 10).unsqueeze(-1) * 0.05
+    td = TensorDict({"observation": torch.full((2, 10, 2), 0.4, dtype=torch.float64), "time": times}, [2, 10])
+    value(td.clone())
+    value.dtilde = [[0.7], [0.4]]
+    value.kappa = [[0.001], [0.05]]
+    fresh = PhysicistValue(
+        [[0.3], [0.6]], dtilde=[[0.7], [0.4]], kappa=[[0.001], [0.05]], dtype=torch.float64, **kwargs
+    )
+    torch.testing.assert_close(value(td.clone())["state_value"], fresh(td.clone())["state_value"], rtol=1e-14, atol=0)
+    torch.testing.assert_close(value(td.clone())["state_value"], _closed_form(value, td), rtol=1e-14, atol=0)
+    for name, bad, match in (
+        ("dtilde", [[0.4], [-1.0]], r"dtilde\[1, 0\] must be in \[0, inf\)"),
+        ("kappa", [[0.4], [math.nan]], r"kappa\[1, 0\] must be in \[0, inf\)"),
+        ("dtilde", [0.4, 0.4, 0.4], "dtilde must have the shape"),
+        ("dtilde", [[200.0], [0.4]], r"dtilde: V_phi overflows"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            setattr(value, name, bad)
+    torch.testing.assert_close(value.dtilde, torch.tensor([[0.7], [0.4]], dtype=torch.float64))
+    torch.testing.assert_close(value.kappa, torch.tensor([[0.001], [0.05]], dtype=torch.float64))
+
+
 # ---------------------------------------------------------------- Monte Carlo
 STEPS = [10, 50, 90, 130, 170]  # time slices k: each path gives one state per slice
 BINS_PER_STEP = 5  # |s| quantile bins per slice
