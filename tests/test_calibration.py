@@ -74,11 +74,16 @@ def test_on_white_bk_the_calibrated_physicist_finds_the_true_dtilde(dim, phi, st
         (["baseline.calibrate_rate=0.5"], r"baseline\.calibrate_rate is read with baseline\.calibrate=true only"),
         (["baseline.calibrate_target=td0"], r"baseline\.calibrate_target is read with baseline\.calibrate=true"),
         (["baseline=tracking", "baseline.calibrate_target=td2"], r"baseline\.calibrate_target must be one of"),
+        (
+            ["agent=ap_paper", "baseline.calibrate=true"],
+            r"baseline\.calibrate=true refits .* use agent=a2c\|hybrid\|ppo, got ap_paper",
+        ),
     ],
 )
 def test_a_bad_calibration_config_is_named_before_any_compute(overrides, message):
+    cfg = compose_config("train", overrides)
     with pytest.raises(ValueError, match=message):
-        validate_run(compose_config("train", overrides))
+        check_run(cfg, validate_run(cfg))
 
 
 def test_the_tracking_preset_is_the_reports_settings_and_the_command_line_still_wins():

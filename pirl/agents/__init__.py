@@ -47,11 +47,13 @@ def check_run(cfg: DictConfig, flow: FlowConfig, training: bool = True) -> Agent
         check_known_optimum(flow, who=name)
     if agent_class.needs_gain_actions and flow.action_mode != "gain":
         raise ValueError(f"{name} acts with the scalar gain: flow.action_mode must be 'gain', got {flow.action_mode!r}")
-    if cfg.baseline.get("track") and not agent_class.tracks_physicist:
-        tracking = "|".join(n for n, a in AGENTS.items() if a.tracks_physicist)
-        raise ValueError(
-            f"baseline.track=true moves the physicist's gain with a learned actor's: use agent={tracking}, got {name}"
-        )
+    for switch, what in (
+        ("track", "moves the physicist's gain with a learned actor's"),
+        ("calibrate", "refits the physicist's constants after each update of a learned actor"),
+    ):
+        if cfg.baseline.get(switch) and not agent_class.tracks_physicist:
+            tracking = "|".join(n for n, a in AGENTS.items() if a.tracks_physicist)
+            raise ValueError(f"baseline.{switch}=true {what}: use agent={tracking}, got {name}")
     if training:
         _check_loss_options(cfg, agent_class, BASELINES[baseline])
     agent = agent_class(cfg, flow)
