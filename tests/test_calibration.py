@@ -76,7 +76,7 @@ def test_on_white_bk_the_calibrated_physicist_finds_the_true_dtilde(dim, phi, st
         (["baseline=tracking", "baseline.calibrate_target=td2"], r"baseline\.calibrate_target must be one of"),
         (
             ["agent=ap_paper", "baseline.calibrate=true"],
-            r"baseline\.calibrate=true refits .* use agent=a2c\|hybrid\|ppo, got ap_paper",
+            r"baseline\.calibrate=true refits .* use agent=a2c\|hybrid\|ppo, got agent=ap_paper",
         ),
     ],
 )
