@@ -79,7 +79,7 @@ def _draw_constants(ax, data: Mapping[str, np.ndarray], flow: str, method: str, 
         seen = ~np.isnan(values).all(0)
         x, values = data[f"{flow}|{method}|curve_episodes"][seen], values[:, seen]
         symbol = "D̃" if name == CONSTANTS[0] else "φ"
-        ax.plot(x, np.nanmean(values, 0), style, color=colour, label=f"{method}: {symbol}")
+        ax.plot(x, np.nanmean(values, 0), style, marker=".", ms=4, color=colour, label=f"{method}: {symbol}")
         ax.fill_between(x, np.nanmin(values, 0), np.nanmax(values, 0), color=colour, alpha=0.15)
         final = data[f"{flow}|{method}|{name}_last"]
         mean, error = _mean_and_error(final, np.zeros(len(final)))
