@@ -68,6 +68,10 @@ class RunConfig:
 
 #: The schema of each option of the groups whose option is a choice of dataclass.
 GROUP_SCHEMAS: dict[str, dict[str, type]] = {"flow": FLOW_CONFIGS, "agent": AGENT_CONFIGS, "baseline": BASELINE_CONFIGS}
+#: The presets of a choice group: a ``# @package _global_`` YAML of the group that composes
+#: one of its options (the value here) with settings of other groups (``baseline=tracking``:
+#: the physicist with ``track`` and ``calibrate``, and the loss and optim it is run with).
+GROUP_PRESETS: dict[str, dict[str, str]] = {"baseline": {"tracking": "physicist"}}
 #: The groups of one option, typed by :class:`RunConfig` itself.
 FIXED_GROUPS = ("eval", "collector", "optim", "loss", "logger", "train")
 

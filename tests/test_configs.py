@@ -9,7 +9,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from pirl.agents import options
-from pirl.schema import GROUP_SCHEMAS, schema_name
+from pirl.schema import GROUP_PRESETS, GROUP_SCHEMAS, compose_config, schema_name
 
 CONF = Path(__file__).resolve().parent.parent / "conf"
 OPTIONS = [(group, option, cls) for group, schemas in GROUP_SCHEMAS.items() for option, cls in schemas.items()]
@@ -40,9 +40,12 @@ def test_a_shared_group_yaml_is_its_dataclass_with_every_default(group):
     assert _values(CONF / group / "default.yaml") == OmegaConf.to_container(OmegaConf.structured(FIXED[group]))
 
 
-def test_every_yaml_of_a_choice_group_is_a_registered_option():
+def test_every_yaml_of_a_choice_group_is_a_registered_option_or_preset():
     for group, schemas in GROUP_SCHEMAS.items():
-        assert sorted(p.stem for p in (CONF / group).glob("*.yaml")) == sorted(schemas), group
+        presets = GROUP_PRESETS.get(group, {})
+        assert sorted(p.stem for p in (CONF / group).glob("*.yaml")) == sorted([*schemas, *presets]), group
+        for preset, option in presets.items():
+            assert compose_config("train", [f"{group}={preset}"])[group].name == option
     loggers = {p.stem: _values(p) for p in (CONF / "logger").glob("*.yaml")}
     expected = {
         b: OmegaConf.to_container(OmegaConf.structured(options.LoggerConfig(b))) for b in options.LOGGER_BACKENDS
@@ -56,5 +59,5 @@ def test_help_offers_the_options_and_no_schema():
     groups = out.stdout.split("== Configuration groups ==")[1].split("== Config ==")[0]
     for group, schemas in GROUP_SCHEMAS.items():
         line = next(line for line in groups.splitlines() if line.startswith(f"{group}: "))
-        assert line == f"{group}: {', '.join(sorted(schemas))}"
+        assert line == f"{group}: {', '.join(sorted([*schemas, *GROUP_PRESETS.get(group, {})]))}"
     assert "schema" not in groups and "base_" not in groups
