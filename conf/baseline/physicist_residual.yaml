@@ -18,6 +18,12 @@ track: false
 # read with `track` only
 track_rate: 1.0
 track_margin: 0.05
+# must stay false: the residual is learned for the physicist's one D̃
+calibrate: false
+# read with `calibrate` only
+calibrate_kappa: false
+calibrate_rate: 0.1
+calibrate_target: td1
 # the residual's hidden layers
 hidden:
 - 32

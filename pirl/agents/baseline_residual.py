@@ -47,11 +47,12 @@ class PhysicistResidualBaselineConfig(PhysicistBaselineConfig):
         check_choice(f"{prefix}.activation", self.activation, ACTIVATIONS)
         check_real(f"{prefix}.coeff", self.coeff, low=0.0, low_open=True)
         check_real(f"{prefix}.scale", self.scale, low=0.0, low_open=True, high=100.0)
-        if self.track is not False:
-            raise ValueError(
-                f"{prefix}.track must be false with {prefix}.name=physicist_residual (the residual is learned "
-                f"for the physicist at one phi), got {self.track!r}"
-            )
+        for key in ("track", "calibrate"):
+            if getattr(self, key) is not False:
+                raise ValueError(
+                    f"{prefix}.{key} must be false with {prefix}.name=physicist_residual (the residual is learned "
+                    f"for the physicist at one phi and D̃), got {getattr(self, key)!r}"
+                )
         return super().validate(prefix)
 
 
@@ -73,8 +74,8 @@ class PhysicistResidualBaseline(PhysicistBaseline):
         )
         return PhysicistResidualValue(physicist, residual)
 
-    def gains(self, value, members=1):
-        return super().gains(value.physicist, members)
+    def constants(self, value, members=1):
+        return super().constants(value.physicist, members)
 
     def loss(self, agent, actor, value, gamma, lmbda, **kwargs):
         loss_class = RESIDUAL_LOSSES.get(agent.loss_class)
