@@ -123,6 +123,8 @@ differences:
   - [ap_sut, ap]
   - [hybrid_auto, ap]
   - [hybrid_auto, pc]
+  - [ap_calib, ap_track]
+  - [ap_calib, ap_resid]
 # flows beyond the named ones: white BK in d = 3
 flow_variants:
   bk_d3: {name: bk, dim: 3}

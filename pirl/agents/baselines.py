@@ -238,6 +238,8 @@ class PhysicistBaseline(Baseline):
         clipped to [max(0, (D̃ − ν)/2 + margin), 5]: policy iteration with the analytic
         critic of the current policy, the closed form rebuilt at the new gain (and D̃)."""
         baseline = self.cfg.baseline
+        if not (baseline.calibrate or baseline.track):
+            return
         like = torch.as_tensor(value.phi)
         nu, margin = float(value.module.nu), float(baseline.track_margin)
         if baseline.calibrate:
