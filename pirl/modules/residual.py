@@ -33,7 +33,7 @@ from torchrl.envs import EnvBase
 
 from pirl.modules.actor import ACTIVATIONS
 from pirl.modules.baselines import mlp_critic
-from pirl.modules.physicist import PhysicistValue, _transforms
+from pirl.modules.physicist import PhysicistValue, env_transforms
 from pirl.physics.config import FlowConfig
 from pirl.physics.flows import flow_config
 from pirl.validation import check_choice, check_int, check_layers, check_real
@@ -182,7 +182,7 @@ class PhysicistResidualValue(TensorDictModule):
         """:meth:`PhysicistValue.from_env` (its checks of the env's transforms: the residual
         reads the same keys) plus :func:`residual_mlp` of the env's flow, on its device."""
         physicist = PhysicistValue.from_env(env, phi, dtilde, **kwargs)
-        residual = residual_mlp(_transforms(env)[0].config, hidden, activation, scale)
+        residual = residual_mlp(env_transforms(env)[0].config, hidden, activation, scale)
         return cls(physicist, residual.to(physicist.module.phi))
 
     @property
