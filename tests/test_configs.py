@@ -1,11 +1,12 @@
 """The YAML files under ``conf/`` show their group's values: each agrees with the
 dataclass that is its schema, names it, and no schema shows among the options."""
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 from omegaconf import OmegaConf
-from sweeps import hydra_main
 
 from pirl.agents import options
 from pirl.schema import GROUP_PRESETS, GROUP_SCHEMAS, compose_config, schema_name
@@ -52,9 +53,12 @@ def test_every_yaml_of_a_choice_group_is_a_registered_option_or_preset():
     assert loggers == expected
 
 
-def test_help_offers_the_options_and_no_schema(monkeypatch, capsys):
-    assert hydra_main(monkeypatch, "train", "--help") == 0
-    groups = capsys.readouterr().out.split("== Configuration groups ==")[1].split("== Config ==")[0]
+def test_help_offers_the_options_and_no_schema():
+    """In a fresh interpreter: this process's ConfigStore holds what other tests registered
+    (the report's schemas), which a user's --help never sees."""
+    out = subprocess.run([sys.executable, "-m", "pirl.train", "--help"], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    groups = out.stdout.split("== Configuration groups ==")[1].split("== Config ==")[0]
     for group, schemas in GROUP_SCHEMAS.items():
         line = next(line for line in groups.splitlines() if line.startswith(f"{group}: "))
         assert line == f"{group}: {', '.join(sorted([*schemas, *GROUP_PRESETS.get(group, {})]))}"

@@ -97,6 +97,8 @@ def make_hybrid_grid(
         f"episodes each) at φ = {phi:g} over its window n and the threshold μ_n − z σ_n (`agent.threshold=auto`: "
         f"prescribed control's own window mean of the physicist's advantage, less z of its standard deviations). "
         f"{cells}. Best: n = {WINDOWS[best[0]]}, z = {ZS[best[1]]:g}. The row's other columns: {refs}. "
-        f"Large z never falls back (the actor-physicist), z → −∞ always does (prescribed control)."
+        f"A larger z falls back less often (z → ∞: the actor-physicist), a smaller one more (z → −∞: prescribed "
+        f"control at φ); μ_n − z σ_n is a threshold on one window's mean, so even z = 3 leaves fallbacks where "
+        f"the actor's advantage is far below prescribed control's."
     )
     return Figure("hybrid_grid", png, caption)

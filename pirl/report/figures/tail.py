@@ -95,6 +95,7 @@ def make_tail(out_dir: Path, *, quick: bool, jobs: dict[str, list[Path]], phi: f
         f"exceeds prescribed control's {ATYPICAL:.0%} quantile on the same noise ({threshold:.4f}; PC itself has "
         f"{1 - ATYPICAL:.0%} by construction, dashed). " + "; ".join(describe(label) for label in labels) + ". "
         "The paper conjectures that a wider state would let the agent tell the atypical episodes apart: a wider-"
-        "state agent with fewer atypical episodes and a lower tail quantile than the actor-physicist supports it."
+        "state agent with fewer atypical episodes and a lower tail quantile than the actor-physicist, on the same "
+        "noise, supports it (REPORT.md's paired differences give the mean's change seed by seed)."
     )
     return Figure("tail", png, caption)
