@@ -39,8 +39,8 @@ def grid(*axes: list[str]) -> list[list[str]]:
 FLOWS, SEEDS = ["flow=bk_colored", "flow=abc"], ["seed=0", "seed=1"]
 #: 2 flows × 2 gains × 2 seeds of the actor-physicist: two populations of 4.
 TRAIN = grid(FLOWS, ["baseline.phi=0.6", "baseline.phi=1.1"], SEEDS)
-#: The bk_colored half of that grid as prescribed controls (one population).
-PC = grid(FLOWS[:1], ["agent.phi=0.6", "agent.phi=1.1"], SEEDS)
+#: That grid as prescribed controls (two populations, one per flow).
+PC = grid(FLOWS, ["agent.phi=0.6", "agent.phi=1.1"], SEEDS)
 PC_SIZES = ["agent=pc", "eval.episodes=6", "eval.num_envs=6"]
 
 
@@ -101,32 +101,30 @@ def fault(marker: Path, signal: str) -> list[str]:
     return [target, f"{key}.signal={signal}", f"{key}.job=0", f"{key}.iteration=1", f"{key}.marker={marker}"]
 
 
-def test_ray_sweep_on_two_nodes_is_the_local_sweep(cluster, local, tmp_path, monkeypatch):
-    """Learners to float rounding, prescribed controls bit for bit; the two populations ran
-    on the two nodes, one Ray task each."""
-    assert multirun(monkeypatch, "train", tmp_path / "train", TRAIN, *TINY, *ray_options(cluster)) == 0
-    assert multirun(monkeypatch, "evaluate", tmp_path / "pc", PC, *PC_SIZES, *ray_options(cluster)) == 0
-    assert_close(results(tmp_path / "train"), results(local / "train"))
-    assert results(tmp_path / "pc") == results(local / "pc") and len(results(local / "pc")) == 4
-    attempts = [json.loads(p.read_text()) for p in (tmp_path / "train").rglob("attempt.json")]
-    assert len(attempts) == 2 and all(a["attempt"] == 1 for a in attempts)
-    nodes = {node["NodeID"] for node in ray.nodes()}
-    assert {a["where"].removeprefix("Ray node ") for a in attempts} == nodes and len(nodes) == 2
-
-
-def test_a_killed_ray_worker_is_rerun_and_resumes_and_a_bad_job_fails_alone(cluster, local, tmp_path, monkeypatch):
-    """The worker of the bk_colored population SIGKILLs itself once its population.pt is at
-    iteration 1 or 2 (of 3); Ray reruns the group, which resumes: the local sweep's figures. The
-    jobs of a bad gain fail alone, named by pirl.summarize."""
-    jobs = [*TRAIN[:4], *grid(["flow=bk_colored"], ["baseline.phi=9"], SEEDS)]
+def test_ray_sweep_on_two_nodes_is_the_local_sweep_through_a_killed_worker(cluster, local, tmp_path, monkeypatch):
+    """The sweep's two populations as one Ray task each, and the jobs of a bad gain: the
+    worker of the bk_colored population SIGKILLs itself once its population.pt is at
+    iteration 1 or 2 (of 3), Ray reruns the group, which resumes; the learners end with the
+    local sweep's figures to float rounding and the bad jobs fail alone (named by
+    pirl.summarize). The prescribed controls' two populations ran on the two nodes at
+    once and equal the local ones bit for bit."""
+    jobs = [*TRAIN, *grid(["flow=bk_colored"], ["baseline.phi=9"], SEEDS)]
     options = [*TINY, "train.checkpoint_every=1", *ray_options(cluster), *fault(tmp_path / "killed", "SIGKILL")]
-    assert multirun(monkeypatch, "train", tmp_path, jobs, *options) == 1
+    assert multirun(monkeypatch, "train", tmp_path / "train", jobs, *options) == 1
     killed_at = int((tmp_path / "killed").read_text())
-    assert json.loads((tmp_path / "0" / "attempt.json").read_text())["attempt"] == 2
-    log = (tmp_path / "0" / "train.log").read_text()
-    assert f"resuming the population of 4 from {tmp_path / '0' / 'population.pt'} (iteration {killed_at})" in log
-    assert_close(results(tmp_path), {job: r for job, r in results(local / "train").items() if int(job) < 4})
-    assert "baseline.phi must be in" in summarize(tmp_path)
+    log = (tmp_path / "train" / "0" / "train.log").read_text()
+    population = tmp_path / "train" / "0" / "population.pt"
+    assert f"resuming the population of 4 from {population} (iteration {killed_at})" in log
+    assert_close(results(tmp_path / "train"), results(local / "train"))
+    assert "baseline.phi must be in" in summarize(tmp_path / "train")
+    attempts = {p.parent.name: json.loads(p.read_text()) for p in (tmp_path / "train").rglob("attempt.json")}
+    assert [attempts[job]["attempt"] for job in ("0", "4")] == [2, 1]  # the killed group's rerun, the other's one
+    assert multirun(monkeypatch, "evaluate", tmp_path / "pc", PC, *PC_SIZES, *ray_options(cluster)) == 0
+    assert results(tmp_path / "pc") == results(local / "pc") and len(results(local / "pc")) == 8
+    # the two populations of prescribed controls ran at once, one on each node (one CPU each)
+    where = {json.loads(p.read_text())["where"] for p in (tmp_path / "pc").rglob("attempt.json")}
+    nodes = {node["NodeID"] for node in ray.nodes()}
+    assert {w.removeprefix("Ray node ") for w in where} == nodes and len(nodes) == 2
 
 
 def test_submitit_local_array_is_the_local_sweep_and_a_preempted_element_resumes(local, tmp_path, monkeypatch):

@@ -194,7 +194,7 @@ def test_a_killed_population_resumes_to_the_uninterrupted_results(tmp_path, monk
     """SIGKILL mid-training, the same command with train.resume=true: every member's eval.json
     is the uninterrupted population's (trained in this process, in a thread, meanwhile)."""
     options = [
-        "collector.num_envs=8", "train.episodes=40", "flow.horizon=2.0", "train.checkpoint_every=1",
+        "collector.num_envs=8", "train.episodes=24", "flow.horizon=2.0", "train.checkpoint_every=1",
         "eval.episodes=16", "logger=none", "baseline.dtilde=null",
     ]  # fmt: skip
     jobs = [[f"baseline.phi={phi}", f"seed={seed}"] for phi in (0.6, 1.1) for seed in (0, 1)]
