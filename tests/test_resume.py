@@ -33,9 +33,10 @@ TINY = [
 #: (20 episodes), its physicist tracking the actor's gain (a buffer of the loss's
 #: state); the same with its D̃ and κ calibrated (buffers too); ap_paper's 6 episodes (an
 #: iteration each) of two learners
+#: a2c with the tracking and calibrated physicist: its φ, D̃ and κ are state the resume
+#: restores, beside the actor, the optimiser, the collector and the env.
 AGENTS = {
-    "a2c": (["train.episodes=20", "baseline.track=true"], 10),
-    "a2c-calibrated": (["train.episodes=20", "baseline=tracking", "baseline.calibrate_kappa=true"], 10),
+    "a2c": (["train.episodes=20", "baseline=tracking", "baseline.calibrate_kappa=true"], 10),
     "ap_paper": (["agent=ap_paper", "agent.learners=2", "agent.phis=[0.574,0.9]", "train.episodes=6"], 6),
 }
 
