@@ -29,12 +29,13 @@ methods:
     phi_key: agent.phi
     extra_phis: {bk_colored: [0.4, 0.45, 0.5, 0.55, 0.65], abc: [0.8, 0.9, 1.0, 1.2, 1.4]}
   ap: {label: actor-physicist, entry: train, overrides: [agent=a2c, baseline=physicist], phi_key: baseline.phi}
-  # the self-consistent physicist: with the TD(0) advantage (all critic; at a smaller lr,
-  # whose update noise sets the final gain's spread), and with the a2c default lambda = 1
+  # the self-consistent physicist: baseline=tracking without its calibration (the TD(0)
+  # advantage, all critic, at lr 1e-3, whose update noise sets the final gain's spread),
+  # and with the a2c defaults (lambda = 1, lr 3e-3)
   ap_track:
     label: actor-physicist (tracking, TD(0))
     entry: train
-    overrides: [agent=a2c, baseline=physicist, baseline.track=true, loss.lmbda=0.0, optim.lr=0.001]
+    overrides: [agent=a2c, baseline=tracking, baseline.calibrate=false]
     phi_key: baseline.phi
   ap_track_mc:
     label: actor-physicist (tracking, λ = 1)
@@ -93,7 +94,7 @@ methods:
   r_ap_track:
     label: actor-physicist (tracking, TD(0))
     entry: train
-    overrides: [agent=a2c, baseline=physicist, baseline.dtilde=null, baseline.track=true, loss.gamma=null, loss.lmbda=0.0, optim.lr=0.001]
+    overrides: [agent=a2c, baseline=tracking, baseline.calibrate=false, baseline.dtilde=null, loss.gamma=null]
     flows: [bk, bk_d3]
     table: regret
   r_ap_resid:
