@@ -58,8 +58,8 @@ def make_figures(plan: Plan, out_dir: Path, loaded: Loaded | None = None) -> lis
     that row's columns."""
     cfg, quick = plan.cfg.experiment.figures, plan.cfg.report.quick
 
-    def ap_job(flow: str, phi: float) -> Path:
-        return Job("ap", flow, float(phi), 0).path(plan.jobs_dir)
+    def job(method: str, flow: str, phi: float | None, seed: int = 0) -> Path:
+        return Job(method, flow, None if phi is None else float(phi), seed).path(plan.jobs_dir)
 
     def finished(path: Path) -> bool:
         return (path / "eval.json").is_file()
@@ -68,15 +68,12 @@ def make_figures(plan: Plan, out_dir: Path, loaded: Loaded | None = None) -> lis
     runs = {}
     for flow, phi in cfg.phi.items():
         # Fig. sep shows the seeds that finished (its caption counts them per method)
-        jobs = {
-            methods[m].label: [Job(m, flow, float(phi), s).path(plan.jobs_dir) for s in plan.seeds]
-            for m in cfg.sep_methods
-        }
+        jobs = {methods[m].label: [job(m, flow, phi, s) for s in plan.seeds] for m in cfg.sep_methods}
         runs[flow] = {label: done for label, paths in jobs.items() if (done := [p for p in paths if finished(p)])}
     phi = float(cfg.phi[cfg.flow])
-    needed = [ap_job(cfg.flow, p) for p in {phi, *plan.row_phis(cfg.flow)}]
-    needed += [Job(m, cfg.flow, phi, 0).path(plan.jobs_dir) for m in cfg.wide_methods]
-    if missing := [str(job.relative_to(plan.jobs_dir)) for job in needed if not finished(job)]:
+    needed = [job("ap", cfg.flow, p) for p in {phi, *plan.row_phis(cfg.flow)}]
+    needed += [job(m, cfg.flow, phi) for m in cfg.wide_methods]
+    if missing := [str(path.relative_to(plan.jobs_dir)) for path in needed if not finished(path)]:
         raise ValueError(
             f"the figures need the actor-physicist jobs {', '.join(sorted(missing))}, which did not finish "
             f"(their multirun's log is under {plan.jobs_dir / 'logs'}): table2.csv is written; run the report "
@@ -87,16 +84,16 @@ def make_figures(plan: Plan, out_dir: Path, loaded: Loaded | None = None) -> lis
         for m in methods
         if methods[m].learners
         for flow in plan.method_flows(m)
-        if finished(path := Job(m, flow, None, 0).path(plan.jobs_dir))
+        if finished(path := job(m, flow, None))
     }
     # Fig. tail pools the seeds that every one of its methods finished (the same noise for all)
     tail_methods = ["ap", *cfg.wide_methods]
-    seeds = [s for s in plan.seeds if all(finished(Job(m, cfg.flow, phi, s).path(plan.jobs_dir)) for m in tail_methods)]
-    tail_jobs = {methods[m].label: [Job(m, cfg.flow, phi, s).path(plan.jobs_dir) for s in seeds] for m in tail_methods}
-    wide = {methods[m].label: Job(m, cfg.flow, phi, 0).path(plan.jobs_dir) for m in cfg.wide_methods}
+    seeds = [s for s in plan.seeds if all(finished(job(m, cfg.flow, phi, s)) for m in tail_methods)]
+    tail_jobs = {methods[m].label: [job(m, cfg.flow, phi, s) for s in seeds] for m in tail_methods}
+    wide = {methods[m].label: job(m, cfg.flow, phi) for m in cfg.wide_methods}
     grid = []
     if cfg.hybrid_grid and loaded is not None:
-        ap_jobs = [p for s in plan.seeds if finished(p := Job("ap", cfg.flow, phi, s).path(plan.jobs_dir))]
+        ap_jobs = [p for s in plan.seeds if finished(p := job("ap", cfg.flow, phi, s))]
         key = (cfg.flow, phi)
         references = {
             methods[m].label: [r["return_paper"]["mean"] for r in loaded[m].get(key, [])] for m in cfg.hybrid_grid
@@ -107,9 +104,9 @@ def make_figures(plan: Plan, out_dir: Path, loaded: Loaded | None = None) -> lis
         make_s_dist(out_dir, quick=quick),
         make_return_val(out_dir, quick=quick),
         make_sep(out_dir, quick=quick, runs=runs),
-        make_return(out_dir, quick=quick, job=ap_job(cfg.flow, phi), phi=phi),
-        make_short(out_dir, quick=quick, jobs={p: ap_job(cfg.flow, p) for p in plan.row_phis(cfg.flow)}),
-        make_pen_n_sep(out_dir, quick=quick, job=ap_job(cfg.flow, phi), phi=phi, wide=wide),
+        make_return(out_dir, quick=quick, job=job("ap", cfg.flow, phi), phi=phi),
+        make_short(out_dir, quick=quick, jobs={p: job("ap", cfg.flow, p) for p in plan.row_phis(cfg.flow)}),
+        make_pen_n_sep(out_dir, quick=quick, job=job("ap", cfg.flow, phi), phi=phi, wide=wide),
         *([make_tail(out_dir, quick=quick, jobs=tail_jobs, phi=phi)] if wide else []),
         *grid,
         make_abc(out_dir, quick=quick),
