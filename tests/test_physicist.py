@@ -521,7 +521,7 @@ def _return_to_go_bins(flow: str, phi: float, seed: int = 0):
 
 
 def _mean_relative_discrepancy(G: torch.Tensor, V: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
-    """The README's statistic: the mean over the (t_k, |s|) bins of (Ḡ − V̄)/|V̄|, the bars
+    """The statistic of docs/physics-checks.md: the mean over the (t_k, |s|) bins of (Ḡ − V̄)/|V̄|, the bars
     bin means (bins from these paths' |s| quantiles)."""
     one_hot = torch.nn.functional.one_hot(_bins(s), BINS_PER_STEP).double()  # [paths, slices, bins]
     mean_G, mean_V = ((x.unsqueeze(-1) * one_hot).sum(0) / one_hot.sum(0) for x in (G, V))
@@ -541,7 +541,7 @@ def test_monte_carlo_return_matches_the_physicist_on_white_bk(phi):
         assert abs(r["G"] - r["V"]) < Z * r["se"], r
 
 
-#: The README's "How well V_φ predicts the Monte-Carlo return-to-go" table: the mean
+#: docs/physics-checks.md's "How well V_φ predicts the Monte-Carlo return-to-go" table: the mean
 #: over the bins of (G − V)/|V| from 8,192 paths (seed 0), printed to 3 decimals.
 README_DISCREPANCY = {("bk_colored", 0.574): 0.102, ("abc", 1.1): -0.115}
 README_PATHS, README_ROUNDING = 8192, 5e-4
@@ -550,12 +550,12 @@ DISCREPANCY_PATHS, JACKKNIFE_GROUPS = 2048, 16
 
 @pytest.mark.parametrize("flow, phi", README_DISCREPANCY)
 def test_monte_carlo_discrepancy_on_the_other_flows_is_the_readme_figure(flow, phi, record_property):
-    """Fig. return_val (f): the physicist is an approximation here, off by the README's
+    """Fig. return_val (f): the physicist is an approximation here, off by docs/physics-checks.md's
     mean relative discrepancy. Other paths (seed 1) measure it again; its standard
     error is the jackknife's over independent groups of paths (the statistic is a mean
-    of ratios of bin means, bins from the sample's quantiles), the README figure's own
+    of ratios of bin means, bins from the sample's quantiles), that figure's own
     is that scaled to its 8,192 paths, and the two must agree within 4 SE of their
-    difference (plus the README's rounding)."""
+    difference (plus its rounding)."""
     G, V, s = _rollout(flow, phi, DISCREPANCY_PATHS, seed=1)
     measured = _mean_relative_discrepancy(G, V, s).item()
     group = torch.arange(DISCREPANCY_PATHS) % JACKKNIFE_GROUPS
