@@ -188,3 +188,14 @@ def test_an_auto_threshold_is_mu_minus_z_sigma():
     physicist = agent.baseline.value(agent.gamma)
     mu, sigma = pc_advantage_statistics(agent.flow, agent.fallback_gain(), physicist, cfg.agent.window)
     assert agent.threshold(physicist) == mu - 1.5 * sigma and sigma > 0
+
+
+def test_the_auto_threshold_statistics_follow_the_physicists_own_gain():
+    """The same fallback gain valued by physicists of two gains (agent.phi apart from
+    baseline.phi): two settings, two statistics, none served from the other's."""
+    from pirl.agents.hybrid import pc_advantage_statistics
+
+    config = SwimmerEnv("bk", horizon=1.0).config
+    at = {phi: PhysicistValue.from_config(config, phi=phi, dtype=torch.float64) for phi in (0.574, 1.5)}
+    first, second = (pc_advantage_statistics(config, 0.574, at[phi], 3) for phi in (0.574, 1.5))
+    assert first != second

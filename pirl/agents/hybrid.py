@@ -49,7 +49,10 @@ def pc_advantage_statistics(
     :data:`THRESHOLD_EPISODES` episodes of prescribed control at ``phi`` (seed
     :data:`THRESHOLD_SEED`) where ``window`` steps are known, of the window mean of the
     advantage of ``physicist`` (a scalar one: its D̃ and discount rate are the hybrid's)."""
-    key = (json.dumps(asdict(flow), sort_keys=True), float(phi), float(physicist.dtilde), physicist.gamma, int(window))
+    # every input of the rollout: the flow, the fallback gain, the window and the physicist's
+    # own constants (its φ may be the baseline's, not the fallback's)
+    constants = tuple(float(getattr(physicist, name)) for name in ("phi", "dtilde", "kappa"))
+    key = (json.dumps(asdict(flow), sort_keys=True), float(phi), int(window), constants, physicist.gamma)
     if key not in _STATISTICS:
         env = TransformedEnv(SwimmerEnv(flow, num_envs=THRESHOLD_EPISODES, seed=THRESHOLD_SEED), PreviousReward())
         control = prescribed_control(flow, phi)
