@@ -150,10 +150,23 @@ def value_coefficients_unchecked(
     r""":func:`value_coefficients` without the checks, for float64 tensor parameters
     that broadcast with τ ≥ 0 (no data-dependent branch, so it runs under ``vmap``).
     The caller validates the parameters once, with :func:`check_physicist`."""
-    g = 2 * phi - dt
-    weight = beta + phi * phi
-    B = weight * tau * phi1((nu + g) * tau)
-    C = d * kappa * weight * tau * tau * _phi1_difference(nu * tau, g * tau)
+    return mode_value_coefficients(tau, beta + phi * phi, 2 * phi - dt, kappa, nu, d)
+
+
+def mode_value_coefficients(
+    tau: Tensor, weight: Number, rate: Number, kappa: Number, nu: Number, d: int
+) -> tuple[Tensor, Tensor]:
+    r"""B(τ) and C(τ) of one quadratic mode: the discounted cost-to-go B x + C of a
+    quadratic form x (|s|², or a swarm's |s̄|², |r_i|², s̄·r_i) costed at ``weight``·x,
+    whose mean obeys :math:`dx/dt = −g x + dκ` (g = ``rate``, of either sign; κ = 0 for a
+    mode without noise): the solution of the backward equations
+    :math:`dB/dτ = w − (ν + g)B`, :math:`dC/dτ = dκB − νC`, B(0) = C(0) = 0,
+
+    :math:`B = w\, τ φ_1((ν+g)τ)`, :math:`C = dκ w\, τ^2 [φ_1(ντ) − φ_1((ν+g)τ)]/(gτ)`
+
+    (no data-dependent branch: float64 tensors that broadcast with τ ≥ 0, unchecked)."""
+    B = weight * tau * phi1((nu + rate) * tau)
+    C = d * kappa * weight * tau * tau * _phi1_difference(nu * tau, rate * tau)
     return B, C
 
 
