@@ -2,7 +2,7 @@
 
 from pirl.envs import SwimmerEnv
 from pirl.envs.gym import register_gym_envs
-from pirl.modules import PhysicistResidualValue, PhysicistValue
+from pirl.modules import PhysicistResidualValue, PhysicistValue, SwarmPhysicistValue
 from pirl.physics.config import FlowConfig
 from pirl.physics.flows import flow_config, make_flow
 from pirl.physics.flows.abc import ABCConfig
@@ -18,6 +18,7 @@ __all__ = [
     "FlowConfig",
     "PhysicistResidualValue",
     "PhysicistValue",
+    "SwarmPhysicistValue",
     "SwimmerEnv",
     "flow_config",
     "make_flow",
