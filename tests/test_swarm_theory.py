@@ -2,16 +2,20 @@
 against independent numerical solutions, the single-swimmer physicist and Monte Carlo on
 SwarmEnv (docs/swarm.md)."""
 
+import importlib.util
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 from scipy.integrate import solve_ivp
 from tensordict import TensorDict
+from torchrl.objectives.value import GAE
 
+from pirl.envs import SwarmEnv, SwimmerEnv
 from pirl.modules import PhysicistValue
-from pirl.modules.swarm import SwarmPhysicistValue, SwarmPrescribed, swarm_modes
+from pirl.modules.swarm import SwarmOptimal, SwarmPhysicistValue, SwarmPrescribed, swarm_modes
 from pirl.physics import swarm_theory, theory
 
 D, BETA, KAPPA, NU, T, DELTA = 0.1, 0.1, 0.001, 0.99, 10.0, 0.05
@@ -107,6 +111,28 @@ def test_the_cross_term_cancels_in_the_swarm_mean():
     B_par, B_perp, _, C = swarm_theory.swarm_value_coefficients(tau, phi, BETA, cohesion, _mode_kappas(5), NU, DT2, 2)
     expected = -(B_par * mean.square().sum(-1) + B_perp * relative.square().sum(-1).mean(-1, keepdim=True) + C)
     torch.testing.assert_close(value.mean(-1, keepdim=True), expected, rtol=1e-12, atol=1e-15)
+
+
+def test_the_module_assembles_the_closed_form_per_swimmer():
+    """SwarmPhysicistValue against swarm_theory.swarm_value of each swimmer's forms."""
+    td = _swarm_batch(32, 4, d=3)
+    phi, cohesion = (0.9, 0.4), 0.6
+    got = _physicist(phi, cohesion, 4, d=3)(td.clone())["agents", "state_value"].squeeze(-1)
+    mean, relative = swarm_modes(td["agents", "observation"], 3)
+    expected = swarm_theory.swarm_value(
+        T - td["time"],
+        mean.square().sum(-1),
+        relative.square().sum(-1),
+        (mean * relative).sum(-1),
+        phi,
+        BETA,
+        cohesion,
+        _mode_kappas(4),
+        NU,
+        theory.dtilde(D, 3),
+        3,
+    )
+    torch.testing.assert_close(got, expected, rtol=1e-12, atol=1e-15)
 
 
 @pytest.mark.parametrize("nu", [0.0, NU])
@@ -237,3 +263,75 @@ def test_prescribed_vector_force_is_the_mode_feedback():
     s = td["agents", "observation"]
     expected = (0.6 * s.mean(-2, keepdim=True) + 0.8 * (s - s.mean(-2, keepdim=True))).clamp(-5, 5)
     torch.testing.assert_close(force, expected)
+
+
+def _load_checks():
+    """docs/swarm_checks.py, the Monte-Carlo checks whose table docs/swarm.md prints (run smaller here)."""
+    path = Path(__file__).resolve().parents[1] / "docs" / "swarm_checks.py"
+    spec = importlib.util.spec_from_file_location("swarm_checks", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+CHECKS = _load_checks()
+
+
+def test_mode_moments_and_the_physicist_match_monte_carlo():
+    """The three mode moments at t = 0.5 and 2 (the cross one projected on its start) and the
+    discounted return against the physicist, over the swimmers and projected on s̄·r_i(0)
+    (its cross term): each |z| < 3 from the SE of 2,048 swarms of M = 4 at λ = 1."""
+    rows = CHECKS.prescribed_checks(4, 1.0, (0.3, 1.2), 2048, seed=0, horizon=2.0, times=(0.5, 2.0))
+    assert len(rows) == 8
+    for row in rows:
+        assert abs(row["z"]) < 3, row
+
+
+@pytest.mark.parametrize("swimmers, cohesion", [(4, 1.0), (1, 0.0)])
+def test_the_optimum_costs_its_closed_form(swimmers, cohesion):
+    """The team optimum's Monte-Carlo return (mean over swimmers) within 2 SE of −J*(T)."""
+    row = CHECKS.optimum_check(swimmers, cohesion, 2048, seed=0, horizon=2.0)
+    assert abs(row["z"]) < 2, row
+
+
+def test_the_physicist_values_a_rollout_inside_gae_under_vmap():
+    """TorchRL's GAE evaluates the critic under vmap over (s_k, s_{k+1}) on the group's
+    keys; at the episode's end t = T the next value is 0, every value is the direct call's,
+    and a time past T is refused there too."""
+    env = SwarmEnv("bk", swimmers=3, cohesion=0.5, num_envs=4, seed=0, horizon=0.5)
+    rollout = env.rollout(env.config.n_steps, SwarmPrescribed.from_env(env))
+    value = SwarmPhysicistValue.from_env(env)
+    gae = GAE(gamma=value.gamma, lmbda=0.95, value_network=value, shifted=False)
+    gae.set_keys(
+        value=("agents", "state_value"),
+        reward=("agents", "reward"),
+        done=("agents", "done"),
+        terminated=("agents", "terminated"),
+        advantage=("agents", "advantage"),
+        value_target=("agents", "value_target"),
+    )
+    out = gae(rollout.clone())
+    assert out["agents", "advantage"].shape == (4, env.config.n_steps, 3, 1)
+    assert (out["next", "agents", "state_value"][:, -1] == 0).all()
+    torch.testing.assert_close(out["agents", "state_value"], value(rollout.clone())["agents", "state_value"])
+    rollout["next", "time"][1, 5] = 0.75
+    with pytest.raises(ValueError, match=r"'time' must be in \[0, T\].*0\.75"):
+        gae(rollout)
+
+
+def test_from_env_reads_the_swarm_and_the_flow():
+    env = SwarmEnv("bk", swimmers=5, cohesion=0.2, target_noise=0.25, observe_mean=True, num_envs=2, seed=0)
+    value = SwarmPhysicistValue.from_env(env)
+    assert value.phi == pytest.approx(swarm_theory.stationary_gains(DT2, BETA, 0.2))
+    assert value.kappa == pytest.approx(_mode_kappas(5, f=0.25))
+    out = value(env.reset())["agents", "state_value"]
+    assert out.shape == (2, 5, 1) and out.dtype == torch.float32
+    td = env.reset()
+    action = SwarmOptimal.from_env(env)(td)["agents", "action"]
+    tau = torch.tensor(env.config.horizon, dtype=torch.float64)
+    expected = torch.stack([g.float() for g in swarm_theory.optimal_gains(tau, BETA, 0.2, NU, DT2)])
+    assert action.shape == (2, 5, 2) and (action == expected).all()
+    with pytest.raises(ValueError, match=r"SwarmOptimal needs a flow whose optimal control is known"):
+        SwarmOptimal.from_env(SwarmEnv("abc", swimmers=2))
+    with pytest.raises(ValueError, match=r"env must be a SwarmEnv"):
+        SwarmPhysicistValue.from_env(SwimmerEnv("bk"))
