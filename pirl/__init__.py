@@ -1,6 +1,6 @@
 """pirl: physics-informed reinforcement learning for swimming in turbulence (TorchRL)."""
 
-from pirl.envs import SwimmerEnv
+from pirl.envs import SwarmEnv, SwimmerEnv
 from pirl.envs.gym import register_gym_envs
 from pirl.modules import PhysicistResidualValue, PhysicistValue
 from pirl.physics.config import FlowConfig
@@ -18,6 +18,7 @@ __all__ = [
     "FlowConfig",
     "PhysicistResidualValue",
     "PhysicistValue",
+    "SwarmEnv",
     "SwimmerEnv",
     "flow_config",
     "make_flow",

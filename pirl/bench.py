@@ -371,10 +371,15 @@ def run_benchmarks(
     compiled: bool = True,
     sweep: bool = False,
     sb3: bool = False,
+    swarm: tuple[int, int] | None = None,
 ) -> dict:
     """All measurements, as the JSON object ``python -m pirl.bench --json`` prints, for
     ``flows`` (names; default: every registered flow); ``sweep``: :func:`bench_sweep`'s
-    AP sweep too (minutes); ``sb3``: :func:`bench_sb3` too (tens of seconds)."""
+    AP sweep too (minutes); ``sb3``: :func:`bench_sb3` too (tens of seconds); ``swarm``:
+    the swarm env at (M, N) against as many pairs (:mod:`pirl.bench_swarm`; its default
+    ``SWARM`` unless given)."""
+    from pirl import bench_swarm
+
     result = {"threads": torch.get_num_threads(), "torch_version": torch.__version__, "flows": {}}
     top = max(batch_sizes)
     for name in FLOWS if flows is None else flows:
@@ -411,6 +416,7 @@ def run_benchmarks(
         result["sweep"] = bench_sweep()
     if sb3:
         result["sb3"] = bench_sb3()
+    result["swarm"] = bench_swarm.bench_swarm(flows, swarm or bench_swarm.SWARM, min_time)
     return result
 
 
@@ -466,6 +472,10 @@ def format_table(result: dict) -> str:
             z = max(abs(v) for v in sweep[f"z_against_{name}"].values())
             line += f"; {name}: {other['wall_s']:.1f} s ({sweep[f'speedup_over_{name}']:.1f}×), largest |Δ|/SE {z:.2f}"
         lines.append(line)
+    if "swarm" in result:
+        from pirl.bench_swarm import format_swarm
+
+        lines.append(format_swarm(result["swarm"]))
     if result.get("sb3"):
         sb3 = result["sb3"]
         lines.append(

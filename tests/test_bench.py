@@ -14,8 +14,10 @@ from pirl.schema import compose_config
 
 
 def test_bench_json_layout(capsys):
-    result = bench.run_benchmarks(batch_sizes=(1, 8), min_time=0.01, training_episodes=2, compiled=False)
-    assert set(result) >= {"flows", "threads", "torch_version", "gym", "train"}
+    result = bench.run_benchmarks(batch_sizes=(1, 8), min_time=0.01, training_episodes=2, compiled=False, swarm=(2, 8))
+    assert set(result) >= {"flows", "threads", "torch_version", "gym", "train", "swarm"}
+    swarm = result["swarm"]["flows"]
+    assert set(swarm) == set(FLOWS) and all(r["swarm_substeps_per_particle_per_s"] > 0 for r in swarm.values())
     assert set(result["gym"]) == {"single_env_steps_per_s", "vector_64_steps_per_s", "speedup"}
     assert set(result["train"]) == {"steps_per_s", "single_env_steps_per_s", "speedup"}
     assert result["train"]["steps_per_s"] > 0
@@ -28,6 +30,7 @@ def test_bench_json_layout(capsys):
         assert r["gym_over_numpy"] == pytest.approx(r["gym_single_env_steps_per_s"] / r["numpy_single_env_steps_per_s"])
         assert "gym_single_env_steps_per_s_compiled" not in r
     assert "| abc |" in bench.format_table(result) and "training" in bench.format_table(result)
+    assert "swarm abc (M = 2, 8 swarms)" in bench.format_table(result)
     json.dumps(result)
 
 

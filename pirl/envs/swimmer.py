@@ -114,18 +114,19 @@ class SwimmerEnv(EnvBase):
         if isinstance(seed, Sequence) and (not seed or num_envs % len(seed)):
             raise ValueError(f"seed must be one seed or a list of B > 0 seeds, num_envs={num_envs} a multiple of B")
         check_device(torch.device("cpu") if device is None else device)
-        self.flow = (
+        pair = (
             flow
             if isinstance(flow, Flow) and not overrides
             else make_flow(flow.config if isinstance(flow, Flow) else flow, **overrides)
         )
-        self.config = self.flow.config
-        if compile_flow:
-            self.flow = make_flow(self.config).compile()
+        self.config = pair.config
+        # compiled, a stepper of its own: the flow passed in stays as it was
+        self.flow = self._stepper(make_flow(self.config)).compile() if compile_flow else self._stepper(pair)
         self.num_envs = num_envs
         self._float = resolve_dtype(dtype)
         super().__init__(device=device if device is not None else "cpu", batch_size=torch.Size([num_envs]))
         self._make_specs()
+        self._action_shape = tuple(self.full_action_spec[self.action_key].shape)
         self._state: dict[str, torch.Tensor] | None = None
         self._steps = torch.zeros(num_envs, dtype=torch.int64, device=self.device)
         self._limits = torch.full_like(self._steps, self.config.n_steps)
@@ -135,6 +136,10 @@ class SwimmerEnv(EnvBase):
             self._set_seed(list(seed))
         else:
             self.set_seed(seed)
+
+    def _stepper(self, pair: Flow) -> Flow:
+        """What steps the env's state: the pair's flow itself (a swarm's wraps it)."""
+        return pair
 
     def _make_specs(self) -> None:
         n, cfg, dtype = self.num_envs, self.config, self._float
@@ -265,10 +270,10 @@ class SwimmerEnv(EnvBase):
         return out
 
     def advance(self, action: torch.Tensor) -> Transition:
-        """One step Δ of every env under ``action`` [N, action_dim], checked as :meth:`step`
+        """One step Δ of every env under ``action`` (its spec's shape), checked as :meth:`step`
         checks it, without TorchRL's step machinery (no tensordict, no spec checks): what a
         single-env loop (the gymnasium env) needs, the same step as :meth:`step`'s."""
-        expected = (self.num_envs, self.flow.action_dim)
+        expected = self._action_shape
         if action.shape != expected:
             raise ValueError(f"action must have shape {tuple(expected)}, got {tuple(action.shape)}")
         action = action.to(self._float)
@@ -277,7 +282,9 @@ class SwimmerEnv(EnvBase):
         self._state, cost = self.flow.step(self._state, action, self.rng)
         self._steps = self._steps + 1
         observation, time = self._observation()
-        cut = is_cut(self.flow.separation(self._state), self.config.max_separation).unsqueeze(-1)
+        # an env is cut when any of its separations is (a swarm's: any swimmer's)
+        cut = is_cut(self.flow.separation(self._state), self.config.max_separation).reshape(self.num_envs, -1)
+        cut = cut.any(-1, keepdim=True)
         truncated = (self._steps >= self._limits).unsqueeze(-1) | cut
         return Transition(observation, time, (-cost).unsqueeze(-1), torch.zeros_like(cut), truncated, cut)
 

@@ -17,7 +17,7 @@ import torch
 from torch import Tensor
 
 from pirl.physics.config import FlowConfig
-from pirl.physics.flows.base import Flow, ScalarState, float64_normals
+from pirl.physics.flows.base import Flow, ScalarState, batch_first, float64_normals
 
 #: The largest batch whose pair velocity is evaluated on stacked positions: a few ops
 #: fewer than writing them in place, which wins once the copies outweigh the ops.
@@ -37,6 +37,7 @@ class AdvectedPair(Flow):
         super().__init__(config)
         self.normals_per_substep = 2 * self.dim
         self.extra_start_normals = self.dim  # the passive particle's start
+        self.shared_normals = 0  # a steady field: its particles share nothing random
 
     @abstractmethod
     def velocity(self, x: Tensor, scale: float = 1.0, out: Tensor | None = None) -> Tensor:
@@ -57,8 +58,13 @@ class AdvectedPair(Flow):
         return 2 * self.config.kappa
 
     def _pair_velocity(self, state, scale: float = 1.0) -> tuple[Tensor, Tensor]:
-        """``scale`` times v(x_p) − v(x_a) and v(x_p), component-first [d, N] each."""
+        """``scale`` times v(x_p) − v(x_a) and v(x_p), component-first [d, N] each (a swarm's:
+        [d, M, N] and [d, 1, N], its target x_p [d, 1, N] and swimmers x_a [d, M, N])."""
         xp = state["passive"]
+        if xp.shape != state["separation"].shape:  # a swarm: the target, then its swimmers, in one evaluation
+            v = self.velocity(torch.cat((xp, xp - state["separation"]), dim=1), scale)
+            vp = v[:, :1]
+            return vp - v[:, 1:], vp
         # the compiler fuses the stacks away (out= would hinder it), and at a small batch the
         # stacks' copies cost less than the extra ops of writing in place: the same numbers
         if torch.compiler.is_compiling() or xp.shape[-1] <= STACKED_BATCH:
@@ -87,6 +93,10 @@ class AdvectedPair(Flow):
         passive = noise[:, :d]
         return passive, passive - noise[:, d:]
 
+    def swarm_increments(self, shared, target, separation):
+        """The target's noise, and each separation's (the target's minus its swimmer's)."""
+        return target, separation
+
     def _substep(self, state, control, increments):
         passive_noise, separation_noise = increments
         moved, passive_moved = self._pair_velocity(state, scale=self.config.dt)
@@ -103,7 +113,7 @@ class AdvectedPair(Flow):
 
     def relative_velocity(self, state):
         """v(x_p) − v(x_a) at the current time."""
-        return self._pair_velocity(state)[0].T
+        return batch_first(self._pair_velocity(state)[0])
 
     def tangent_increments(self, n: int, generator: torch.Generator, device=None) -> Iterator[Tensor]:
         """dt ∇v(x) along Lagrangian paths :math:`dx = v\\, dt + \\sqrt{κ}\\, dW` from the

@@ -53,6 +53,12 @@ def unit_vectors(normals: Tensor, dim: int = -1) -> Tensor:
     return normals / normals.norm(dim=dim, keepdim=True).clamp_min(torch.finfo(normals.dtype).tiny)
 
 
+def batch_first(x: Tensor) -> Tensor:
+    """A component-first state tensor [d, …, N] as batch-first [N, …, d] (its axes reversed:
+    a pair's [d, N] transposed, a swarm's [d, M, N] to [N, M, d])."""
+    return x.permute(*range(x.ndim - 1, -1, -1))
+
+
 def random_directions(n: int, dim: int, generator: torch.Generator, device, dtype) -> Tensor:
     """``n`` unit vectors uniform on the sphere S^{dim−1}, shape [n, dim]."""
     return unit_vectors(torch.randn((n, dim), generator=generator, device=device, dtype=dtype))
@@ -92,6 +98,10 @@ class Flow(ABC):
     #: True where the optimal control of the flow is known in closed form (the Riccati
     #: gain of white BK, :func:`pirl.physics.theory.riccati_gain`).
     has_known_optimum: ClassVar[bool] = False
+    #: Normals a substep draws for what every particle of an env shares (the BK flows'
+    #: velocity gradient; none for a steady field), and None where the flow cannot carry
+    #: more than a pair (see :meth:`swarm_increments` and :mod:`pirl.physics.swarm`).
+    shared_normals: int | None = None
     #: One environment's step in float64 scalar math (:data:`ScalarStep`): a method of the
     #: flows that have one, which :meth:`step` takes for a batch of one on the CPU, and
     #: None for the others (a batch of one then steps as any batch does).
@@ -162,6 +172,12 @@ class Flow(ABC):
         Returns the new state and the flow's relative displacement of the pair.
         """
 
+    def swarm_increments(self, shared: Tensor, target: Tensor, separation: Tensor) -> tuple[Tensor, ...]:
+        """The increments :meth:`_substep` takes for a swarm (:mod:`pirl.physics.swarm`): from
+        the step's :attr:`shared_normals` normals [n_sub, ·, N] (standard deviation √dt), the
+        target's noise [n_sub, d, 1, N] and each separation's [n_sub, d, M, N] (scaled)."""
+        raise NotImplementedError(f"flow {self.config.name!r} cannot carry a swarm")
+
     def _end_step(self, state: State) -> State:
         """Hook applied once per environment step (none by default)."""
         return state
@@ -224,11 +240,11 @@ class Flow(ABC):
 
     def separation(self, state: State) -> Tensor:
         """The separation s = x_passive − x_active, shape [N, d]."""
-        return state["separation"].T
+        return batch_first(state["separation"])
 
     def relative_velocity(self, state: State) -> Tensor:
         """Relative flow velocity v(x_passive) − v(x_active), shape [N, d]."""
-        return state["mean_velocity"].T
+        return batch_first(state["mean_velocity"])
 
     @torch.no_grad()
     def step(self, state: State, action: Tensor, generator: Generators) -> tuple[State, Tensor]:

@@ -76,6 +76,7 @@ class BKFlow(Flow):
         super().__init__(config)
         d = self.dim
         self.normals_per_substep = d * d + d
+        self.shared_normals = d * d
         # what the scalar steps read of dΣ = a G + b Gᵀ − c tr(G) I, once: its coefficients,
         # where Gᵀ's entries sit in G's row-major row, G's diagonal, and the rows of a d×d matrix
         self._scalar_coefficients = gradient_coefficients(config.D, d, self.gradient_scale)
@@ -89,9 +90,17 @@ class BKFlow(Flow):
 
     def _increments(self, noise: Tensor) -> tuple[Tensor, Tensor]:
         d = self.dim
-        G = noise[:, : d * d].unflatten(1, (d, d))
         thermal = noise[:, d * d :] * math.sqrt(self.config.kappa)
-        return gradient_increments(G, self.config.D, self.gradient_scale), thermal
+        return self._gradient_increments(noise[:, : d * d]), thermal
+
+    def _gradient_increments(self, normals: Tensor) -> Tensor:
+        """dΣ (times :attr:`gradient_scale`) [n_sub, d, d, ...] from the substeps' d² normals [n_sub, d², ...]."""
+        return gradient_increments(normals.unflatten(1, (self.dim, self.dim)), self.config.D, self.gradient_scale)
+
+    def swarm_increments(self, shared, target, separation):
+        """The gradient shared by the env's particles (a singleton swimmer axis), the thermal
+        noise of each separation (the target's in all of them)."""
+        return self._gradient_increments(shared).unsqueeze(-2), separation
 
     def scalar_gradient_increment(self, row: list[float]) -> list[float]:
         """:func:`gradient_increments` in scalar math: a substep's row of normals (G

@@ -15,7 +15,7 @@ from operator import mul
 import torch
 from torch import Tensor
 
-from pirl.physics.flows.base import ScalarState, State
+from pirl.physics.flows.base import ScalarState, State, batch_first
 from pirl.physics.flows.bk import BKConfig, BKFlow, gradient_increments, matvec
 from pirl.physics.flows.registry import register_flow
 from pirl.validation import check_real
@@ -83,7 +83,7 @@ class ColoredBK(BKFlow):
 
     def relative_velocity(self, state):
         """σ s at the current time."""
-        return matvec(state["gradient"], state["separation"]).T
+        return batch_first(matvec(state["gradient"], state["separation"]))
 
     def scalar_step(self, state: ScalarState, action: list[float], noise: list[list[float]]) -> float:
         cfg, d, rows = self.config, self.dim, self._rows
