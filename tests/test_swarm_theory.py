@@ -280,18 +280,35 @@ CHECKS = _load_checks()
 def test_mode_moments_and_the_physicist_match_monte_carlo():
     """The three mode moments at t = 0.5 and 2 (the cross one projected on its start) and the
     discounted return against the physicist, over the swimmers and projected on s̄·r_i(0)
-    (its cross term): each |z| < 3 from the SE of 2,048 swarms of M = 4 at λ = 1."""
+    (its cross term): |z| < 3 from the SE of 2,048 swarms of M = 4 at λ = 1, against the
+    closed forms and against the scheme's exact expectation."""
     rows = CHECKS.prescribed_checks(4, 1.0, (0.3, 1.2), 2048, seed=0, horizon=2.0, times=(0.5, 2.0))
     assert len(rows) == 8
     for row in rows:
-        assert abs(row["z"]) < 3, row
+        assert abs(row["z_closed"]) < 3 and abs(row["z_scheme"]) < 3, row
 
 
 @pytest.mark.parametrize("swimmers, cohesion", [(4, 1.0), (1, 0.0)])
 def test_the_optimum_costs_its_closed_form(swimmers, cohesion):
-    """The team optimum's Monte-Carlo return (mean over swimmers) within 2 SE of −J*(T)."""
+    """The team optimum's Monte-Carlo return (mean over swimmers) within 2 SE of −J*(T)
+    (2,048 swarms; the scheme's own expectation within 3 SE)."""
     row = CHECKS.optimum_check(swimmers, cohesion, 2048, seed=0, horizon=2.0)
-    assert abs(row["z"]) < 2, row
+    assert abs(row["z_closed"]) < 2 and abs(row["z_scheme"]) < 3, row
+
+
+def test_the_scheme_expectation_tends_to_the_closed_form_at_first_order_in_dt():
+    """The Euler–Maruyama scheme's exact expected cost (its moment recursion) approaches the
+    physicist's closed form as dt → 0 at first order: halving dt halves the gap (within 10%),
+    which is O(dt) and so the docs table's closed-vs-scheme column is the scheme's bias."""
+    gaps = []
+    for dt in (0.01, 0.005, 0.0025):
+        env = SwarmEnv("bk", swimmers=4, cohesion=1.0, horizon=2.0, dt=dt)
+        *_, B, C = CHECKS.scheme_expectations(env, [(0.3, 1.2)] * env.config.n_steps)
+        closed = swarm_theory.swarm_value_coefficients(2.0, (0.3, 1.2), BETA, 1.0, _mode_kappas(4), NU, DT2, 2)
+        gaps.append(torch.tensor([B[0], B[1], B[2] / 2, C]) - torch.stack(closed))
+    assert (gaps[0].abs() > 0).all()
+    torch.testing.assert_close(gaps[1] / gaps[0], torch.full((4,), 0.5, dtype=torch.float64), rtol=0.1, atol=0)
+    torch.testing.assert_close(gaps[2] / gaps[1], torch.full((4,), 0.5, dtype=torch.float64), rtol=0.1, atol=0)
 
 
 def test_the_physicist_values_a_rollout_inside_gae_under_vmap():
@@ -331,6 +348,11 @@ def test_from_env_reads_the_swarm_and_the_flow():
     tau = torch.tensor(env.config.horizon, dtype=torch.float64)
     expected = torch.stack([g.float() for g in swarm_theory.optimal_gains(tau, BETA, 0.2, NU, DT2)])
     assert action.shape == (2, 5, 2) and (action == expected).all()
+    vector = SwarmEnv("bk", swimmers=5, cohesion=0.2, action_mode="vector", num_envs=2, seed=0)
+    td = vector.reset()
+    force = SwarmOptimal.from_env(vector)(td)["agents", "action"]
+    mean, relative = swarm_modes(td["agents", "observation"], 2)
+    torch.testing.assert_close(force, expected[0] * mean + expected[1] * relative)
     with pytest.raises(ValueError, match=r"SwarmOptimal needs a flow whose optimal control is known"):
         SwarmOptimal.from_env(SwarmEnv("abc", swimmers=2))
     with pytest.raises(ValueError, match=r"env must be a SwarmEnv"):

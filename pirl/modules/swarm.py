@@ -19,11 +19,13 @@ from tensordict.utils import NestedKey
 from torch import Tensor, nn
 from torchrl.envs import DTypeCastTransform, EnvBase
 
+from pirl.envs.swarm import SwarmEnv
 from pirl.modules.bk_value import BKValue, _physical
 from pirl.modules.physicist import env_transforms
 from pirl.physics import swarm_theory, theory
 from pirl.physics.config import ACTION_BOUND, check_action_gain
 from pirl.physics.flows.registry import check_known_optimum
+from pirl.physics.swarm import mode_diffusivities
 from pirl.validation import check_choice, check_int, check_real
 
 GROUP = "agents"
@@ -43,8 +45,6 @@ def _swarm_env(env: EnvBase) -> EnvBase:
     """The :class:`~pirl.envs.SwarmEnv` under ``env``, refusing a transform (other than a
     dtype cast) that rewrites the agents' observation or the time, which the modules
     read raw."""
-    from pirl.envs.swarm import SwarmEnv
-
     base, transforms = env_transforms(env)
     if not isinstance(base, SwarmEnv):
         raise ValueError(f"env must be a SwarmEnv or a TransformedEnv over one, got {type(base).__name__}")
@@ -144,7 +144,7 @@ class SwarmPhysicistValue(TensorDictModule):
         phi: the gains (φ_∥, φ_⊥), each ≥ 0.
         beta: weight β ≥ 0 of |s_i|² in the cost.
         cohesion: weight λ ≥ 0 of |s_i − s̄|².
-        kappa: the mode diffusivities (κ_∥, κ_⊥) (:func:`pirl.physics.swarm.mode_diffusivities`).
+        kappa: the mode diffusivities (κ_∥, κ_⊥) (:func:`pirl.physics.swarm.mode_diffusivities` of the flow's κ_s).
         nu: discount rate ν ≥ 0 (:attr:`gamma` = e^{−νΔ}).
         horizon: episode length T > 0.
         delta: env step Δ in (0, T].
@@ -215,8 +215,6 @@ class SwarmPhysicistValue(TensorDictModule):
         from its swarm, (κ_∥, κ_⊥) from :func:`pirl.physics.swarm.mode_diffusivities`,
         D̃ = D(d+2)(d−1) unless ``dtilde`` is given and the stationary optimal gains
         (:func:`pirl.physics.swarm_theory.stationary_gains`) unless ``phi`` is; on the env's device."""
-        from pirl.physics.swarm import mode_diffusivities
-
         base = _swarm_env(env)
         flow, swarm = base.config, base.swarm
         if dtilde is None:
@@ -227,7 +225,7 @@ class SwarmPhysicistValue(TensorDictModule):
             phi,
             beta=flow.beta,
             cohesion=swarm.cohesion,
-            kappa=mode_diffusivities(flow, swarm),
+            kappa=mode_diffusivities(base.flow.separation_diffusivity, swarm),
             nu=flow.nu,
             horizon=flow.horizon,
             delta=flow.delta,
