@@ -51,10 +51,11 @@ def _swarm_batch(n: int, M: int, d: int = 2, seed: int = 0, dtype=torch.float64)
 
 
 @pytest.mark.parametrize("nu", [0.0, NU])
-@pytest.mark.parametrize("phi", [(0.574, 1.27), (0.0, 0.3), (0.1, 0.1), (2.0, 0.05)])
+@pytest.mark.parametrize("phi", [(0.574, 1.27), (0.0, 0.3), (0.1, 0.1), (0.5, 0.5), (2.0, 0.05)])
 def test_swarm_coefficients_solve_their_backward_equations(phi, nu):
     """(B_∥, B_⊥, B_×, C) against the backward equations of docs/swarm.md §3, integrated
-    numerically: dB/dτ = w − (ν + g)B per mode, dC/dτ = d(κ_∥B_∥ + κ_⊥B_⊥) − νC."""
+    numerically: dB/dτ = w − (ν + g)B per mode, dC/dτ = d(κ_∥B_∥ + κ_⊥B_⊥) − νC; the gains
+    include growing modes and (0.5, 0.5), where every g = 0 at d = 3 (D̃ = 1)."""
     cohesion, d = 0.5, 3
     dt, (k_par, k_perp) = theory.dtilde(D, d), _mode_kappas(4)
     modes = [  # (w, g) of the centroid, relative and cross forms
@@ -355,5 +356,7 @@ def test_from_env_reads_the_swarm_and_the_flow():
     torch.testing.assert_close(force, expected[0] * mean + expected[1] * relative)
     with pytest.raises(ValueError, match=r"SwarmOptimal needs a flow whose optimal control is known"):
         SwarmOptimal.from_env(SwarmEnv("abc", swimmers=2))
+    with pytest.raises(ValueError, match=r"flow.observe must start with separation, got \['relative_velocity'\]"):
+        SwarmPhysicistValue.from_env(SwarmEnv("abc", swimmers=2, observe=["relative_velocity"]))
     with pytest.raises(ValueError, match=r"env must be a SwarmEnv"):
         SwarmPhysicistValue.from_env(SwimmerEnv("bk"))

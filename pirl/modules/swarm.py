@@ -41,13 +41,22 @@ def swarm_modes(observation: Tensor, d: int) -> tuple[Tensor, Tensor]:
     return mean, s - mean
 
 
-def _swarm_env(env: EnvBase) -> EnvBase:
+def _swarm_env(env: EnvBase, reads_separation: bool | None = True) -> SwarmEnv:
     """The :class:`~pirl.envs.SwarmEnv` under ``env``, refusing a transform (other than a
     dtype cast) that rewrites the agents' observation or the time, which the modules
-    read raw."""
+    read raw, and, if the module reads s_i (``reads_separation``; ``None``: in vector
+    mode only, where a policy forms the force from it), an observation that does not
+    start with s_i."""
     base, transforms = env_transforms(env)
     if not isinstance(base, SwarmEnv):
         raise ValueError(f"env must be a SwarmEnv or a TransformedEnv over one, got {type(base).__name__}")
+    if reads_separation is None:
+        reads_separation = base.config.action_mode == "vector"
+    if reads_separation and base.config.observe[0] != "separation":
+        raise ValueError(
+            f"the swarm's modules read s_i from the first d entries of each observation: flow.observe must start "
+            f"with separation, got {base.config.observe}"
+        )
     for transform in transforms:
         if isinstance(transform, DTypeCastTransform):
             continue
@@ -302,7 +311,7 @@ class SwarmPrescribed(TensorDictModule):
     def from_env(cls, env: EnvBase, gains: Sequence[float] | None = None) -> SwarmPrescribed:
         """Prescribed control for ``env`` (its action mode and d), at ``gains``, by default
         the stationary optimal gains (φ*(β), φ*(β + λ)) of :func:`pirl.physics.swarm_theory.stationary_gains`."""
-        base = _swarm_env(env)
+        base = _swarm_env(env, reads_separation=None)
         flow = base.config
         if gains is None:
             gains = swarm_theory.stationary_gains(theory.dtilde(flow.D, flow.dim), flow.beta, base.swarm.cohesion)
@@ -327,7 +336,7 @@ class SwarmOptimal(TensorDictModule):
     @classmethod
     def from_env(cls, env: EnvBase) -> SwarmOptimal:
         """The optimum of ``env``'s flow (white BK only: ``ValueError`` on another) and swarm."""
-        base = _swarm_env(env)
+        base = _swarm_env(env, reads_separation=None)
         flow = base.config
         check_known_optimum(flow, who="SwarmOptimal")
         return cls(
