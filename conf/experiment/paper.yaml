@@ -117,6 +117,43 @@ methods:
     overrides: [agent=ppo, baseline=physicist, baseline.dtilde=null, loss.gamma=null]
     flows: [bk, bk_d3]
     table: regret
+  # the swarm table (python -m pirl.swarm): M swimmers after one target, the cost per swimmer
+  # over M and the cohesion weight λ; PC at the team optimum's stationary gains, the optimum
+  # itself (white BK), and multi-agent PPO with the per-agent physicist or a learned critic.
+  # Evaluations pool 1,000 episodes per seed, so two seeds; every white-BK job also scores
+  # its regret against the optimum on its own evaluation episodes.
+  s_pc:
+    label: PC (φ*(β), φ*(β + λ))
+    entry: swarm
+    overrides: [marl=pc]
+    flows: [bk, bk_colored, abc]
+    grid: {swarm.swimmers: [1, 2, 4, 8, 16], swarm.cohesion: [0.0, 0.1, 1.0]}
+    seeds: 2
+    table: swarm
+  s_optimal:
+    label: optimum (Riccati)
+    entry: swarm
+    overrides: [marl=optimal]
+    flows: [bk]
+    grid: {swarm.swimmers: [1, 2, 4, 8, 16], swarm.cohesion: [0.0, 0.1, 1.0]}
+    seeds: 2
+    table: swarm
+  s_ppo_physicist:
+    label: PPO-physicist
+    entry: swarm
+    overrides: [marl=ppo, marl.value=physicist]
+    flows: [bk]
+    grid: {swarm.swimmers: [1, 2, 4, 8], swarm.cohesion: [0.1]}
+    seeds: 2
+    table: swarm
+  s_mappo:
+    label: MAPPO (critic)
+    entry: swarm
+    overrides: [marl=ppo, marl.value=critic, marl.centralised=true]
+    flows: [bk]
+    grid: {swarm.swimmers: [1, 2, 4, 8], swarm.cohesion: [0.1]}
+    seeds: 2
+    table: swarm
 regret_against: optimal
 # Table II columns compared seed by seed (method − against)
 differences:

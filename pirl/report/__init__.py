@@ -39,12 +39,14 @@ from pirl.report.figures.returns import make_return
 from pirl.report.figures.s_dist import make_s_dist
 from pirl.report.figures.sep import make_sep
 from pirl.report.figures.short import make_short
+from pirl.report.figures.swarm import make_swarm_abc, make_swarm_cost
 from pirl.report.figures.tail import make_tail
 from pirl.report.jobs import run_jobs
 from pirl.report.plan import Job, Plan
 from pirl.report.render import record_run, render
 from pirl.report.results import Loaded, load_results, results
 from pirl.report.schema import register_configs
+from pirl.report.swarm import swarm_methods, swarm_table
 from pirl.report.tables import differences, divergence, references, regret, table2
 from pirl.report.validate import validate
 
@@ -100,6 +102,9 @@ def make_figures(plan: Plan, out_dir: Path, loaded: Loaded | None = None) -> lis
         }
         episodes = plan.sizes.eval_episodes
         grid = [make_hybrid_grid(out_dir, jobs=ap_jobs, phi=phi, references=references, episodes=episodes)]
+    swarm = []
+    if swarm_methods(plan) and loaded is not None:
+        swarm = [f for f in (make_swarm_cost(out_dir, plan, loaded), make_swarm_abc(out_dir)) if f is not None]
     return [
         make_s_dist(out_dir, quick=quick),
         make_return_val(out_dir, quick=quick),
@@ -111,6 +116,7 @@ def make_figures(plan: Plan, out_dir: Path, loaded: Loaded | None = None) -> lis
         *grid,
         make_abc(out_dir, quick=quick),
         *([make_ap_paper_gains(out_dir, jobs=learners)] if learners else []),
+        *swarm,
     ]
 
 
@@ -136,6 +142,16 @@ def write_report(
     runs = record_run(out_dir, {**counts, "seconds": round(seconds, 1)})
     refs = references(plan, res, results(loaded, "return_discounted"))
     table_md += "\n" + divergence(plan, res) + "\n"
-    text = render(cfg, plan, table_md, refs, figures, runs, regret(plan, loaded), differences(plan, loaded))
+    text = render(
+        cfg,
+        plan,
+        table_md,
+        refs,
+        figures,
+        runs,
+        regret(plan, loaded),
+        differences(plan, loaded),
+        swarm_table(plan, loaded),
+    )
     atomic_write_bytes(out_dir / "REPORT.md", text.encode())
     return {**counts, "seconds": seconds, "figures": [f.path.name for f in figures]}

@@ -4,12 +4,14 @@ lands under ``<run dir>/jobs/``, and the overrides of the multirun that runs a g
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from omegaconf import DictConfig
 
-from pirl.schema import override
+from pirl.schema import override, override_value
 
 
 def phi_str(phi: float) -> str:
@@ -25,11 +27,20 @@ class Job:
     flow: str
     phi: float | None
     seed: int
+    #: the job's point of its method's ``grid``: (key, value) pairs, in the grid's order
+    point: tuple[tuple[str, Any], ...] = ()
 
     def path(self, jobs_dir: Path) -> Path:
-        """``<jobs_dir>/<method>/<flow>/[phi_<φ>/]seed_<s>``, the job's Hydra output directory."""
+        """``<jobs_dir>/<method>/<flow>/[phi_<φ>/][<key>_<value>/…]seed_<s>``, the job's Hydra
+        output directory (a grid key by its last part: ``swarm.swimmers`` as ``swimmers``)."""
         phi = "" if self.phi is None else f"phi_{phi_str(self.phi)}/"
-        return jobs_dir / self.method / self.flow / f"{phi}seed_{self.seed}"
+        point = "".join(f"{key.rpartition('.')[2]}_{value}/" for key, value in self.point)
+        return jobs_dir / self.method / self.flow / f"{phi}{point}seed_{self.seed}"
+
+    @property
+    def cell(self) -> tuple[str, Any]:
+        """The key of the job's cell: (flow, φ), or (flow, its grid point) for a grid method."""
+        return (self.flow, self.point if self.point else self.phi)
 
 
 def method_flows(experiment: DictConfig, method: str, extra_phis: bool) -> list[str]:
@@ -102,15 +113,26 @@ class Plan:
             return [None]
         return sorted(set(self.row_phis(flow)) | {float(p) for p in self.extra_phis(method).get(flow, [])})
 
+    def method_seeds(self, method: str) -> list[int]:
+        """The seeds of a method's cells: the sizes' (at most its own ``seeds`` of them)."""
+        limit = self.cfg.experiment.methods[method].seeds
+        return self.seeds if limit is None else self.seeds[:limit]
+
+    def points(self, method: str) -> list[tuple[tuple[str, Any], ...]]:
+        """The points of a method's ``grid`` (its keys' values, the first key slowest); ``[()]`` without one."""
+        grid = self.cfg.experiment.methods[method].grid
+        return [tuple(zip(grid, values, strict=True)) for values in itertools.product(*grid.values())]
+
     def jobs(self, method: str) -> list[Job]:
         """Every job of a method (one per flow for ``learners``: all seeds and gains in one)."""
         if self.cfg.experiment.methods[method].learners:
             return [Job(method, flow, None, 0) for flow in self.method_flows(method)]
         return [
-            Job(method, flow, phi, seed)
+            Job(method, flow, phi, seed, point)
             for flow in self.method_flows(method)
             for phi in self.phis(method, flow)
-            for seed in self.seeds
+            for point in self.points(method)
+            for seed in self.method_seeds(method)
         ]
 
     def common_overrides(self, spec: DictConfig) -> list[str]:
@@ -118,10 +140,10 @@ class Plan:
         out = [f"eval.episodes={self.sizes.eval_episodes}", "logger=none"]
         if self.sizes.horizon is not None:
             out.append(f"flow.horizon={self.sizes.horizon}")
-        if spec.entry == "train":
+        if spec.entry in ("train", "swarm"):
             episodes = self.sizes.ap_paper_episodes if spec.learners else self.sizes.train_episodes
             out.append(f"train.episodes={episodes}")
-        if not any(o in ("baseline=critic", "baseline=none") for o in spec.overrides):
+        if spec.entry != "swarm" and not any(o in ("baseline=critic", "baseline=none") for o in spec.overrides):
             # quoted: a run directory such as the default quick=True holds an '='
             out.append(override("baseline.cache_dir", str(self.jobs_dir / "cache")))
         return out
@@ -145,6 +167,7 @@ class Plan:
             phi_list = ",".join(phi_str(p) for p in self.row_phis(job.flow))
             return [*out, f"agent.learners={self.sizes.seeds}", f"agent.phis=[{phi_list}]"]
         out.append(f"seed={job.seed}")
+        out += [f"{key}={override_value(value)}" for key, value in job.point]
         if job.phi is not None:
             out.append(f"{spec.phi_key}={phi_str(job.phi)}")
         if spec.checkpoint_from:

@@ -54,6 +54,7 @@ def render(
     runs: list[dict],
     regret_md: str = "",
     differences_md: str = "",
+    swarm_md: str = "",
 ) -> str:
     """``REPORT.md``: the runs, Table II with its protocol, its paired differences and the
     references, the regret table (where the experiment has them), then each figure with
@@ -129,6 +130,22 @@ def render(
             f"each method's overrides are in `conf/experiment/{experiment.name}.yaml`.",
             "",
             regret_md,
+        ]
+    if swarm_md:
+        parts += [
+            "## Swarms",
+            "",
+            "M swimmers after one target in one flow realisation (`pirl.SwarmEnv`, `python -m pirl.swarm`; the "
+            "physics and its checks in `docs/swarm.md`), each swimmer's cost β|s_i|² + |a_i|² + λ|s_i − s̄|² "
+            "with the cohesion weight λ around the swarm's mean separation s̄. Each cell is the return per "
+            f"swimmer (`return_paper`, averaged over the swarm's swimmers), mean ± SE over at most {sizes.seeds} "
+            f"seeds of {sizes.eval_episodes}-episode evaluations; on white BK, each method's regret "
+            "(J* − J)/|J*| of `return_discounted` against the team optimum (φ_∥(t) = P(t; β) on s̄, "
+            "φ_⊥(t) = P(t; β + λ) on s_i − s̄) on the same evaluation episodes, mean ± SE over seeds. "
+            f"Learners trained for {sizes.train_episodes} episodes; each method's overrides and grid in "
+            f"`conf/experiment/{cfg.experiment.name}.yaml`.",
+            "",
+            swarm_md,
         ]
     for fig in figures:
         parts += [f"## Fig. {fig.name}", "", f"![{fig.name}]({fig.path.name})", "", fig.caption, ""]

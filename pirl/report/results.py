@@ -12,7 +12,8 @@ from pathlib import Path
 from pirl.report.plan import Plan
 from pirl.stats import summary
 
-#: One cell's seeds: (flow, φ) → their ``eval.json`` (φ None for a method without a gain).
+#: One cell's seeds: (flow, φ) → their ``eval.json`` (φ None for a method without a gain, the
+#: job's grid point for a method with a ``grid``: :attr:`pirl.report.plan.Job.cell`).
 Loaded = dict[str, dict[tuple[str, float | None], list[dict]]]
 #: method → (flow, φ) → the cell of :func:`cell` (a key is absent where no seed finished).
 Results = dict[str, dict[tuple[str, float | None], dict]]
@@ -63,7 +64,7 @@ def load_results(plan: Plan) -> Loaded:
                     result = read_eval(learner)
                     cells[(job.flow, float(result["phi"]))].append(result)
             elif (result := _load(job.path(plan.jobs_dir) / "eval.json")) is not None:
-                cells[(job.flow, job.phi)].append(result)
+                cells[job.cell].append(result)
         out[method] = cells
     return out
 

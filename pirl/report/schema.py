@@ -30,8 +30,9 @@ class MethodConfig:
     one job per flow and seed). ``learners`` trains all seeds and gains of a flow in
     one ``ap_paper`` job; ``checkpoint_from`` evaluates another method's actors;
     ``table`` is where its cells appear: a column of Table II (``table2``), the
-    references (``references``) or the regret table (``regret``: each cell's
-    return_discounted against the method ``regret_against`` of the experiment, seed by seed)."""
+    references (``references``), the regret table (``regret``: each cell's
+    return_discounted against the method ``regret_against`` of the experiment, seed by
+    seed) or the swarm table (``swarm``: a ``pirl.swarm`` method over its ``grid``)."""
 
     label: str = MISSING
     entry: str = MISSING
@@ -43,6 +44,12 @@ class MethodConfig:
     table: str = "table2"
     #: the flows (null: the rows' flows and those of ``extra_phis``)
     flows: list[str] | None = None
+    #: the jobs run over the product of these keys' values on each flow, instead of over
+    #: the rows' gains (``{swarm.swimmers: [1, 2, 4], swarm.cohesion: [0.0, 0.1]}``): the
+    #: rows of the swarm table (``table: swarm``)
+    grid: dict[str, list[Any]] = field(default_factory=dict)
+    #: at most this many of the sizes' seeds (null: all of them)
+    seeds: int | None = None
 
 
 @dataclass

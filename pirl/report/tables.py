@@ -90,7 +90,7 @@ def references(plan: Plan, res: Results, discounted: Results) -> str:
                 f"{_fmt(discounted['pc'][(flow, best)])} |"
             )
     for method, spec in plan.cfg.experiment.methods.items():
-        if spec.table == "regret":
+        if spec.table in ("regret", "swarm"):
             continue
         for key, found in sorted(res[method].items(), key=lambda kv: (kv[0][0], kv[0][1] or 0.0)):
             flow, phi = key

@@ -78,13 +78,26 @@ def _check_sizes(experiment: DictConfig, name: str) -> None:
 def _check_methods(experiment: DictConfig) -> None:
     """Each method's entry point and ``checkpoint_from``; Table II's PC and AP columns present."""
     for method, spec in experiment.methods.items():
-        check_choice(f"experiment.methods.{method}.entry", spec.entry, ("train", "evaluate"))
+        check_choice(f"experiment.methods.{method}.entry", spec.entry, ("train", "evaluate", "swarm"))
         if spec.checkpoint_from is not None and spec.checkpoint_from not in experiment.methods:
             raise ValueError(
                 f"experiment.methods.{method}.checkpoint_from must be one of {list(experiment.methods)}, "
                 f"got {spec.checkpoint_from!r}"
             )
-        check_choice(f"experiment.methods.{method}.table", spec.table, ("table2", "references", "regret"))
+        check_choice(f"experiment.methods.{method}.table", spec.table, ("table2", "references", "regret", "swarm"))
+        if (spec.table == "swarm") != (spec.entry == "swarm"):
+            raise ValueError(
+                f"experiment.methods.{method}: the swarm table holds the pirl.swarm methods alone "
+                f"(entry: swarm with table: swarm), got entry={spec.entry!r}, table={spec.table!r}"
+            )
+        for key, values in spec.grid.items():
+            if not values or len(set(values)) != len(values):
+                raise ValueError(
+                    f"experiment.methods.{method}.grid.{key} must be a non-empty list of distinct values, "
+                    f"got {list(values)}"
+                )
+        if spec.seeds is not None:
+            check_int(f"experiment.methods.{method}.seeds", spec.seeds, low=1, high=1000)
     regret = [m for m, spec in experiment.methods.items() if spec.table == "regret"]
     if regret and experiment.regret_against not in regret:
         raise ValueError(
