@@ -24,15 +24,6 @@ FLOWS = ["bk", "bk_colored", "abc", "taylor_green"]
 SHORT = {"horizon": 1.0}
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """Every tensor here is tiny: a second intra-op thread only adds contention on shared cores."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 @pytest.mark.parametrize(
     ("flow", "kwargs"),
     [(flow, {"swimmers": 3}) for flow in FLOWS]

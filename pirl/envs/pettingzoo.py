@@ -161,7 +161,7 @@ class SwarmParallelEnv(ParallelEnv[str, np.ndarray, np.ndarray]):
             if array.shape != self._action_shape[-1:]:
                 raise ValueError(f"actions[{agent!r}] must have shape {self._action_shape[-1:]}, got {array.shape}")
             stacked.append(array)
-        return torch.from_numpy(np.stack(stacked)).reshape(self._action_shape)
+        return torch.from_numpy(np.stack(stacked)).reshape(self._action_shape).to(self.swarm_env.device)
 
     def _outputs(self, observation: torch.Tensor, time: torch.Tensor, cut: torch.Tensor) -> tuple[Observations, Infos]:
         rows = observation[0].numpy(force=True)
