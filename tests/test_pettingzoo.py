@@ -18,6 +18,7 @@ from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 
 from pirl.envs.pettingzoo import SwarmParallelEnv, parallel_env
 from pirl.envs.swarm import SwarmEnv
+from pirl.physics.swarm import SwarmConfig
 
 FLOWS = ["bk", "bk_colored", "abc", "taylor_green"]
 #: Episodes of 20 steps (T = 1, Δ = 0.05): an API test of 30 cycles ends one.
@@ -204,6 +205,19 @@ def test_bad_constructor_kwargs_get_the_envs_errors(kwargs, match):
         parallel_env("bk", **kwargs)
     with pytest.raises(ValueError, match=match):  # the same error as the env's own
         SwarmEnv("bk", **kwargs)
+
+
+def test_swarm_config_num_envs_and_seed_kwargs():
+    env = parallel_env("bk", swarm=SwarmConfig(swimmers=3, observe_mean=True))
+    assert env.possible_agents == ["swimmer_0", "swimmer_1", "swimmer_2"]
+    assert env.observation_space("swimmer_0").shape == (4,)
+    assert parallel_env().swarm_env.swarm == SwarmConfig()  # the config's defaults
+    with pytest.raises(ValueError, match=r"give the swarm as swarm= or as its fields, not both"):
+        parallel_env("bk", swarm=SwarmConfig(), swimmers=3)
+    with pytest.raises(ValueError, match=r"num_envs: SwarmParallelEnv takes no num_envs \(it is one swarm\)"):
+        parallel_env("bk", num_envs=4)
+    with pytest.raises(ValueError, match=r"seed: SwarmParallelEnv takes no seed \(seed it with reset\(seed=...\)\)"):
+        parallel_env("bk", seed=0)
 
 
 def test_step_after_the_episode_needs_a_reset():

@@ -27,6 +27,7 @@ from torchrl.data import Bounded, TensorSpec
 from pirl.envs.gym import _check_seed
 from pirl.envs.swarm import SwarmEnv
 from pirl.physics.config import FlowConfig
+from pirl.physics.swarm import SwarmConfig
 
 # what the API's calls return, one entry per agent
 Observations = dict[str, np.ndarray]
@@ -58,8 +59,9 @@ class SwarmParallelEnv(ParallelEnv[str, np.ndarray, np.ndarray]):
 
     Args:
         flow: ``bk``, ``bk_colored``, ``abc``, ``taylor_green`` or a :class:`FlowConfig`.
-        swimmers, cohesion, target_noise, observe_mean, neighbours: the swarm's
-            :class:`~pirl.physics.swarm.SwarmConfig` (M, λ, f, s̄ observed, k), validated by it.
+        swarm: the swarm's :class:`~pirl.physics.swarm.SwarmConfig`, or its fields:
+        swimmers, cohesion, target_noise, observe_mean, neighbours: M, λ, f, s̄ observed, k
+            (the config's defaults for those not given), validated by it.
         dtype: ``float32`` (default) or ``float64``, of the physics and of the spaces.
         device: where the physics runs (observations are copied to numpy each step).
         **flow_overrides: the flow's parameters (``kappa=0.0``, ``action_mode="vector"``, …).
@@ -82,17 +84,22 @@ class SwarmParallelEnv(ParallelEnv[str, np.ndarray, np.ndarray]):
         self,
         flow: str | FlowConfig = "bk",
         *,
-        swimmers: int = 4,
-        cohesion: float = 0.0,
-        target_noise: float = 0.5,
-        observe_mean: bool = False,
-        neighbours: int = 0,
+        swarm: SwarmConfig | None = None,
+        swimmers: int | None = None,
+        cohesion: float | None = None,
+        target_noise: float | None = None,
+        observe_mean: bool | None = None,
+        neighbours: int | None = None,
         dtype: str | torch.dtype = "float32",
         device: torch.device | str | None = None,
         **flow_overrides: Any,
     ):
+        for name, instead in (("num_envs", "it is one swarm"), ("seed", "seed it with reset(seed=...)")):
+            if name in flow_overrides:
+                raise ValueError(f"{name}: {type(self).__name__} takes no {name} ({instead})")
         self.swarm_env = env = SwarmEnv(
             flow,
+            swarm=swarm,
             swimmers=swimmers,
             cohesion=cohesion,
             target_noise=target_noise,
