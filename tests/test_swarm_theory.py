@@ -315,7 +315,7 @@ def test_the_scheme_expectation_tends_to_the_closed_form_at_first_order_in_dt():
 @pytest.mark.device
 def test_the_physicist_values_a_rollout_inside_gae_under_vmap(device):
     """TorchRL's GAE evaluates the critic under vmap over (s_k, s_{k+1}) on the group's
-    keys; at the episode's end t = T the next value is 0, every value is the direct call's,
+    keys (and over parameter sets, as the functional losses call it); at the episode's end t = T the next value is 0, every value is the direct call's,
     and a time past T is refused there too (on ``device``: the checks read its values)."""
     env = SwarmEnv("bk", swimmers=3, cohesion=0.5, num_envs=4, seed=0, horizon=0.5, device=device)
     rollout = env.rollout(env.config.n_steps, SwarmPrescribed.from_env(env))
@@ -333,6 +333,10 @@ def test_the_physicist_values_a_rollout_inside_gae_under_vmap(device):
     assert out["agents", "advantage"].shape == (4, env.config.n_steps, 3, 1)
     assert (out["next", "agents", "state_value"][:, -1] == 0).all()
     torch.testing.assert_close(out["agents", "state_value"], value(rollout.clone())["agents", "state_value"])
+    # the functional losses' path: the buffers themselves batched by the vmap over (params, target_params)
+    params = TensorDict.from_module(value)
+    functional = gae(rollout.clone(), params=params.clone(), target_params=params.clone())
+    torch.testing.assert_close(functional["agents", "advantage"], out["agents", "advantage"])
     rollout["next", "time"][1, 5] = 0.75
     with pytest.raises(ValueError, match=r"'time' must be in \[0, T\].*0\.75"):
         gae(rollout)
