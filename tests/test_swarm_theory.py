@@ -315,8 +315,9 @@ def test_the_scheme_expectation_tends_to_the_closed_form_at_first_order_in_dt():
 @pytest.mark.device
 def test_the_physicist_values_a_rollout_inside_gae_under_vmap(device):
     """TorchRL's GAE evaluates the critic under vmap over (s_k, s_{k+1}) on the group's
-    keys (and over parameter sets, as the functional losses call it); at the episode's end t = T the next value is 0, every value is the direct call's,
-    and a time past T is refused there too (on ``device``: the checks read its values)."""
+    keys (and over parameter sets, as the functional losses call it); at the episode's end
+    t = T the next value is 0, every value is the direct call's, and a time past T is
+    refused there too (on ``device``: the checks read its values)."""
     env = SwarmEnv("bk", swimmers=3, cohesion=0.5, num_envs=4, seed=0, horizon=0.5, device=device)
     rollout = env.rollout(env.config.n_steps, SwarmPrescribed.from_env(env))
     value = SwarmPhysicistValue.from_env(env)
