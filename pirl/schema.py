@@ -36,12 +36,9 @@ DTYPES = ("float32", "float64")
 
 
 @dataclass
-class RunConfig:
-    """The schema of ``python -m pirl.train`` and ``python -m pirl.evaluate``."""
+class RunOptions:
+    """What every run's schema shares besides its groups of choice (``flow``, ``agent``, …)."""
 
-    flow: Any = MISSING
-    agent: Any = MISSING
-    baseline: Any = MISSING
     eval: EvalConfig = field(default_factory=EvalConfig)
     seed: int = 0
     device: str = "cpu"
@@ -66,6 +63,15 @@ class RunConfig:
         return self
 
 
+@dataclass
+class RunConfig(RunOptions):
+    """The schema of ``python -m pirl.train`` and ``python -m pirl.evaluate``."""
+
+    flow: Any = MISSING
+    agent: Any = MISSING
+    baseline: Any = MISSING
+
+
 #: The schema of each option of the groups whose option is a choice of dataclass.
 GROUP_SCHEMAS: dict[str, dict[str, type]] = {"flow": FLOW_CONFIGS, "agent": AGENT_CONFIGS, "baseline": BASELINE_CONFIGS}
 #: The presets of a choice group: a ``# @package _global_`` YAML of the group that composes
@@ -81,13 +87,18 @@ def schema_name(group: str, option: str) -> str:
     return f"{group}_{option}_schema"
 
 
-def register_configs() -> None:
-    """Register ``run_schema`` and each option's schema, outside any group."""
+def store_schemas(groups: dict[str, dict[str, type]]) -> None:
+    """Store each option's schema of ``groups`` ({group: {option: dataclass}}), outside any group."""
     cs = ConfigStore.instance()
-    for group, schemas in GROUP_SCHEMAS.items():
+    for group, schemas in groups.items():
         for option, node in schemas.items():
             cs.store(name=schema_name(group, option), node=node)
-    cs.store(name="run_schema", node=RunConfig)
+
+
+def register_configs() -> None:
+    """Register ``run_schema`` and each option's schema, outside any group."""
+    store_schemas(GROUP_SCHEMAS)
+    ConfigStore.instance().store(name="run_schema", node=RunConfig)
 
 
 def flow_from(cfg: DictConfig) -> FlowConfig:
@@ -98,14 +109,15 @@ def flow_from(cfg: DictConfig) -> FlowConfig:
     return flow.validate("flow")
 
 
-def validate_run(cfg: DictConfig) -> FlowConfig:
-    """Range checks of every key, before any compute: the run's own keys, then every
-    group with its dataclass's ``validate``; return the validated flow. (The rules that
-    join groups are :func:`pirl.agents.check_run`'s.) Applies ``threads``."""
+def validate_run(cfg: DictConfig, groups: tuple[str, ...] = ("agent", "baseline")) -> FlowConfig:
+    """Range checks of every key, before any compute: the run's own keys, then the flow,
+    ``groups`` and the fixed groups, each with its dataclass's ``validate``; return the
+    validated flow. (The rules that join groups are :func:`pirl.agents.check_run`'s.)
+    Applies ``threads``."""
     run = OmegaConf.to_object(OmegaConf.masked_copy(cfg, ["seed", "device", "dtype", "threads", "compile"]))
-    RunConfig(**run).validate()
+    RunOptions(**run).validate()
     flow = flow_from(cfg)
-    for group in ("agent", "baseline", *FIXED_GROUPS):
+    for group in (*groups, *FIXED_GROUPS):
         node = OmegaConf.to_object(cfg[group])
         if not hasattr(node, "validate"):
             raise ValueError(f"{group} must be one of the {group} options, got {cfg[group]!r}")

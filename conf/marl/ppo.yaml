@@ -1,0 +1,31 @@
+# Multi-agent clipped PPO: a shared MultiAgentMLP actor, TorchRL's ClipPPOLoss on the group's keys.
+# Schema and ranges: pirl.agents.swarm_ppo.SwarmPPOConfig.
+defaults:
+  - /marl_ppo_schema@_here_
+  - _self_
+
+name: ppo
+# the advantage's value: physicist (the swarm's closed form at `gains`, fixed) or critic (learned)
+value: physicist
+# the critic sees every swimmer's input (MAPPO) rather than its own (IPPO); value=critic only
+centralised: false
+# the physicist's gains [φ_∥, φ_⊥] and the actor's initial ones; null: the stationary optimum's
+gains: null
+actor:
+  hidden:
+  - 16
+  activation: tanh
+  # the standard deviation of each gain at the start (the scale is fixed)
+  init_std: 0.3
+critic:
+  hidden:
+  - 64
+  - 64
+  # weight of the critic's loss
+  coeff: 1.0
+# the clip range ε of the probability ratio
+clip_epsilon: 0.2
+# passes over each collected batch
+epochs: 4
+# minibatches per pass
+minibatches: 4

@@ -1,0 +1,27 @@
+# python -m pirl.swarm flow=<bk|bk_colored|abc|taylor_green> swarm.swimmers=M swarm.cohesion=λ marl=<pc|optimal|ppo>
+# The defaults are prescribed control at the stationary optimal gains, 4 swimmers on white BK.
+defaults:
+  - swarm_run_schema
+  - flow: bk
+  - swarm: default
+  - marl: pc
+  - collector: default
+  - optim: default
+  - loss: default
+  - logger: csv
+  - train: default
+  - eval: default
+  - override hydra/job_logging: pirl
+  - _self_
+
+hydra:
+  callbacks:
+    run_directory:  # an unusable run or sweep directory is one line, not a traceback
+      _target_: pirl.cli.RunDirectoryCheck
+  job:
+    name: swarm  # the job log is <run dir>/swarm.log
+  run:
+    dir: outputs/swarm/${flow.name}/${marl.name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: outputs/multirun/swarm/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}

@@ -1,0 +1,372 @@
+r"""Multi-agent PPO on the swarm (``marl=ppo``), TorchRL's multi-agent pattern.
+
+The actor is one MLP shared by the swimmers (TorchRL ``MultiAgentMLP``,
+``share_params=True``, ``centralized=False``) over each swimmer's observation (scaled by
+1/s0) and the time to go (T − t)/T, giving the mean of a TanhNormal over the action in
+[−5, 5]² (the gains (φ_∥, φ_⊥)) or [−5, 5]^d (the force), at a fixed scale. Its last
+layer starts at zero, so the initial policy is prescribed control at the gains
+``marl.gains`` (null: the stationary optimum's).
+
+The value (``marl.value``) is ``physicist``: :class:`~pirl.modules.swarm.SwarmPhysicistValue`
+at those gains, fixed (no critic loss), or ``critic``: a ``MultiAgentMLP`` trained by the
+loss, per swimmer (``marl.centralised=false``: IPPO) or over every swimmer's input
+(``true``: MAPPO). The loss is TorchRL's ``ClipPPOLoss`` with ``set_keys`` on the group's
+keys and GAE(γ, λ) over each collected batch; the collector is TorchRL's ``Collector``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+from tensordict.nn import TensorDictModule, TensorDictModuleBase
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.envs import RewardSum, TransformedEnv
+from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
+from torchrl.objectives import ClipPPOLoss, ValueEstimators
+from tqdm.auto import tqdm
+
+from pirl.agents.actor_critic import _step, training_frames, whole_episodes
+from pirl.agents.base import Trained
+from pirl.agents.run_log import RunLog
+from pirl.agents.swarm import MarlConfig, SwarmAgent, check_gains, default_gains, register_marl
+from pirl.curve import LearningCurve
+from pirl.envs.swarm import SwarmEnv
+from pirl.envs.swimmer import resolve_dtype
+from pirl.modules.actor import ACTIVATIONS
+from pirl.modules.swarm import SwarmPhysicistValue
+from pirl.physics.config import ACTION_BOUND, FlowConfig
+from pirl.physics.swarm import SwarmConfig
+from pirl.validation import check_choice, check_int, check_layers, check_real
+
+GROUP = "agents"
+#: The group's keys the loss reads and the estimator writes.
+KEYS = {
+    "action": (GROUP, "action"),
+    "reward": (GROUP, "reward"),
+    "sample_log_prob": (GROUP, "action_log_prob"),
+    "value": (GROUP, "state_value"),
+    "done": (GROUP, "done"),
+    "terminated": (GROUP, "terminated"),
+    "advantage": (GROUP, "advantage"),
+    "value_target": (GROUP, "value_target"),
+}
+VALUES = ("physicist", "critic")
+
+
+@dataclass
+class SwarmActorConfig:
+    """The shared actor: MultiAgentMLP → TanhNormal over the action."""
+
+    hidden: list[int] = field(default_factory=lambda: [16])
+    activation: str = "tanh"
+    #: the standard deviation of each gain at the start (the scale is fixed)
+    init_std: float = 0.3
+
+    def validate(self, prefix: str = "marl.actor") -> SwarmActorConfig:
+        check_layers(f"{prefix}.hidden", self.hidden)
+        check_choice(f"{prefix}.activation", self.activation, ACTIVATIONS)
+        # a smaller scale is a deterministic policy whose log-probabilities overflow float32
+        check_real(f"{prefix}.init_std", self.init_std, low=1e-3, high=ACTION_BOUND)
+        return self
+
+
+@dataclass
+class SwarmCriticConfig:
+    """The learned critic (``marl.value=critic``)."""
+
+    hidden: list[int] = field(default_factory=lambda: [64, 64])
+    #: weight of the critic's loss
+    coeff: float = 1.0
+
+    def validate(self, prefix: str = "marl.critic") -> SwarmCriticConfig:
+        check_layers(f"{prefix}.hidden", self.hidden)
+        check_real(f"{prefix}.coeff", self.coeff, low=0.0, low_open=True)
+        return self
+
+
+@dataclass
+class SwarmPPOConfig(MarlConfig):
+    """Multi-agent clipped PPO (TorchRL ``ClipPPOLoss`` on the group's keys)."""
+
+    name: str = "ppo"
+    #: the advantage's value: ``physicist`` (the swarm's closed form, fixed) or ``critic``
+    value: str = "physicist"
+    #: the critic sees every swimmer's input (MAPPO) rather than its own (IPPO)
+    centralised: bool = False
+    #: the physicist's gains [φ_∥, φ_⊥] and the actor's initial ones (gain actions);
+    #: null: the stationary optimum's, φ*(β) and φ*(β + λ)
+    gains: list[float] | None = None
+    actor: SwarmActorConfig = field(default_factory=SwarmActorConfig)
+    critic: SwarmCriticConfig = field(default_factory=SwarmCriticConfig)
+    #: the clip range ε of the probability ratio
+    clip_epsilon: float = 0.2
+    #: passes over each collected batch
+    epochs: int = 4
+    #: minibatches per pass
+    minibatches: int = 4
+
+    def validate(self, prefix: str = "marl") -> SwarmPPOConfig:
+        check_choice(f"{prefix}.value", self.value, VALUES)
+        if self.centralised and self.value != "critic":
+            raise ValueError(
+                f"{prefix}.centralised=true centralises a learned critic: use {prefix}.value=critic, "
+                f"got {prefix}.value={self.value} (the physicist reads the swarm's mean separation already)"
+            )
+        check_gains(f"{prefix}.gains", self.gains)
+        self.actor.validate(f"{prefix}.actor")
+        self.critic.validate(f"{prefix}.critic")
+        check_real(f"{prefix}.clip_epsilon", self.clip_epsilon, low=0.0, high=1.0, low_open=True)
+        check_int(f"{prefix}.epochs", self.epochs, low=1, high=1000)
+        check_int(f"{prefix}.minibatches", self.minibatches, low=1, high=1_000_000)
+        return super().validate(prefix)
+
+
+class SwarmFeatures(nn.Module):
+    """Each swimmer's network input: its observation over s0, then the time to go (T − t)/T
+    (the root's time, broadcast over the agent axis −2): [..., M, obs_dim + 1]."""
+
+    def __init__(self, flow: FlowConfig, swarm: SwarmConfig):
+        super().__init__()
+        self.s0, self.horizon = flow.s0, flow.horizon
+        self.size = swarm.observation_dim(flow) + 1
+
+    def forward(self, observation: torch.Tensor, time: torch.Tensor) -> torch.Tensor:
+        to_go = ((self.horizon - time) / self.horizon).unsqueeze(-2).expand(*observation.shape[:-1], 1)
+        return torch.cat([observation / self.s0, to_go], -1)
+
+
+class _ActorNet(nn.Module):
+    """features → shared MultiAgentMLP → (loc, scale), the scale a fixed buffer."""
+
+    def __init__(self, features: SwarmFeatures, mlp: MultiAgentMLP, scale: torch.Tensor):
+        super().__init__()
+        self.features, self.mlp = features, mlp
+        self.register_buffer("scale", scale)
+
+    def forward(self, observation: torch.Tensor, time: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        loc = self.mlp(self.features(observation, time))
+        return loc, self.scale.to(loc.dtype).expand_as(loc)
+
+
+class _CriticNet(nn.Module):
+    def __init__(self, features: SwarmFeatures, mlp: MultiAgentMLP):
+        super().__init__()
+        self.features, self.mlp = features, mlp
+
+    def forward(self, observation: torch.Tensor, time: torch.Tensor) -> torch.Tensor:
+        return self.mlp(self.features(observation, time))
+
+
+def swarm_actor(
+    flow: FlowConfig,
+    swarm: SwarmConfig,
+    *,
+    hidden: list[int],
+    activation: str,
+    init_gains: list[float],
+    init_std: float,
+    return_log_prob: bool = True,
+) -> ProbabilisticActor:
+    """The shared stochastic actor writing ``("agents", "action")``: gain actions start at
+    ``init_gains`` (the TanhNormal's deterministic action ``5 tanh(loc)``), vector actions
+    at zero force; each component's standard deviation is about ``init_std`` at the start."""
+    gain = flow.action_mode == "gain"
+    width = 2 if gain else flow.dim
+    features = SwarmFeatures(flow, swarm)
+    mlp = MultiAgentMLP(
+        n_agent_inputs=features.size,
+        n_agent_outputs=width,
+        n_agents=swarm.swimmers,
+        centralized=False,
+        share_params=True,
+        num_cells=list(hidden),
+        activation_class=ACTIVATIONS[activation],
+    )
+    mean = torch.tensor(init_gains if gain else [0.0] * width, dtype=torch.float64) / ACTION_BOUND
+    net = mlp.get_stateful_net()
+    last = [m for m in net.modules() if isinstance(m, nn.Linear)][-1]
+    with torch.no_grad():
+        nn.init.zeros_(last.weight)
+        last.bias.copy_(torch.atanh(mean))
+    mlp.from_stateful_net(net)
+    # TanhNormal(loc, scale) maps to 5 tanh(x): a component's std is about 5 (1 − mean²) scale
+    scale = (init_std / (ACTION_BOUND * (1 - mean.square()))).float()
+    module = TensorDictModule(
+        _ActorNet(features, mlp, scale),
+        in_keys=[(GROUP, "observation"), "time"],
+        out_keys=[(GROUP, "loc"), (GROUP, "scale")],
+    )
+    return ProbabilisticActor(
+        module,
+        in_keys=[(GROUP, "loc"), (GROUP, "scale")],
+        out_keys=[KEYS["action"]],
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": -ACTION_BOUND, "high": ACTION_BOUND},
+        return_log_prob=return_log_prob,
+        log_prob_key=KEYS["sample_log_prob"],
+    )
+
+
+def swarm_critic(flow: FlowConfig, swarm: SwarmConfig, hidden: list[int], centralised: bool) -> TensorDictModule:
+    """A learned value per swimmer, ``("agents", "state_value")``: a shared MultiAgentMLP
+    over the swimmer's input (IPPO) or every swimmer's (``centralised``: MAPPO)."""
+    features = SwarmFeatures(flow, swarm)
+    mlp = MultiAgentMLP(
+        n_agent_inputs=features.size,
+        n_agent_outputs=1,
+        n_agents=swarm.swimmers,
+        centralized=centralised,
+        share_params=True,
+        num_cells=list(hidden),
+        activation_class=nn.Tanh,
+    )
+    return TensorDictModule(_CriticNet(features, mlp), in_keys=[(GROUP, "observation"), "time"], out_keys=[KEYS["value"]])
+
+
+@register_marl
+class SwarmPPO(SwarmAgent):
+    """The shared actor trained by ClipPPOLoss over the collector's batches (module doc)."""
+
+    config_class = SwarmPPOConfig
+    learns = True
+
+    @property
+    def gains(self) -> list[float]:
+        return default_gains(self.flow, self.swarm, self.cfg.marl.gains, "marl.gains")
+
+    @property
+    def baseline(self) -> str:
+        return self.cfg.marl.value
+
+    @property
+    def gamma(self) -> float:
+        """The estimator's per-step discount: ``loss.gamma`` or (null) e^{−νΔ}."""
+        return self.flow.gamma if self.cfg.loss.gamma is None else float(self.cfg.loss.gamma)
+
+    def check(self) -> None:
+        cfg = self.cfg
+        default_gains(self.flow, self.swarm, cfg.marl.gains, "marl.gains")
+        check_int("collector.rollout_steps", cfg.collector.rollout_steps, low=1, high=self.flow.n_steps)
+        frames = cfg.collector.num_envs * cfg.collector.rollout_steps
+        check_int("marl.minibatches", cfg.marl.minibatches, low=1, high=frames)
+        if cfg.train.resume is not False:
+            raise ValueError(f"train.resume: a swarm run does not resume, got train.resume={cfg.train.resume}")
+        if cfg.loss.relative_advantage:
+            raise ValueError("loss.relative_advantage is not read by marl=ppo (the swarm's advantage is not rescaled)")
+
+    def build_actor(self, return_log_prob: bool = True) -> ProbabilisticActor:
+        actor = self.cfg.marl.actor
+        return swarm_actor(
+            self.flow,
+            self.swarm,
+            hidden=actor.hidden,
+            activation=actor.activation,
+            init_gains=self.gains,
+            init_std=actor.init_std,
+            return_log_prob=return_log_prob,
+        ).to(resolve_dtype(self.cfg.dtype))
+
+    def build_value(self, env: SwarmEnv) -> TensorDictModuleBase:
+        marl = self.cfg.marl
+        if marl.value == "physicist":
+            return SwarmPhysicistValue.from_env(env, phi=tuple(self.gains))
+        critic = swarm_critic(self.flow, self.swarm, marl.critic.hidden, marl.centralised)
+        return critic.to(resolve_dtype(self.cfg.dtype))
+
+    def build_loss(self, actor: ProbabilisticActor, value: TensorDictModuleBase) -> ClipPPOLoss:
+        """ClipPPOLoss on the group's keys with GAE(γ, λ); the physicist's critic loss off."""
+        cfg = self.cfg
+        entropy = float(cfg.loss.entropy_coeff)
+        loss = ClipPPOLoss(
+            actor,
+            value,
+            clip_epsilon=float(cfg.marl.clip_epsilon),
+            entropy_bonus=entropy > 0,
+            entropy_coeff=entropy,
+            critic_coeff=float(cfg.marl.critic.coeff) if cfg.marl.value == "critic" else 0.0,
+            normalize_advantage=bool(cfg.loss.normalize_advantage),
+            functional=False,  # no parameter swap per call: nothing here needs a functional copy
+        )
+        loss.set_keys(**KEYS)
+        loss.make_value_estimator(ValueEstimators.GAE, gamma=self.gamma, lmbda=float(cfg.loss.lmbda))
+        return loss
+
+    def policy(self, env, trained=None):
+        actor = self.build_actor(return_log_prob=False)
+        actor.load_state_dict(trained.state_dict())
+        return actor.to(env.device)
+
+    def train(self, out_dir: Path, progress: bool = True) -> Trained:
+        cfg, flow = self.cfg, self.flow
+        started = time.perf_counter()
+        base = SwarmEnv(
+            flow,
+            swarm=self.swarm,
+            num_envs=cfg.collector.num_envs,
+            device=cfg.device,
+            dtype=cfg.dtype,
+            seed=int(cfg.seed),
+            compile_flow=cfg.compile,
+        )
+        env = TransformedEnv(base, RewardSum(in_keys=[KEYS["reward"]], out_keys=[(GROUP, "episode_reward")]))
+        actor = self.build_actor().to(env.device)
+        loss = self.build_loss(actor, self.build_value(base).to(env.device))
+        params = list(loss.parameters())
+        optim = torch.optim.Adam(params, lr=cfg.optim.lr)
+        frames_per_batch = cfg.collector.num_envs * cfg.collector.rollout_steps
+        collector = Collector(
+            env,
+            actor,
+            frames_per_batch=frames_per_batch,
+            total_frames=training_frames(cfg, flow.n_steps),
+            auto_register_policy_transforms=False,
+        )
+        if cfg.collector.desynchronize:  # after the collector's own reset
+            base.desynchronize()
+        curve, episodes = LearningCurve(), 0
+        run_log = RunLog(cfg, out_dir)
+        bar = tqdm(total=cfg.train.episodes, desc="training", unit="ep", disable=not progress)
+        for iteration, data in enumerate(collector, start=1):
+            done = whole_episodes(data, flow)
+            per_swimmer = data["next", GROUP, "episode_reward"].mean(-2).squeeze(-1)
+            returns = torch.where(done, per_swimmer, 0.0)
+            ended, return_sum, centroid_gain = torch.stack(
+                [done.sum().to(returns), returns.sum(), data[KEYS["action"]][..., 0].mean().to(returns)]
+            ).tolist()
+            episodes += int(ended)
+            curve.append(
+                iteration=iteration,
+                env_steps=iteration * frames_per_batch,
+                episodes=episodes,
+                mean_return=return_sum / ended if ended else math.nan,
+                mean_gain=centroid_gain if flow.action_mode == "gain" else math.nan,
+            )
+            run_log.update(curve)
+            self.optimise(loss, optim, params, data, iteration)
+            collector.update_policy_weights_()
+            bar.update(min(iteration * frames_per_batch // flow.n_steps, cfg.train.episodes) - bar.n)
+            if iteration % cfg.train.checkpoint_every == 0:
+                curve.write(out_dir)
+        bar.close()
+        run_log.update(curve, final=True)
+        curve.write(out_dir)
+        collector.shutdown()
+        return Trained(actor, curve, time.perf_counter() - started)
+
+    def optimise(self, loss: ClipPPOLoss, optim, params: list, data, iteration: int) -> None:
+        """GAE over the batch, then ``marl.epochs`` passes in ``marl.minibatches`` random minibatches."""
+        with torch.no_grad():
+            loss.value_estimator(data)
+        for key in ("value", "advantage"):
+            if not torch.isfinite(data[KEYS[key]]).all():
+                raise FloatingPointError(f"iteration {iteration}: the batch's {KEYS[key]!r} is not finite")
+        flat = data.reshape(-1)
+        marl = self.cfg.marl
+        for _ in range(marl.epochs):
+            for frames in torch.randperm(flat.numel()).chunk(marl.minibatches):
+                _step(loss, optim, params, flat[frames], self.cfg.optim.max_grad_norm, iteration)
