@@ -83,15 +83,17 @@ def _check_directory(key: str, path: str) -> None:
 
 
 def summary_line(result: dict) -> str:
-    """The one line the CLI prints."""
+    """The one line the CLI prints (a swarm's with its M, λ and regret, where eval.json has them)."""
     p, d, c = result["return_paper"], result["return_discounted"], result["return_paper_completed"]
     gains = result["phi"] if isinstance(result["phi"], list) else [result["phi"]]
     phi = "" if result["phi"] is None else f" phi={','.join(f'{g:.4g}' for g in gains)}"
+    swarm = f" M={result['swimmers']} lambda={result['cohesion']:g}" if "swimmers" in result else ""
+    regret = f", regret={result['regret']['mean']:.2%} ± {result['regret']['sem']:.2%}" if "regret" in result else ""
     return (
-        f"{result['flow']} {result['agent']}{phi} seed={result['seed']}: "
+        f"{result['flow']} {result['agent']}{swarm}{phi} seed={result['seed']}: "
         f"return_paper={p['mean']:.5f} ± {p['sem']:.5f} (median {p['median']:.5f}), "
         f"return_discounted={d['mean']:.5f} ± {d['sem']:.5f}, "
-        f"{result['episodes']} episodes, {result['cut_episodes']} cut"
+        f"{result['episodes']} episodes, {result['cut_episodes']} cut{regret}"
         + (f" (return_paper_completed={c['mean']:.5f} ± {c['sem']:.5f})" if result["cut_episodes"] and c else "")
     )
 

@@ -18,9 +18,19 @@ from omegaconf import DictConfig, open_dict
 log = logging.getLogger(__name__)
 
 
+#: The entries whose jobs join populations (by their ``hydra.job.name``); any other's job
+#: (``pirl.swarm``'s) runs alone, as Hydra's basic launcher runs it.
+POPULATION_ENTRIES = ("train", "evaluate")
+
+
 def training(config: DictConfig) -> bool:
     """Whether the multirun is of ``pirl.train`` (else ``pirl.evaluate``)."""
     return str(config.hydra.job.name) == "train"
+
+
+def joins_populations(config: DictConfig) -> bool:
+    """Whether a job of this config can join a population (:data:`POPULATION_ENTRIES`)."""
+    return str(config.hydra.job.name) in POPULATION_ENTRIES
 
 
 def sweep_config(hydra_context: HydraContext, config: DictConfig, idx: int, overrides: list[str]) -> DictConfig:
@@ -34,7 +44,8 @@ def sweep_config(hydra_context: HydraContext, config: DictConfig, idx: int, over
 
 class Job:
     """One job of the multirun: its index, overrides, composed config and its population
-    member — or the ``ValueError`` that refuses it, its own run's validation. The member
+    member — or the ``ValueError`` that refuses it, its own run's validation, or None for
+    a job of an entry that joins no population (:func:`joins_populations`). The member
     is built from the config where it is first read (the launching process groups the
     jobs; a worker rebuilds it): what pickles is the config, never what it builds."""
 
@@ -59,6 +70,8 @@ class Job:
         from pirl.agents.population import member
         from pirl.checkpoint import evaluation_config
 
+        if not joins_populations(self.sweep_config):
+            return None
         HydraConfig.instance().set_config(self.sweep_config)
         cfg, train = self.task_config, training(self.sweep_config)
         try:
@@ -92,11 +105,11 @@ class Job:
 
 
 def groups(jobs: list[Job], train: bool, max_size: int | None) -> list[list[Job]]:
-    """The jobs grouped into populations (a job that fails validation alone), each split
-    into consecutive groups of at most ``max_size`` members (None: whole)."""
+    """The jobs grouped into populations (a job that fails validation, or has no member,
+    alone), each split into consecutive groups of at most ``max_size`` members (None: whole)."""
     from pirl.agents.population import populations
 
-    valid = [job for job in jobs if not isinstance(job.member, Exception)]
+    valid = [job for job in jobs if job.member is not None and not isinstance(job.member, Exception)]
     grouped = [[valid[i] for i in group] for group in populations([j.member for j in valid], train)] if valid else []
     grouped += [[job] for job in jobs if job not in valid]
     size = max_size or len(jobs)

@@ -156,7 +156,7 @@ class SwarmPC(SwarmAgent):
         default_gains(self.flow, self.swarm, self.cfg.marl.gains, "marl.gains")
 
     def policy(self, env, trained=None):
-        return SwarmPrescribed(self.gains)
+        return SwarmPrescribed.from_env(env, self.gains)
 
 
 @dataclass

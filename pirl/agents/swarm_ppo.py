@@ -40,7 +40,8 @@ from pirl.envs.swimmer import resolve_dtype
 from pirl.modules.actor import ACTIVATIONS
 from pirl.modules.swarm import SwarmPhysicistValue
 from pirl.physics.config import ACTION_BOUND, FlowConfig
-from pirl.physics.swarm import SwarmConfig
+from pirl.physics import theory
+from pirl.physics.swarm import SwarmConfig, mode_diffusivities
 from pirl.validation import check_choice, check_int, check_layers, check_real
 
 GROUP = "agents"
@@ -273,8 +274,20 @@ class SwarmPPO(SwarmAgent):
 
     def build_value(self, env: SwarmEnv) -> TensorDictModuleBase:
         marl = self.cfg.marl
-        if marl.value == "physicist":
-            return SwarmPhysicistValue.from_env(env, phi=tuple(self.gains))
+        if marl.value == "physicist":  # at the estimator's discount rate ν = −ln(γ)/Δ: it values the return
+            flow, swarm = self.flow, self.swarm  # the advantage is computed for
+            return SwarmPhysicistValue(
+                self.gains,
+                beta=flow.beta,
+                cohesion=swarm.cohesion,
+                kappa=mode_diffusivities(flow, swarm),
+                nu=-math.log(self.gamma) / flow.delta,
+                horizon=flow.horizon,
+                delta=flow.delta,
+                d=flow.dim,
+                dtilde=theory.dtilde(flow.D, flow.dim),
+                observation_width=swarm.observation_dim(flow),
+            ).to(env.device)
         critic = swarm_critic(self.flow, self.swarm, marl.critic.hidden, marl.centralised)
         return critic.to(resolve_dtype(self.cfg.dtype))
 
