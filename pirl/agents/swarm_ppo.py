@@ -280,7 +280,7 @@ class SwarmPPO(SwarmAgent):
                 self.gains,
                 beta=flow.beta,
                 cohesion=swarm.cohesion,
-                kappa=mode_diffusivities(flow, swarm),
+                kappa=mode_diffusivities(env.flow.separation_diffusivity, swarm),
                 nu=-math.log(self.gamma) / flow.delta,
                 horizon=flow.horizon,
                 delta=flow.delta,

@@ -1,0 +1,92 @@
+"""``python -m pirl.swarm``: the swarm's PC, optimum and multi-agent PPO through the entry,
+its bad inputs, and λ = 0 against the single swimmer (short horizons: seconds each)."""
+
+import json
+import math
+
+import pytest
+
+import pirl.swarm
+import pirl.train
+from pirl.curve import read_curve
+from pirl.schema import compose_config
+from tests.sweeps import hydra_main
+
+#: A short episode (T = 1, 20 steps) keeps each run to seconds.
+SHORT = ("flow.horizon=1.0", "eval.episodes=64", "eval.num_envs=64", "logger=none")
+
+
+def swarm_run(monkeypatch, tmp_path, *overrides: str) -> dict:
+    assert hydra_main(monkeypatch, "swarm", f"hydra.run.dir={tmp_path}", *SHORT, *overrides) == 0
+    return json.loads((tmp_path / "eval.json").read_text())
+
+
+def test_pc_and_optimal(monkeypatch, tmp_path, capsys):
+    """PC at the stationary gains and the optimum; on white BK the optimum beats PC on the
+    discounted return (regret > 0 by more than 3 SE, paired episodes)."""
+    pc = swarm_run(monkeypatch, tmp_path / "pc", "swarm.cohesion=0.1")
+    assert pc["agent"] == "pc" and pc["swimmers"] == 4 and pc["cohesion"] == 0.1
+    assert pc["phi"][0] < pc["phi"][1]  # φ*(β) < φ*(β + λ)
+    assert pc["episodes"] == 64 and pc["return_paper_completed"] is None
+    assert pc["regret"]["mean"] > 3 * pc["regret"]["sem"] > 0
+    assert pc["optimum"]["return_discounted"]["mean"] > pc["return_discounted"]["mean"]
+    optimal = swarm_run(monkeypatch, tmp_path / "optimal", "swarm.cohesion=0.1", "marl=optimal")
+    assert optimal["phi"] is None and "regret" not in optimal
+    # the optimum on the same evaluation episodes as PC's reference one
+    assert optimal["return_discounted"] == pc["optimum"]["return_discounted"]
+    assert "bk optimal M=4 lambda=0.1 seed=0" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(("value", "centralised"), [("physicist", "false"), ("critic", "true")])
+def test_ppo(monkeypatch, tmp_path, value, centralised):
+    """A few episodes of PPO with the physicist (IPPO layout) and a MAPPO critic write
+    eval.json and curve.csv."""
+    result = swarm_run(
+        monkeypatch,
+        tmp_path,
+        "marl=ppo",
+        f"marl.value={value}",
+        f"marl.centralised={centralised}",
+        "swarm.swimmers=3",
+        "collector.num_envs=8",
+        "collector.desynchronize=false",
+        "train.episodes=16",
+        "marl.minibatches=2",
+    )
+    assert result["agent"] == "ppo" and result["baseline"] == value
+    assert math.isfinite(result["return_paper"]["mean"]) and "regret" in result and result["train_seconds"] > 0
+    curve = read_curve(tmp_path)
+    # 16 episodes of 20 steps in batches of 8 envs × 10 steps; every episode whole
+    assert curve.iteration == [1, 2, 3, 4] and curve.episodes == [0, 8, 8, 16]
+    assert all(math.isfinite(curve.mean_return[i]) for i in (1, 3))
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (["swarm.swimmers=0"], "swarm.swimmers"),
+        (["marl=ppo", "marl.value=oracle"], "marl.value"),
+        (["marl=ppo", "marl.centralised=true"], "marl.centralised=true"),
+        (["marl.gains=[0.5]"], "marl.gains"),
+        (["marl=optimal", "flow=abc"], "marl=optimal"),
+        (["loss.lmbda=0.5"], "loss.lmbda"),
+        (["marl=ppo", "train.resume=true"], "train.resume"),
+    ],
+)
+def test_bad_config(monkeypatch, tmp_path, capsys, overrides, message):
+    """A bad value is one line naming its key, before any compute (no eval.json)."""
+    assert hydra_main(monkeypatch, "swarm", f"hydra.run.dir={tmp_path}", *overrides) == 1
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "eval.json").exists()
+
+
+def test_no_cohesion_is_the_single_swimmer(tmp_path):
+    """λ = 0: each swimmer is the single-swimmer problem, so the swarm's per-swimmer PC
+    return equals a single swimmer's PC run's within 2 SE (independent noise; bk, M = 4)."""
+    common = ["flow=bk", "flow.horizon=2.0", "eval.episodes=1000", "logger=none"]
+    swarm = pirl.swarm.run(compose_config("swarm", [*common, "swarm.swimmers=4", "swarm.cohesion=0.0"]), tmp_path / "s", False)
+    single = pirl.train.run(compose_config("train", [*common, "agent=pc", "eval.reference=false"]), tmp_path / "p", False)
+    assert swarm["phi"] == [single["phi"], single["phi"]]
+    for key in ("return_paper", "return_discounted"):
+        a, b = swarm[key], single[key]
+        assert abs(a["mean"] - b["mean"]) <= 2 * math.hypot(a["sem"], b["sem"]), (key, a, b)
