@@ -59,6 +59,8 @@ def check_swarm_run(cfg: DictConfig, flow: FlowConfig, swarm: SwarmConfig) -> Sw
     if not agent.learns:
         for key, default in LossConfig().__dict__.items():
             if cfg.loss[key] != default:
-                raise ValueError(f"loss.{key} is not read by marl={cfg.marl.name} (it learns nothing), got {cfg.loss[key]}")
+                raise ValueError(
+                    f"loss.{key} is not read by marl={cfg.marl.name} (it learns nothing), got {cfg.loss[key]}"
+                )
     agent.check()
     return agent

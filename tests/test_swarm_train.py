@@ -84,8 +84,12 @@ def test_no_cohesion_is_the_single_swimmer(tmp_path):
     """λ = 0: each swimmer is the single-swimmer problem, so the swarm's per-swimmer PC
     return equals a single swimmer's PC run's within 2 SE (independent noise; bk, M = 4)."""
     common = ["flow=bk", "flow.horizon=2.0", "eval.episodes=1000", "logger=none"]
-    swarm = pirl.swarm.run(compose_config("swarm", [*common, "swarm.swimmers=4", "swarm.cohesion=0.0"]), tmp_path / "s", False)
-    single = pirl.train.run(compose_config("train", [*common, "agent=pc", "eval.reference=false"]), tmp_path / "p", False)
+    swarm = pirl.swarm.run(
+        compose_config("swarm", [*common, "swarm.swimmers=4", "swarm.cohesion=0.0"]), tmp_path / "s", False
+    )
+    single = pirl.train.run(
+        compose_config("train", [*common, "agent=pc", "eval.reference=false"]), tmp_path / "p", False
+    )
     assert swarm["phi"] == [single["phi"], single["phi"]]
     for key in ("return_paper", "return_discounted"):
         a, b = swarm[key], single[key]

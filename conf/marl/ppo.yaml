@@ -15,6 +15,9 @@ actor:
   hidden:
   - 16
   activation: tanh
+  # also feed the swimmer's observation (vector actions always do); without it the gains
+  # are a function of the time to go, the form of the optimum φ_∥(t), φ_⊥(t)
+  observe_separation: false
   # the standard deviation of each gain at the start (the scale is fixed)
   init_std: 0.3
 critic:

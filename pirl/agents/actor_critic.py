@@ -31,7 +31,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torch import Tensor
 from torchrl.collectors import Collector
-from torchrl.envs import RewardSum, TransformedEnv
+from torchrl.envs import EnvBase, RewardSum, TransformedEnv
 from torchrl.objectives import LossModule
 from tqdm.auto import tqdm
 
@@ -164,6 +164,18 @@ def training_frames(cfg: DictConfig, n_steps: int) -> int:
     of ``n_steps`` steps, rounded up to whole collector batches."""
     frames_per_batch = cfg.collector.num_envs * cfg.collector.rollout_steps
     return math.ceil(cfg.train.episodes * n_steps / frames_per_batch) * frames_per_batch
+
+
+def training_collector(cfg: DictConfig, env: EnvBase, actor: TensorDictModuleBase, n_steps: int) -> Collector:
+    """TorchRL's ``Collector`` of a run over ``env`` (episodes of ``n_steps`` steps): batches of
+    ``collector.num_envs × collector.rollout_steps`` frames until :func:`training_frames`."""
+    return Collector(
+        env,
+        actor,
+        frames_per_batch=cfg.collector.num_envs * cfg.collector.rollout_steps,
+        total_frames=training_frames(cfg, n_steps),
+        auto_register_policy_transforms=False,
+    )
 
 
 def _step(loss_module, optim, params: list, batch: TensorDictBase, max_norm: float, iteration: int) -> None:
@@ -320,13 +332,7 @@ class ActorCriticAgent(Agent):
                 actor, restored_curve(state), state["train_seconds"], self.baseline.final_constants(value)[0]
             )
         frames_per_batch = cfg.collector.num_envs * cfg.collector.rollout_steps
-        collector = Collector(
-            env,
-            actor,
-            frames_per_batch=frames_per_batch,
-            total_frames=training_frames(cfg, flow.n_steps),
-            auto_register_policy_transforms=False,
-        )
+        collector = training_collector(cfg, env, actor, flow.n_steps)
         earlier_seconds = 0.0
         if state is None:
             curve, episodes, iteration = LearningCurve(), 0, 0

@@ -1,8 +1,9 @@
 r"""Multi-agent PPO on the swarm (``marl=ppo``), TorchRL's multi-agent pattern.
 
 The actor is one MLP shared by the swimmers (TorchRL ``MultiAgentMLP``,
-``share_params=True``, ``centralized=False``) over each swimmer's observation (scaled by
-1/s0) and the time to go (T − t)/T, giving the mean of a TanhNormal over the action in
+``share_params=True``, ``centralized=False``) over the time to go (T − t)/T and, with
+``marl.actor.observe_separation`` (or vector actions), the swimmer's observation scaled by
+1/s0, giving the mean of a TanhNormal over the action in
 [−5, 5]² (the gains (φ_∥, φ_⊥)) or [−5, 5]^d (the force), at a fixed scale. Its last
 layer starts at zero, so the initial policy is prescribed control at the gains
 ``marl.gains`` (null: the stationary optimum's).
@@ -24,13 +25,12 @@ from pathlib import Path
 import torch
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torch import nn
-from torchrl.collectors import Collector
 from torchrl.envs import RewardSum, TransformedEnv
 from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
 from torchrl.objectives import ClipPPOLoss, ValueEstimators
 from tqdm.auto import tqdm
 
-from pirl.agents.actor_critic import _step, training_frames, whole_episodes
+from pirl.agents.actor_critic import _step, training_collector, whole_episodes
 from pirl.agents.base import Trained
 from pirl.agents.run_log import RunLog
 from pirl.agents.swarm import MarlConfig, SwarmAgent, check_gains, default_gains, register_marl
@@ -39,8 +39,8 @@ from pirl.envs.swarm import SwarmEnv
 from pirl.envs.swimmer import resolve_dtype
 from pirl.modules.actor import ACTIVATIONS
 from pirl.modules.swarm import SwarmPhysicistValue
-from pirl.physics.config import ACTION_BOUND, FlowConfig
 from pirl.physics import theory
+from pirl.physics.config import ACTION_BOUND, FlowConfig
 from pirl.physics.swarm import SwarmConfig, mode_diffusivities
 from pirl.validation import check_choice, check_int, check_layers, check_real
 
@@ -65,6 +65,9 @@ class SwarmActorConfig:
 
     hidden: list[int] = field(default_factory=lambda: [16])
     activation: str = "tanh"
+    #: also feed the swimmer's observation (vector actions always do); without it the gains
+    #: are a function of the time to go, the form of the optimum φ_∥(t), φ_⊥(t)
+    observe_separation: bool = False
     #: the standard deviation of each gain at the start (the scale is fixed)
     init_std: float = 0.3
 
@@ -128,17 +131,17 @@ class SwarmPPOConfig(MarlConfig):
 
 
 class SwarmFeatures(nn.Module):
-    """Each swimmer's network input: its observation over s0, then the time to go (T − t)/T
-    (the root's time, broadcast over the agent axis −2): [..., M, obs_dim + 1]."""
+    """Each swimmer's network input: its observation over s0 (if ``observe``), then the time
+    to go (T − t)/T (the root's time, broadcast over the agent axis −2): [..., M, size]."""
 
-    def __init__(self, flow: FlowConfig, swarm: SwarmConfig):
+    def __init__(self, flow: FlowConfig, swarm: SwarmConfig, observe: bool = True):
         super().__init__()
-        self.s0, self.horizon = flow.s0, flow.horizon
-        self.size = swarm.observation_dim(flow) + 1
+        self.s0, self.horizon, self.observe = flow.s0, flow.horizon, observe
+        self.size = swarm.observation_dim(flow) * observe + 1
 
     def forward(self, observation: torch.Tensor, time: torch.Tensor) -> torch.Tensor:
         to_go = ((self.horizon - time) / self.horizon).unsqueeze(-2).expand(*observation.shape[:-1], 1)
-        return torch.cat([observation / self.s0, to_go], -1)
+        return torch.cat([observation / self.s0, to_go], -1) if self.observe else to_go
 
 
 class _ActorNet(nn.Module):
@@ -171,14 +174,17 @@ def swarm_actor(
     activation: str,
     init_gains: list[float],
     init_std: float,
+    observe_separation: bool = False,
     return_log_prob: bool = True,
 ) -> ProbabilisticActor:
     """The shared stochastic actor writing ``("agents", "action")``: gain actions start at
     ``init_gains`` (the TanhNormal's deterministic action ``5 tanh(loc)``), vector actions
-    at zero force; each component's standard deviation is about ``init_std`` at the start."""
+    at zero force; each component's standard deviation is about ``init_std`` at the start.
+    It reads the swimmer's observation with ``observe_separation`` or vector actions, and
+    the time to go."""
     gain = flow.action_mode == "gain"
     width = 2 if gain else flow.dim
-    features = SwarmFeatures(flow, swarm)
+    features = SwarmFeatures(flow, swarm, observe=observe_separation or not gain)
     mlp = MultiAgentMLP(
         n_agent_inputs=features.size,
         n_agent_outputs=width,
@@ -226,7 +232,9 @@ def swarm_critic(flow: FlowConfig, swarm: SwarmConfig, hidden: list[int], centra
         num_cells=list(hidden),
         activation_class=nn.Tanh,
     )
-    return TensorDictModule(_CriticNet(features, mlp), in_keys=[(GROUP, "observation"), "time"], out_keys=[KEYS["value"]])
+    return TensorDictModule(
+        _CriticNet(features, mlp), in_keys=[(GROUP, "observation"), "time"], out_keys=[KEYS["value"]]
+    )
 
 
 @register_marl
@@ -269,6 +277,7 @@ class SwarmPPO(SwarmAgent):
             activation=actor.activation,
             init_gains=self.gains,
             init_std=actor.init_std,
+            observe_separation=actor.observe_separation,
             return_log_prob=return_log_prob,
         ).to(resolve_dtype(self.cfg.dtype))
 
@@ -332,13 +341,7 @@ class SwarmPPO(SwarmAgent):
         params = list(loss.parameters())
         optim = torch.optim.Adam(params, lr=cfg.optim.lr)
         frames_per_batch = cfg.collector.num_envs * cfg.collector.rollout_steps
-        collector = Collector(
-            env,
-            actor,
-            frames_per_batch=frames_per_batch,
-            total_frames=training_frames(cfg, flow.n_steps),
-            auto_register_policy_transforms=False,
-        )
+        collector = training_collector(cfg, env, actor, flow.n_steps)
         if cfg.collector.desynchronize:  # after the collector's own reset
             base.desynchronize()
         curve, episodes = LearningCurve(), 0
