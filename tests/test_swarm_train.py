@@ -10,7 +10,7 @@ import pirl.swarm
 import pirl.train
 from pirl.curve import read_curve
 from pirl.schema import compose_config
-from tests.sweeps import hydra_main
+from tests.sweeps import hydra_main, multirun
 
 #: A short episode (T = 1, 20 steps) keeps each run to seconds.
 SHORT = ("flow.horizon=1.0", "eval.episodes=64", "eval.num_envs=64", "logger=none")
@@ -94,3 +94,11 @@ def test_no_cohesion_is_the_single_swimmer(tmp_path):
     for key in ("return_paper", "return_discounted"):
         a, b = swarm[key], single[key]
         assert abs(a["mean"] - b["mean"]) <= 2 * math.hypot(a["sem"], b["sem"]), (key, a, b)
+
+
+def test_multirun_with_the_population_launcher(monkeypatch, tmp_path):
+    """The population launcher runs each pirl.swarm job alone, as Hydra's basic launcher would."""
+    jobs = [["swarm.swimmers=1", "seed=0"], ["swarm.swimmers=2", "seed=1"]]
+    assert multirun(monkeypatch, "swarm", tmp_path, jobs, *SHORT, "eval.episodes=8") == 0
+    results = [json.loads((tmp_path / str(i) / "eval.json").read_text()) for i in range(2)]
+    assert [(r["swimmers"], r["seed"], r["episodes"]) for r in results] == [(1, 0, 8), (2, 1, 8)]
