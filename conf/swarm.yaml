@@ -14,6 +14,13 @@ defaults:
   - override hydra/job_logging: pirl
   - _self_
 
+# The learners' batches: 16 swarms × 50 steps. The physicist's fixed gains are not the
+# learner's, and the advantage bootstraps on it at each batch's end only: 50-step rollouts
+# keep that bias small (docs/swarm_training.md).
+collector:
+  num_envs: 16
+  rollout_steps: 50
+
 hydra:
   callbacks:
     run_directory:  # an unusable run or sweep directory is one line, not a traceback

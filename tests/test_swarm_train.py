@@ -49,6 +49,7 @@ def test_ppo(monkeypatch, tmp_path, value, centralised):
         f"marl.centralised={centralised}",
         "swarm.swimmers=3",
         "collector.num_envs=8",
+        "collector.rollout_steps=10",
         "collector.desynchronize=false",
         "train.episodes=16",
         "marl.minibatches=2",
