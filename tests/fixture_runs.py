@@ -8,16 +8,25 @@ from pirl.io import write_json
 
 
 def write_eval(
-    job: Path, paper: float, *, discounted: float | None = None, cut: int = 0, sem: float = 0.01, seed: int = 0
+    job: Path,
+    paper: float,
+    *,
+    discounted: float | None = None,
+    cut: int = 0,
+    sem: float = 0.01,
+    seed: int = 0,
+    **extra,
 ):
     """An ``eval.json`` of seed ``seed`` with the per-seed means ``paper`` (``return_paper``)
-    and ``discounted`` (``return_discounted``, default ``paper``) over 500 episodes."""
+    and ``discounted`` (``return_discounted``, default ``paper``) over 500 episodes, and the
+    ``extra`` keys (a swarm job's ``regret``)."""
     result = {
         "seed": seed,
         "return_paper": {"mean": paper, "sem": sem, "median": paper},
         "return_discounted": {"mean": paper if discounted is None else discounted, "sem": sem, "median": paper},
         "episodes": 500,
         "cut_episodes": cut,
+        **extra,
     }
     return write_json(Path(job) / "eval.json", result)
 

@@ -19,6 +19,7 @@ import pirl.report
 from pirl.curve import CURVE_FILE
 from pirl.report.plan import Job, Plan
 from pirl.report.results import load_results, results
+from pirl.report.swarm import swarm_table
 from pirl.report.tables import differences, divergence, references, regret, table2
 from pirl.report.validate import validate
 from pirl.schema import compose_config
@@ -27,7 +28,17 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 #: tests/conf/experiment/small.yaml: one row per flow, PC and the actor-physicist.
 SMALL = [f"hydra.searchpath=[file://{Path(__file__).parent / 'conf'}]", "experiment=small"]
 QUICK = [*SMALL, "report.quick=true"]
-FIGURES = ["s_dist.png", "return_val.png", "sep.png", "return.png", "short.png", "pen_n_sep.png", "ABC.png"]
+FIGURES = [
+    "s_dist.png",
+    "return_val.png",
+    "sep.png",
+    "return.png",
+    "short.png",
+    "pen_n_sep.png",
+    "ABC.png",
+    "swarm_cost.png",
+    "swarm_abc.png",
+]
 
 
 def _report_cli(out_dir):
@@ -52,8 +63,9 @@ def _without_runs(text: str) -> str:
 def test_quick_report_has_every_number_and_figure_and_reruns_nothing(tmp_path):
     """The first run in-process (its jobs through subprocesses), the second through the CLI."""
     done = pirl.report.write_report(compose_config("report", QUICK), tmp_path, progress=False)
-    # PC and AP on two flows, the optimum and PC at φ* on white BK in d = 2 and 3; one seed
-    assert done["jobs_run"] == 8 and done["jobs_reused"] == 0
+    # PC and AP on two flows, the optimum and PC at φ* on white BK in d = 2 and 3, a swarm
+    # of 1 and of 2 under PC; one seed
+    assert done["jobs_run"] == 10 and done["jobs_reused"] == 0
     assert done["figures"] == FIGURES
     text = (tmp_path / "REPORT.md").read_text()
     rows = _table2(text)
@@ -68,6 +80,9 @@ def test_quick_report_has_every_number_and_figure_and_reruns_nothing(tmp_path):
     )
     assert [r[:2] for r in regret_rows] == [(f, m) for f in ("bk", "bk_d3") for m in ("optimal", "PC at φ*")]
     assert [float(r[3]) for r in regret_rows][::2] == [0.0, 0.0]  # the optimum against itself
+    swarm_rows = re.findall(r"^\| ([12]) \| 0 \| (-\d\.\d{4}) \| (\d+\.\d\d) % \|$", text, re.M)
+    assert [r[0] for r in swarm_rows] == ["1", "2"]
+    assert re.search(r"At λ = 0, the largest \|Δ\|/SE of a swimmer's return against M = 1: PC \(swarm\) \d", text)
     assert re.findall(r"!\[[^]]*\]\(([^)]+\.png)\)", text) == FIGURES
     for name in FIGURES:
         data = (tmp_path / name).read_bytes()
@@ -88,13 +103,13 @@ def test_quick_report_has_every_number_and_figure_and_reruns_nothing(tmp_path):
     pngs = {name: (tmp_path / name).read_bytes() for name in FIGURES}
 
     stdout = _report_cli(tmp_path)
-    assert re.search(r": 0 jobs run, 8 reused, 7 figures", stdout), stdout
+    assert re.search(r": 0 jobs run, 10 reused, 9 figures", stdout), stdout
     assert results_files() == cached  # nothing recomputed, nothing rewritten
     again = (tmp_path / "REPORT.md").read_text()
     assert _without_runs(again) == _without_runs(text)  # the same numbers and captions
     assert {name: (tmp_path / name).read_bytes() for name in FIGURES} == pngs  # the same figures
     runs = json.loads((tmp_path / "runs.json").read_text())
-    assert len(runs) == 2 and runs[0]["jobs_run"] == 8 and runs[1]["jobs_run"] == 0
+    assert len(runs) == 2 and runs[0]["jobs_run"] == 10 and runs[1]["jobs_run"] == 0
     assert again.count("jobs run") == 2
 
 
@@ -146,6 +161,32 @@ def test_regret_is_paired_by_seed_against_the_optimum(fixture_plan):
         "| bk | PC at φ* | -0.0950 ± 0.0050 | 73.33 ± 6.67 % |",
         "| bk_d3 | optimal | -0.1200 | 0.00 % |",
         "| bk_d3 | PC at φ* | -0.1750 ± 0.0250 | 25.00 % |",
+    ]
+
+
+def test_the_swarm_table_is_per_grid_point_with_the_jobs_own_regret(fixture_plan):
+    """The swarm method's jobs lie at <method>/<flow>/swimmers_M/cohesion_λ/seed_s; each row
+    is a grid point, its cells mean ± SE over seeds of return_paper and of the jobs' regret;
+    the λ = 0 rows are compared with M = 1 in the SE of the jobs' evaluations (0.01 each:
+    |−0.25 + 0.21| / √(0.01²/2 + 0.01²/3) = 4.38)."""
+    runs = {1: [(-0.20, 0.40), (-0.22, 0.60)], 2: [(-0.25, 0.50), (-0.25, 0.50), (-0.25, 0.50)]}
+    for swimmers, seeds in runs.items():
+        for seed, (paper, share) in enumerate(seeds):
+            point = (("swarm.swimmers", swimmers), ("swarm.cohesion", 0.0))
+            job = Job("s_pc", "bk", None, seed, point)
+            assert job.path(fixture_plan.jobs_dir).relative_to(fixture_plan.jobs_dir) == Path(
+                f"s_pc/bk/swimmers_{swimmers}/cohesion_0.0/seed_{seed}"
+            )
+            write_eval(job.path(fixture_plan.jobs_dir), paper, seed=seed, regret={"mean": share, "sem": 0.01})
+    assert swarm_table(fixture_plan, load_results(fixture_plan)).splitlines() == [
+        "**bk**",
+        "",
+        "| swimmers | cohesion | PC (swarm) | regret PC (swarm) |",
+        "|---|---|---|---|",
+        "| 1 | 0 | -0.2100 ± 0.0100 | 50.00 ± 10.00 % |",
+        "| 2 | 0 | -0.2500 ± 0.0000 | 50.00 ± 0.00 % |",
+        "",
+        "At λ = 0, the largest |Δ|/SE of a swimmer's return against M = 1: PC (swarm) 4.38.",
     ]
 
 
@@ -224,6 +265,7 @@ def test_an_eval_json_of_an_earlier_pirl_is_named_before_any_job_runs(fixture_pl
         ("experiment.methods.hybrid.checkpoint_from=nope", "experiment.methods.hybrid.checkpoint_from must be one of"),
         ("experiment.methods.pc.entry=fit", "experiment.methods.pc.entry must be one of"),
         ("experiment.methods.pc.table=column", "experiment.methods.pc.table must be one of"),
+        ("experiment.methods.pc.entry=swarm", "experiment.methods.pc: the swarm table holds the pirl.swarm methods"),
         (
             "experiment.regret_against=pc",
             "experiment.regret_against must be one of the regret methods ['optimal', ",

@@ -138,20 +138,30 @@ methods:
     grid: {swarm.swimmers: [1, 2, 4, 8, 16], swarm.cohesion: [0.0, 0.1, 1.0]}
     seeds: 2
     table: swarm
+  # the learners train for the discounted objective the optimum solves (loss.gamma=null), on
+  # batches of 40 steps (not the swarm default 50: the quick report's episodes are 40 steps)
   s_ppo_physicist:
     label: PPO-physicist
     entry: swarm
-    overrides: [marl=ppo, marl.value=physicist]
+    overrides: [marl=ppo, marl.value=physicist, loss.gamma=null, collector.rollout_steps=40]
     flows: [bk]
-    grid: {swarm.swimmers: [1, 2, 4, 8], swarm.cohesion: [0.1]}
+    grid: {swarm.swimmers: [1, 2, 4, 8], swarm.cohesion: [0.1, 1.0]}
+    seeds: 2
+    table: swarm
+  s_ippo:
+    label: IPPO (critic)
+    entry: swarm
+    overrides: [marl=ppo, marl.value=critic, marl.centralised=false, loss.gamma=null, collector.rollout_steps=40]
+    flows: [bk]
+    grid: {swarm.swimmers: [1, 2, 4, 8], swarm.cohesion: [0.1, 1.0]}
     seeds: 2
     table: swarm
   s_mappo:
     label: MAPPO (critic)
     entry: swarm
-    overrides: [marl=ppo, marl.value=critic, marl.centralised=true]
+    overrides: [marl=ppo, marl.value=critic, marl.centralised=true, loss.gamma=null, collector.rollout_steps=40]
     flows: [bk]
-    grid: {swarm.swimmers: [1, 2, 4, 8], swarm.cohesion: [0.1]}
+    grid: {swarm.swimmers: [1, 2, 4, 8], swarm.cohesion: [0.1, 1.0]}
     seeds: 2
     table: swarm
 regret_against: optimal

@@ -35,22 +35,19 @@ def _metric(runs: list[dict], key: str) -> dict | None:
 
 def no_cohesion_check(plan: Plan, loaded: Loaded, method: str, flow: str) -> float | None:
     """The largest |Δ|/SE over M of the per-swimmer ``return_paper`` at λ = 0 against M = 1
-    (each swimmer is then the single swimmer's problem, whatever M); None without both."""
-    points = {p: runs for (f, p), runs in loaded[method].items() if f == flow and isinstance(p, tuple)}
-    cells = {
-        dict(p)["swarm.swimmers"]: _metric(runs, "return_paper")
-        for p, runs in points.items()
-        if dict(p).get("swarm.cohesion", 0.0) == 0.0 and "swarm.swimmers" in dict(p)
-    }
-    one = cells.get(1)
-    if one is None or len(cells) < 2:
+    (each swimmer is then the single swimmer's problem, whatever M), the SE that of the
+    evaluation noise (of the mean over seeds, from the jobs' own episode SE: a fixed
+    control's seeds differ by their evaluation episodes alone); None without both."""
+    cells = {}
+    for (f, point), runs in loaded[method].items():
+        p = dict(point) if f == flow and isinstance(point, tuple) else {}
+        if runs and "swarm.swimmers" in p and p.get("swarm.cohesion", 0.0) == 0.0:
+            means, sems = [r["return_paper"]["mean"] for r in runs], [r["return_paper"]["sem"] for r in runs]
+            cells[p["swarm.swimmers"]] = (sum(means) / len(means), math.hypot(*sems) / len(sems))
+    if 1 not in cells or len(cells) < 2:
         return None
-    z = []
-    for m, c in cells.items():
-        if m != 1 and c is not None:
-            se = math.hypot(one["se"], c["se"])
-            z.append(abs(c["mean"] - one["mean"]) / se if se > 0 else math.inf)
-    return max(z) if z else None
+    one, se_one = cells.pop(1)
+    return max(abs(mean - one) / math.hypot(se, se_one) for mean, se in cells.values())
 
 
 def swarm_table(plan: Plan, loaded: Loaded) -> str:

@@ -1,5 +1,5 @@
 # The tests' report (tests/test_report.py): one Table II row per flow, PC and the
-# actor-physicist, passed with hydra.searchpath=[file://<tests/conf>] experiment=small.
+# actor-physicist, white BK's regret table and a swarm table, passed with hydra.searchpath=[file://<tests/conf>] experiment=small.
 # `full` (3 seeds, the references' gains) is only ever filled with hand-written eval.json files.
 defaults:
   - base_experiment
@@ -23,6 +23,14 @@ methods:
     phi_key: baseline.phi
   optimal: {label: optimal, entry: evaluate, overrides: [agent=optimal], flows: [bk, bk_d3], table: regret}
   r_pc: {label: "PC at φ*", entry: evaluate, overrides: [agent=pc], flows: [bk, bk_d3], table: regret}
+  # the swarm table: prescribed control over a grid of swarms (python -m pirl.swarm)
+  s_pc:
+    label: PC (swarm)
+    entry: swarm
+    overrides: [marl=pc]
+    flows: [bk]
+    grid: {swarm.swimmers: [1, 2], swarm.cohesion: [0.0]}
+    table: swarm
 regret_against: optimal
 flow_variants:
   bk_d3: {name: bk, dim: 3}
