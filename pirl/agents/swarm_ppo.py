@@ -269,6 +269,7 @@ class SwarmPPO(SwarmAgent):
             raise ValueError("loss.relative_advantage is not read by marl=ppo (the swarm's advantage is not rescaled)")
 
     def build_actor(self, return_log_prob: bool = True) -> ProbabilisticActor:
+        """The shared actor of ``marl.actor``, starting at the gains ``marl.gains``."""
         actor = self.cfg.marl.actor
         return swarm_actor(
             self.flow,
@@ -282,6 +283,7 @@ class SwarmPPO(SwarmAgent):
         ).to(resolve_dtype(self.cfg.dtype))
 
     def build_value(self, env: SwarmEnv) -> TensorDictModuleBase:
+        """The advantage's value on ``env`` (the training env): the physicist or a critic."""
         marl = self.cfg.marl
         if marl.value == "physicist":  # at the estimator's discount rate ν = −ln(γ)/Δ: it values the return
             flow, swarm = self.flow, self.swarm  # the advantage is computed for
@@ -324,6 +326,8 @@ class SwarmPPO(SwarmAgent):
         return actor.to(env.device)
 
     def train(self, out_dir: Path, progress: bool = True) -> Trained:
+        """TorchRL's Collector over one batched SwarmEnv; ``curve.csv`` every
+        ``train.checkpoint_every`` iterations and at the end (no checkpoint: no resuming)."""
         cfg, flow = self.cfg, self.flow
         started = time.perf_counter()
         base = SwarmEnv(
