@@ -139,7 +139,8 @@ methods:
     seeds: 2
     table: swarm
   # the learners train for the discounted objective the optimum solves (loss.gamma=null), on
-  # batches of 40 steps (not the swarm default 50: the quick report's episodes are 40 steps)
+  # batches of 40 steps (not the swarm default 50: the quick report's episodes are 40 steps),
+  # for 1,000 episodes (at 250 the seeds' regrets spread over 3-6%: docs/swarm_training.md)
   s_ppo_physicist:
     label: PPO-physicist
     entry: swarm
@@ -147,22 +148,25 @@ methods:
     flows: [bk]
     grid: {swarm.swimmers: [1, 2, 4, 8], swarm.cohesion: [0.1, 1.0]}
     seeds: 2
+    train_episodes: 1000
     table: swarm
   s_ippo:
     label: IPPO (critic)
     entry: swarm
     overrides: [marl=ppo, marl.value=critic, marl.centralised=false, loss.gamma=null, collector.rollout_steps=40]
     flows: [bk]
-    grid: {swarm.swimmers: [1, 2, 4, 8], swarm.cohesion: [0.1, 1.0]}
+    grid: {swarm.swimmers: [1, 2, 4, 8], swarm.cohesion: [0.1]}
     seeds: 2
+    train_episodes: 1000
     table: swarm
   s_mappo:
     label: MAPPO (critic)
     entry: swarm
     overrides: [marl=ppo, marl.value=critic, marl.centralised=true, loss.gamma=null, collector.rollout_steps=40]
     flows: [bk]
-    grid: {swarm.swimmers: [1, 2, 4, 8], swarm.cohesion: [0.1, 1.0]}
+    grid: {swarm.swimmers: [1, 2, 4, 8], swarm.cohesion: [0.1]}
     seeds: 2
+    train_episodes: 1000
     table: swarm
 regret_against: optimal
 # Table II columns compared seed by seed (method − against)

@@ -142,6 +142,8 @@ class Plan:
             out.append(f"flow.horizon={self.sizes.horizon}")
         if spec.entry in ("train", "swarm"):
             episodes = self.sizes.ap_paper_episodes if spec.learners else self.sizes.train_episodes
+            if spec.train_episodes is not None and not self.cfg.report.quick:
+                episodes = spec.train_episodes
             out.append(f"train.episodes={episodes}")
         if spec.entry != "swarm" and not any(o in ("baseline=critic", "baseline=none") for o in spec.overrides):
             # quoted: a run directory such as the default quick=True holds an '='

@@ -50,6 +50,8 @@ class MethodConfig:
     grid: dict[str, list[Any]] = field(default_factory=dict)
     #: at most this many of the sizes' seeds (null: all of them)
     seeds: int | None = None
+    #: the training budget of its jobs at full size (null: the sizes' ``train_episodes``)
+    train_episodes: int | None = None
 
 
 @dataclass

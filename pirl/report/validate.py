@@ -98,6 +98,8 @@ def _check_methods(experiment: DictConfig) -> None:
                 )
         if spec.seeds is not None:
             check_int(f"experiment.methods.{method}.seeds", spec.seeds, low=1, high=1000)
+        if spec.train_episodes is not None:
+            check_int(f"experiment.methods.{method}.train_episodes", spec.train_episodes, low=1, high=10**7)
     regret = [m for m, spec in experiment.methods.items() if spec.table == "regret"]
     if regret and experiment.regret_against not in regret:
         raise ValueError(
