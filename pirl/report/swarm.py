@@ -64,7 +64,9 @@ def swarm_table(plan: Plan, loaded: Loaded) -> str:
     for flow in dict.fromkeys(f for m in methods for f in plan.method_flows(m)):
         points = _points(plan, methods, flow)
         here = [m for m in methods if flow in plan.method_flows(m)]
-        with_regret = [m for m in here if any(r.get("regret") for rs in loaded[m].values() for r in rs)]
+        with_regret = [
+            m for m in here if any(r.get("regret") for (f, _), rs in loaded[m].items() if f == flow for r in rs)
+        ]
         keys = [key.rpartition(".")[2] for key, _ in points[0]] if points else []
         header = [*keys, *(specs[m].label for m in here), *(f"regret {specs[m].label}" for m in with_regret)]
         lines = [f"**{flow}**", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
