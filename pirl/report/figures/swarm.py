@@ -25,8 +25,8 @@ _STYLES = {0.0: "-", 0.1: "--", 1.0: ":"}
 
 
 def make_swarm_cost(out_dir: Path, plan: Plan, loaded: Loaded) -> Figure | None:
-    """Fig. swarm_cost: per flow, each swarm method's return per swimmer against M, one line
-    per cohesion λ (mean ± SE over seeds); None without swarm methods."""
+    """Fig. swarm_cost: per flow, each swarm method's discounted return per swimmer against M,
+    one line per cohesion λ (mean ± SE over seeds); None without swarm methods."""
     methods = swarm_methods(plan)
     flows = list(dict.fromkeys(f for m in methods for f in plan.method_flows(m)))
     if not flows:
@@ -39,7 +39,7 @@ def make_swarm_cost(out_dir: Path, plan: Plan, loaded: Loaded) -> Figure | None:
         for m in methods:
             lines: dict[float, list[tuple[int, dict]]] = {}
             for (f, point), runs in loaded[m].items():
-                found = _metric(runs, "return_paper")
+                found = _metric(runs, "return_discounted")
                 if f == flow and isinstance(point, tuple) and found is not None:
                     p = dict(point)
                     lines.setdefault(float(p.get("swarm.cohesion", 0.0)), []).append((p["swarm.swimmers"], found))
@@ -58,15 +58,16 @@ def make_swarm_cost(out_dir: Path, plan: Plan, loaded: Loaded) -> Figure | None:
                     capsize=2,
                     label=f"{specs[m].label}, λ = {cohesion:g}",
                 )
-        ax.set(xscale="log", xlabel="swimmers M", ylabel="return per swimmer", title=flow)
+        ax.set(xscale="log", xlabel="swimmers M", ylabel="discounted return per swimmer", title=flow)
         ax.set_xscale("log", base=2)
     axes[0].legend(fontsize=6)
     png = save_png(fig, out_dir / "swarm_cost.png")
     caption = (
-        "The return per swimmer (`return_paper`: the undiscounted sum of the step rewards, averaged over the "
-        "swarm's swimmers; mean ± SE over seeds) against the swarm's size M, for each swarm method and "
-        "cohesion weight λ, on each flow of the swarm table (which has the numbers, and at λ = 0, where each "
-        "swimmer is the single swimmer's problem whatever M, their largest distance from M = 1 in SE)."
+        "The discounted return per swimmer (`return_discounted`, Σ γ^k r_k averaged over the swarm's swimmers: "
+        "the objective the team optimum solves and the learners train for; mean ± SE over seeds) against the "
+        "swarm's size M, for each swarm method and cohesion weight λ, on each flow of the swarm table (which "
+        "has the numbers in the paper's metric, the regrets, and at λ = 0, where each swimmer is the single "
+        "swimmer's problem whatever M, their largest distance from M = 1 in SE)."
     )
     return Figure("swarm_cost", png, caption)
 
