@@ -40,12 +40,11 @@ from pirl.agents.evaluation import EVAL_SEED_OFFSET
 from pirl.envs.swarm import SwarmEnv
 from pirl.io import write_json
 from pirl.modules.swarm import SwarmOptimal, SwarmPrescribed
-from pirl.physics import theory
 from pirl.physics.config import FlowConfig, check_action_gain
 from pirl.physics.flows import FLOWS
 from pirl.physics.flows.registry import check_known_optimum
 from pirl.physics.swarm import SwarmConfig
-from pirl.physics.swarm_theory import stationary_gains
+from pirl.physics.swarm_theory import flow_stationary_gains
 from pirl.stats import mean_se, summary
 from pirl.validation import check_option
 
@@ -76,7 +75,7 @@ def default_gains(flow: FlowConfig, swarm: SwarmConfig, gains: list[float] | Non
     checked within the action bounds (``name``: the key that gave them)."""
     if gains is not None:
         return [float(g) for g in gains]
-    optimum = stationary_gains(theory.dtilde(flow.D, flow.dim), flow.beta, swarm.cohesion)
+    optimum = flow_stationary_gains(flow, swarm.cohesion)
     return check_gains(f"{name} (null: the stationary optimal gains)", list(optimum))
 
 

@@ -19,16 +19,15 @@ from tensordict.utils import NestedKey
 from torch import Tensor, nn
 from torchrl.envs import DTypeCastTransform, EnvBase
 
-from pirl.envs.swarm import SwarmEnv
+from pirl.envs.swarm import GROUP, SwarmEnv
 from pirl.modules.bk_value import BKValue, _physical
 from pirl.modules.physicist import env_transforms
 from pirl.physics import swarm_theory, theory
 from pirl.physics.config import ACTION_BOUND, check_action_gain
 from pirl.physics.flows.registry import check_known_optimum
-from pirl.physics.swarm import mode_diffusivities
+from pirl.physics.swarm import mode_diffusivities, swarm_force
 from pirl.validation import check_choice, check_int, check_real
 
-GROUP = "agents"
 OBSERVATION_KEY = (GROUP, "observation")
 ACTION_KEY = (GROUP, "action")
 
@@ -269,8 +268,8 @@ class _SwarmAction(nn.Module):
         gains = gains.expand(*observation.shape[:-1], 2)
         if not self.vector:
             return gains.clamp(-ACTION_BOUND, ACTION_BOUND)
-        mean, relative = swarm_modes(observation, self.d)
-        return (gains[..., :1] * mean + gains[..., 1:] * relative).clamp(-ACTION_BOUND, ACTION_BOUND)
+        force = swarm_force(observation[..., : self.d], gains[..., :1], gains[..., 1:], dim=-2)
+        return force.clamp(-ACTION_BOUND, ACTION_BOUND)
 
 
 class _ConstantGains(_SwarmAction):
@@ -314,7 +313,7 @@ class SwarmPrescribed(TensorDictModule):
         base = _swarm_env(env, reads_separation=None)
         flow = base.config
         if gains is None:
-            gains = swarm_theory.stationary_gains(theory.dtilde(flow.D, flow.dim), flow.beta, base.swarm.cohesion)
+            gains = swarm_theory.flow_stationary_gains(flow, base.swarm.cohesion)
         return cls(gains, action_mode=flow.action_mode, d=flow.dim).to(env.device)
 
 

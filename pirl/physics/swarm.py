@@ -87,6 +87,14 @@ def mode_diffusivities(separation_diffusivity: float, swarm: SwarmConfig) -> tup
     return f * separation_diffusivity + own / m, own * (1 - 1 / m)
 
 
+def swarm_force(separation: Tensor, phi_par: Tensor | float, phi_perp: Tensor | float, dim: int) -> Tensor:
+    """The gain mode's force :math:`a_i = φ_∥ \bar s + φ_⊥ (s_i − \bar s)` of the separations
+    ``separation`` with the swimmers along ``dim`` (s̄ their mean there); the gains broadcast
+    against it. The one form of it: the env's substeps and the swarm's vector-mode controls."""
+    mean = separation.mean(dim, keepdim=True)
+    return torch.addcmul(mean * (phi_par - phi_perp), separation, phi_perp)
+
+
 class SwarmFlow(Flow):
     """M separations s_i in one realisation of the pair flow ``pair``, batched over envs.
 
@@ -146,12 +154,6 @@ class SwarmFlow(Flow):
     def _end_step(self, state: State) -> State:
         return self.pair._end_step(state)
 
-    def _force(self, separation: Tensor, gains: tuple[Tensor, Tensor]) -> Tensor:
-        """The gain mode's force φ_∥ s̄ + φ_⊥ (s_i − s̄), component-first [d, M, N]."""
-        phi_par, phi_perp = gains
-        mean = separation.mean(1, keepdim=True)
-        return torch.addcmul(mean * (phi_par - phi_perp), separation, phi_perp)
-
     def _advance(self, state: State, action: Tensor, noise: Tensor) -> tuple[State, Tensor]:
         """The step of every swarm under ``action`` [N, M, action_dim]; the cost [N, M]."""
         cfg, dt, cohesion = self.config, self.config.dt, self.swarm.cohesion
@@ -159,7 +161,7 @@ class SwarmFlow(Flow):
         s = state["separation"]
         if self.gain_mode:
             gains = (action[..., 0].T, action[..., 1].T)  # [M, N] each
-            force = self._force(s, gains)
+            force = swarm_force(s, *gains, dim=1)
         else:
             force = batch_first(action)  # held over the step
             control = force * -dt
@@ -175,7 +177,7 @@ class SwarmFlow(Flow):
             if cohesion:
                 rate.add_((s - s.mean(1, keepdim=True)).square().sum(0), alpha=cohesion)
             if self.gain_mode:  # the force at the substep's end: its cost, and the next substep's push
-                force = self._force(s, gains)
+                force = swarm_force(s, *gains, dim=1)
                 rate.add_(force.square().sum(0))
             weighted.add_(rate, alpha=weight)
             if displacement is not None:

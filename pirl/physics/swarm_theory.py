@@ -19,6 +19,7 @@ from __future__ import annotations
 from torch import Tensor
 
 from pirl.physics import theory
+from pirl.physics.config import FlowConfig
 from pirl.physics.theory import Number, _as64
 from pirl.validation import check_int, check_real
 
@@ -135,6 +136,12 @@ def stationary_gains(dt: float, beta: float, cohesion: float) -> Pair:
     :math:`φ^*(b) = (\tilde D + \sqrt{\tilde D^2 + 4b})/2` (:func:`pirl.physics.theory.optimal_gain`)."""
     check_real("cohesion", cohesion, low=0.0)
     return theory.optimal_gain(dt, beta), theory.optimal_gain(dt, beta + cohesion)
+
+
+def flow_stationary_gains(flow: FlowConfig, cohesion: float) -> Pair:
+    r""":func:`stationary_gains` at the flow's β and :math:`\tilde D = D(d+2)(d−1)`: the default
+    gains of a swarm's prescribed control and of its physicist."""
+    return stationary_gains(theory.dtilde(flow.D, flow.dim), flow.beta, cohesion)
 
 
 def optimal_cost_to_go(

@@ -11,8 +11,7 @@ from matplotlib.figure import Figure as MplFigure
 
 from pirl.envs.swarm import SwarmEnv
 from pirl.io import save_png
-from pirl.physics.swarm_theory import stationary_gains
-from pirl.physics.theory import dtilde
+from pirl.physics.swarm_theory import flow_stationary_gains
 from pirl.report.cache import cache_key, cached
 from pirl.report.figures.common import SEED, Figure
 from pirl.report.plan import Plan
@@ -78,7 +77,7 @@ def abc_trajectories(seed: int = SEED) -> dict[str, np.ndarray]:
     from the periodic cell) [K+1, 3] and the swimmers' x_i = x_0 − s_i [K+1, M, 3]."""
     env = SwarmEnv("abc", **ABC_SWARM, num_envs=1, seed=seed, dtype="float64")
     cfg = env.config
-    gains = torch.tensor(stationary_gains(dtilde(cfg.D, cfg.dim), cfg.beta, ABC_SWARM["cohesion"]))
+    gains = torch.tensor(flow_stationary_gains(cfg, ABC_SWARM["cohesion"]))
     action = gains.to(torch.float64).expand(1, env.swimmers, 2)
     env.reset()
     target, separations = [], []
