@@ -27,7 +27,6 @@ from torchrl.data import Bounded, TensorSpec
 from pirl.envs.gym import _check_seed
 from pirl.envs.swarm import SwarmEnv
 from pirl.physics.config import FlowConfig
-from pirl.physics.swarm import SwarmConfig
 
 # what the API's calls return, one entry per agent
 Observations = dict[str, np.ndarray]
@@ -59,12 +58,12 @@ class SwarmParallelEnv(ParallelEnv[str, np.ndarray, np.ndarray]):
 
     Args:
         flow: ``bk``, ``bk_colored``, ``abc``, ``taylor_green`` or a :class:`FlowConfig`.
-        swarm: the swarm's :class:`~pirl.physics.swarm.SwarmConfig`, or its fields:
-        swimmers, cohesion, target_noise, observe_mean, neighbours: M, λ, f, s̄ observed, k
-            (the config's defaults for those not given), validated by it.
-        dtype: ``float32`` (default) or ``float64``, of the physics and of the spaces.
-        device: where the physics runs (observations are copied to numpy each step).
-        **flow_overrides: the flow's parameters (``kappa=0.0``, ``action_mode="vector"``, …).
+        **kwargs: :class:`SwarmEnv`'s keywords but ``num_envs`` and ``seed``: the swarm
+            (``swarm=`` a :class:`~pirl.physics.swarm.SwarmConfig`, or its fields ``swimmers``,
+            ``cohesion``, ``target_noise``, ``observe_mean``, ``neighbours``), ``dtype``
+            (``float32`` by default, of the physics and of the spaces), ``device`` (where the
+            physics runs; observations are copied to numpy each step) and the flow's
+            parameters (``kappa=0.0``, ``action_mode="vector"``, …).
 
     Attributes:
         swarm_env: the :class:`SwarmEnv` underneath; its generator draws the starts and noise.
@@ -80,36 +79,11 @@ class SwarmParallelEnv(ParallelEnv[str, np.ndarray, np.ndarray]):
     metadata: ClassVar[dict[str, Any]] = {"name": "pirl_swarm_v0", "render_modes": [], "is_parallelizable": True}
     render_mode = None
 
-    def __init__(
-        self,
-        flow: str | FlowConfig = "bk",
-        *,
-        swarm: SwarmConfig | None = None,
-        swimmers: int | None = None,
-        cohesion: float | None = None,
-        target_noise: float | None = None,
-        observe_mean: bool | None = None,
-        neighbours: int | None = None,
-        dtype: str | torch.dtype = "float32",
-        device: torch.device | str | None = None,
-        **flow_overrides: Any,
-    ):
+    def __init__(self, flow: str | FlowConfig = "bk", **kwargs: Any):
         for name, instead in (("num_envs", "it is one swarm"), ("seed", "seed it with reset(seed=...)")):
-            if name in flow_overrides:
+            if name in kwargs:
                 raise ValueError(f"{name}: {type(self).__name__} takes no {name} ({instead})")
-        self.swarm_env = env = SwarmEnv(
-            flow,
-            swarm=swarm,
-            swimmers=swimmers,
-            cohesion=cohesion,
-            target_noise=target_noise,
-            observe_mean=observe_mean,
-            neighbours=neighbours,
-            num_envs=1,
-            device=device,
-            dtype=dtype,
-            **flow_overrides,
-        )
+        self.swarm_env = env = SwarmEnv(flow, num_envs=1, **kwargs)
         self.possible_agents = [f"swimmer_{i}" for i in range(env.swimmers)]
         self.agents: list[str] = []
         observation = env.observation_spec[env.group, "observation"]
