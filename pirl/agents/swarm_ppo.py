@@ -35,16 +35,14 @@ from pirl.agents.base import Trained
 from pirl.agents.run_log import RunLog
 from pirl.agents.swarm import MarlConfig, SwarmAgent, check_gains, default_gains, register_marl
 from pirl.curve import LearningCurve
-from pirl.envs.swarm import SwarmEnv
+from pirl.envs.swarm import GROUP, SwarmEnv
 from pirl.envs.swimmer import resolve_dtype
 from pirl.modules.actor import ACTIVATIONS
 from pirl.modules.swarm import SwarmPhysicistValue
-from pirl.physics import theory
 from pirl.physics.config import ACTION_BOUND, FlowConfig
-from pirl.physics.swarm import SwarmConfig, mode_diffusivities
+from pirl.physics.swarm import SwarmConfig
 from pirl.validation import check_choice, check_int, check_layers, check_real
 
-GROUP = "agents"
 #: The group's keys the loss reads and the estimator writes.
 KEYS = {
     "action": (GROUP, "action"),
@@ -285,20 +283,9 @@ class SwarmPPO(SwarmAgent):
     def build_value(self, env: SwarmEnv) -> TensorDictModuleBase:
         """The advantage's value on ``env`` (the training env): the physicist or a critic."""
         marl = self.cfg.marl
-        if marl.value == "physicist":  # at the estimator's discount rate ν = −ln(γ)/Δ: it values the return
-            flow, swarm = self.flow, self.swarm  # the advantage is computed for
-            return SwarmPhysicistValue(
-                self.gains,
-                beta=flow.beta,
-                cohesion=swarm.cohesion,
-                kappa=mode_diffusivities(env.flow.separation_diffusivity, swarm),
-                nu=-math.log(self.gamma) / flow.delta,
-                horizon=flow.horizon,
-                delta=flow.delta,
-                d=flow.dim,
-                dtilde=theory.dtilde(flow.D, flow.dim),
-                observation_width=swarm.observation_dim(flow),
-            ).to(env.device)
+        if marl.value == "physicist":  # at the estimator's discount rate ν = −ln(γ)/Δ: it values the
+            # return the advantage is computed for
+            return SwarmPhysicistValue.from_env(env, self.gains, nu=-math.log(self.gamma) / self.flow.delta)
         critic = swarm_critic(self.flow, self.swarm, marl.critic.hidden, marl.centralised)
         return critic.to(resolve_dtype(self.cfg.dtype))
 

@@ -222,27 +222,27 @@ class SwarmPhysicistValue(TensorDictModule):
         one that leaves its observation and time alone): β, ν, T, Δ, d from its flow, λ
         from its swarm, (κ_∥, κ_⊥) from :func:`pirl.physics.swarm.mode_diffusivities`,
         D̃ = D(d+2)(d−1) unless ``dtilde`` is given and the stationary optimal gains
-        (:func:`pirl.physics.swarm_theory.stationary_gains`) unless ``phi`` is; on the env's device."""
+        (:func:`pirl.physics.swarm_theory.stationary_gains`) unless ``phi`` is; ``kwargs`` are
+        the constructor's, overriding those read off the env (``nu=…``: another discount rate);
+        on the env's device."""
         base = _swarm_env(env)
         flow, swarm = base.config, base.swarm
         if dtilde is None:
             dtilde = theory.dtilde(flow.D, flow.dim)
         if phi is None:
             phi = swarm_theory.stationary_gains(dtilde, flow.beta, swarm.cohesion)
-        value = cls(
-            phi,
-            beta=flow.beta,
-            cohesion=swarm.cohesion,
-            kappa=mode_diffusivities(base.flow.separation_diffusivity, swarm),
-            nu=flow.nu,
-            horizon=flow.horizon,
-            delta=flow.delta,
-            d=flow.dim,
-            dtilde=dtilde,
-            observation_width=env.observation_spec[OBSERVATION_KEY].shape[-1],
-            **kwargs,
-        )
-        return value.to(env.device)
+        constants = {
+            "beta": flow.beta,
+            "cohesion": swarm.cohesion,
+            "kappa": mode_diffusivities(base.flow.separation_diffusivity, swarm),
+            "nu": flow.nu,
+            "horizon": flow.horizon,
+            "delta": flow.delta,
+            "d": flow.dim,
+            "dtilde": dtilde,
+            "observation_width": env.observation_spec[OBSERVATION_KEY].shape[-1],
+        }
+        return cls(phi, **(constants | kwargs)).to(env.device)
 
     @property
     def phi(self) -> tuple[float, float]:
