@@ -8,7 +8,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 
-from pirl.envs.swimmer import SwimmerEnv
+from pirl.envs.swimmer import SwimmerEnv, is_cut
 from pirl.physics.config import ACTION_BOUND, FlowConfig
 from pirl.physics.flows import Flow
 from pirl.physics.swarm import SwarmConfig, SwarmFlow
@@ -124,6 +124,10 @@ class SwarmEnv(SwimmerEnv):
             **{GROUP: Composite({key: agent_flag.clone() for key in _AGENT_FLAGS}, shape=agents)},
             shape=(n,),
         )
+
+    def _cut(self) -> torch.Tensor:
+        """A swarm is cut when any of its swimmers is past ``max_separation``, [N, 1]."""
+        return is_cut(self.flow.separation(self._state), self.config.max_separation).any(-1, keepdim=True)
 
     def _observation(self) -> tuple[torch.Tensor, torch.Tensor]:
         """The swimmers' ``observation`` [N, M, ·] and the ``time`` [N, 1]."""

@@ -282,11 +282,13 @@ class SwimmerEnv(EnvBase):
         self._state, cost = self.flow.step(self._state, action, self.rng)
         self._steps = self._steps + 1
         observation, time = self._observation()
-        # an env is cut when any of its separations is (a swarm's: any swimmer's)
-        cut = is_cut(self.flow.separation(self._state), self.config.max_separation).reshape(self.num_envs, -1)
-        cut = cut.any(-1, keepdim=True)
+        cut = self._cut()
         truncated = (self._steps >= self._limits).unsqueeze(-1) | cut
         return Transition(observation, time, (-cost).unsqueeze(-1), torch.zeros_like(cut), truncated, cut)
+
+    def _cut(self) -> torch.Tensor:
+        """Whether each env's state is past ``max_separation``, [N, 1]."""
+        return is_cut(self.flow.separation(self._state), self.config.max_separation).unsqueeze(-1)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         step = self.advance(tensordict.get("action"))
