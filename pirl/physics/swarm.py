@@ -87,11 +87,15 @@ def mode_diffusivities(separation_diffusivity: float, swarm: SwarmConfig) -> tup
     return f * separation_diffusivity + own / m, own * (1 - 1 / m)
 
 
-def swarm_force(separation: Tensor, phi_par: Tensor | float, phi_perp: Tensor | float, dim: int) -> Tensor:
+def swarm_force(
+    separation: Tensor, phi_par: Tensor | float, phi_perp: Tensor | float, dim: int, mean: Tensor | None = None
+) -> Tensor:
     """The gain mode's force :math:`a_i = φ_∥ \bar s + φ_⊥ (s_i − \bar s)` of the separations
-    ``separation`` with the swimmers along ``dim`` (s̄ their mean there); the gains broadcast
-    against it. The one form of it: the env's substeps and the swarm's vector-mode controls."""
-    mean = separation.mean(dim, keepdim=True)
+    ``separation`` with the swimmers along ``dim`` (s̄ their mean there, or ``mean`` where the
+    caller has it); the gains broadcast against it. The one form of it: the env's substeps
+    and the swarm's vector-mode controls."""
+    if mean is None:
+        mean = separation.mean(dim, keepdim=True)
     return torch.addcmul(mean * (phi_par - phi_perp), separation, phi_perp)
 
 
@@ -174,10 +178,11 @@ class SwarmFlow(Flow):
             state, moved = self._substep(state, control, substep_increments)
             s = state["separation"]
             rate = cfg.beta * s.square().sum(0)
+            mean = s.mean(1, keepdim=True) if cohesion or self.gain_mode else None  # s̄, once a substep
             if cohesion:
-                rate.add_((s - s.mean(1, keepdim=True)).square().sum(0), alpha=cohesion)
+                rate.add_((s - mean).square().sum(0), alpha=cohesion)
             if self.gain_mode:  # the force at the substep's end: its cost, and the next substep's push
-                force = swarm_force(s, *gains, dim=1)
+                force = swarm_force(s, *gains, dim=1, mean=mean)
                 rate.add_(force.square().sum(0))
             weighted.add_(rate, alpha=weight)
             if displacement is not None:
