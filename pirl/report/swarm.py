@@ -8,7 +8,7 @@ from typing import Any
 
 from pirl.report.plan import Plan
 from pirl.report.results import Loaded, cell
-from pirl.report.tables import _fmt, _percent
+from pirl.report.tables import format_cell, format_percent
 
 Point = tuple[tuple[str, Any], ...]
 
@@ -74,10 +74,10 @@ def swarm_table(plan: Plan, loaded: Loaded) -> str:
             out = _columns(point)
             for m in here:
                 runs = loaded[m].get((flow, point), [])
-                out.append(_fmt(_metric(runs, "return_paper")) if point in plan.points(m) else "—")
+                out.append(format_cell(_metric(runs, "return_paper")) if point in plan.points(m) else "—")
             for m in with_regret:
                 runs = [r for r in loaded[m].get((flow, point), []) if r.get("regret")]
-                out.append(_percent([r["regret"]["mean"] for r in runs]) if runs else "—")
+                out.append(format_percent([r["regret"]["mean"] for r in runs]) if runs else "—")
             lines.append("| " + " | ".join(out) + " |")
         checks = [(specs[m].label, no_cohesion_check(plan, loaded, m, flow)) for m in here]
         checks = [f"{label} {z:.2f}" for label, z in checks if z is not None]

@@ -32,7 +32,7 @@ def divergence(plan: Plan, res: Results) -> str:
     )
 
 
-def _fmt(cell: dict | None, signed: bool = False) -> str:
+def format_cell(cell: dict | None, signed: bool = False) -> str:
     """``mean ± se`` to 4 decimals (no SE for one seed); ``failed`` where no seed finished."""
     if cell is None:
         return "failed"
@@ -42,10 +42,10 @@ def _fmt(cell: dict | None, signed: bool = False) -> str:
 
 def _learners_fmt(cell: dict | None) -> str:
     """A ``learners`` method's cell (``ap_paper``, many independent learners whose
-    divergences dominate the mean): :func:`_fmt`, then the median and the diverged share."""
+    divergences dominate the mean): :func:`format_cell`, then the median and the diverged share."""
     if cell is None:
-        return _fmt(cell)
-    return f"{_fmt(cell)} (median {cell['median']:.4f}; {cell['diverged']} of {cell['n']} diverged)"
+        return format_cell(cell)
+    return f"{format_cell(cell)} (median {cell['median']:.4f}; {cell['diverged']} of {cell['n']} diverged)"
 
 
 def table2(plan: Plan, res: Results) -> tuple[str, str]:
@@ -63,9 +63,12 @@ def table2(plan: Plan, res: Results) -> tuple[str, str]:
         cells = [res[m].get(key) for m in methods]
         pc, ap = res["pc"].get(key), res["ap"].get(key)
         gain = {"mean": ap["mean"] - pc["mean"], "se": (ap["se"] ** 2 + pc["se"] ** 2) ** 0.5} if pc and ap else None
-        shown = [(_learners_fmt if spec.learners else _fmt)(c) for spec, c in zip(methods.values(), cells, strict=True)]
+        shown = [
+            (_learners_fmt if spec.learners else format_cell)(c)
+            for spec, c in zip(methods.values(), cells, strict=True)
+        ]
         out = [row.flow, f"{row.phi:g}", f"{row.paper_pc:.5f}", f"{row.paper_ap:.5f}", *shown]
-        out += [_fmt(gain, signed=True), f"{row.paper_ap - row.paper_pc:+.4f}"]
+        out += [format_cell(gain, signed=True), f"{row.paper_ap - row.paper_pc:+.4f}"]
         lines.append("| " + " | ".join(out) + " |")
         flat = [v for c in cells for v in ((c["mean"], c["se"]) if c else ("", ""))]
         writer.writerow([row.flow, row.phi, row.paper_pc, row.paper_ap, *flat])
@@ -86,8 +89,8 @@ def references(plan: Plan, res: Results, discounted: Results) -> str:
             best = max(candidates, key=lambda p: candidates[p]["mean"])
             gains = ", ".join(f"{p:g}" for p in sorted(candidates))
             lines.append(
-                f"| {flow} | best PC over φ ∈ {{{gains}}} | {best:g} | {_fmt(candidates[best])} | "
-                f"{_fmt(discounted['pc'][(flow, best)])} |"
+                f"| {flow} | best PC over φ ∈ {{{gains}}} | {best:g} | {format_cell(candidates[best])} | "
+                f"{format_cell(discounted['pc'][(flow, best)])} |"
             )
     for method, spec in plan.cfg.experiment.methods.items():
         if spec.table in ("regret", "swarm"):
@@ -96,11 +99,12 @@ def references(plan: Plan, res: Results, discounted: Results) -> str:
             flow, phi = key
             if spec.table == "references" or flow not in plan.flows:
                 gain = "—" if phi is None else f"{phi:.4g}"
-                lines.append(f"| {flow} | {spec.label} | {gain} | {_fmt(found)} | {_fmt(discounted[method][key])} |")
+                cells = f"{format_cell(found)} | {format_cell(discounted[method][key])}"
+                lines.append(f"| {flow} | {spec.label} | {gain} | {cells} |")
     return "\n".join(lines) + "\n"
 
 
-def _percent(values: list[float]) -> str:
+def format_percent(values: list[float]) -> str:
     """``mean ± se`` of fractions, in percent to 2 decimals (no SE for one value)."""
     mean, se = mean_se([100 * v for v in values])
     return f"{mean:.2f}" + ("" if math.isnan(se) else f" ± {se:.2f}") + " %"
@@ -126,7 +130,9 @@ def regret(plan: Plan, loaded: Loaded) -> str:
                 for r in runs
                 if r["seed"] in optimum
             ]
-            lines.append(f"| {flow} | {spec.label} | {_fmt(J)} | {_percent(paired) if paired else 'failed'} |")
+            lines.append(
+                f"| {flow} | {spec.label} | {format_cell(J)} | {format_percent(paired) if paired else 'failed'} |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -150,6 +156,6 @@ def differences(plan: Plan, loaded: Loaded) -> str:
                 for r in loaded[method].get(key, [])
                 if r["seed"] in theirs
             ]
-            out.append(_fmt(cell(paired), signed=True) + f" ({len(paired)})" if paired else "failed")
+            out.append(format_cell(cell(paired), signed=True) + f" ({len(paired)})" if paired else "failed")
         lines.append("| " + " | ".join(out) + " |")
     return "\n".join(lines) + "\n"
