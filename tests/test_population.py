@@ -80,11 +80,17 @@ MEMBERS = [["seed=0", "{key}=0.6"], ["seed=1", "{key}=0.9"], ["seed=2", "{key}=1
         (["agent=ppo", "baseline=critic", "loss.entropy_coeff=0.01"], "agent.actor.init_gain"),
         (["agent=ppo", "baseline=physicist", "loss.normalize_advantage=true", "baseline.dtilde=null"], "baseline.phi"),
     ],
-    ids=["a2c-physicist-tracking", "a2c-physicist-calibrated", "ppo-critic-entropy", "ppo-physicist-normalised"],
+    ids=[
+        "a2c-physicist-tracking",
+        "a2c-physicist-calibrated-annealed",
+        "ppo-critic-entropy",
+        "ppo-physicist-normalised",
+    ],
 )
 def test_members_after_three_updates_are_their_separate_runs(tmp_path, agent, key):
     """In float64, each member's actor after its 3 updates equals its separate run's to
-    1e-10 (the stacked matmuls round in another order), at its own seed, gain and lr;
+    1e-10 (the stacked matmuls round in another order), at its own seed, gain and lr (and
+    with ``baseline=tracking``, its lr annealed as the separate run's);
     so do a tracking physicist's gain and a calibrated one's D̃ and κ (each member fits its
     own), at every iteration and at the end."""
     configs = [compose_config("train", [*TINY, *agent, *(o.format(key=key) for o in over)]) for over in MEMBERS]
@@ -132,6 +138,17 @@ def test_prescribed_control_members_are_their_separate_evaluations_bit_for_bit(t
         train_population(trained, progress=False), evaluate_population(members, progress=False), strict=True
     ):
         assert result == again
+
+
+def test_an_annealed_learning_rate_falls_linearly_over_the_run(tmp_path):
+    """``optim.anneal_lr``: the update after batch k of K is at lr (1 − (k − 1)/K); the last
+    of the 3 here at lr/3, where the run without it stays at lr."""
+    for anneal, last in ((True, 0.006 / 3), (False, 0.006)):
+        over = [*TINY, "agent=a2c", "baseline.dtilde=null", "optim.lr=0.006", f"optim.anneal_lr={anneal}"]
+        train(compose_config("train", over), tmp_path / str(anneal), progress=False)
+        state = load_checkpoint(tmp_path / str(anneal) / "checkpoint.pt")
+        assert state["iteration"] == 3
+        assert state["optim"]["param_groups"][0]["lr"] == pytest.approx(last, rel=1e-12)
 
 
 @pytest.mark.device

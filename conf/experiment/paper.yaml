@@ -30,8 +30,8 @@ methods:
     extra_phis: {bk_colored: [0.4, 0.45, 0.5, 0.55, 0.65], abc: [0.8, 0.9, 1.0, 1.2, 1.4]}
   ap: {label: actor-physicist, entry: train, overrides: [agent=a2c, baseline=physicist], phi_key: baseline.phi}
   # the self-consistent physicist: baseline=tracking without its calibration (the TD(0)
-  # advantage, all critic, at lr 1e-3, whose update noise sets the final gain's spread),
-  # and with the a2c defaults (lambda = 1, lr 3e-3)
+  # advantage, all critic, at the preset's annealed learning rate), and with the a2c
+  # defaults (lambda = 1, lr 3e-3)
   ap_track:
     label: actor-physicist (tracking, TD(0))
     entry: train
@@ -51,8 +51,9 @@ methods:
   # the physicist plus a learned residual V_phi + f_theta, f_theta trained on the same GAE targets
   ap_resid: {label: actor-physicist (residual), entry: train, overrides: [agent=a2c, baseline=physicist_residual], phi_key: baseline.phi}
   hybrid: {label: hybrid, entry: evaluate, overrides: [agent=hybrid], phi_key: baseline.phi, checkpoint_from: ap}
-  # the paper's second open question: the hybrid's threshold on principle, μ_n − z σ_n of
-  # prescribed control's own window mean of the advantage (z = 1.645: a one-sided 5% test)
+  # the paper's second open question: the hybrid's threshold on principle, from prescribed
+  # control's own window means of the advantage: the fallback acts in 5% of the episodes of
+  # an actor as good as PC
   hybrid_auto:
     label: hybrid (auto threshold)
     entry: evaluate
@@ -91,10 +92,13 @@ methods:
     overrides: [agent=a2c, baseline=physicist, baseline.dtilde=null, loss.gamma=null]
     flows: [bk, bk_d3]
     table: regret
+  # the white-BK rows keep the tracking physicist at a constant lr 1e-3: at the preset's
+  # annealed 5e-3 the discounted objective's gain falls below where rare escapes cost most
+  # (d = 3: 14 and 18 cut episodes in two seeds; docs/calibration.md)
   r_ap_track:
     label: actor-physicist (tracking, TD(0))
     entry: train
-    overrides: [agent=a2c, baseline=tracking, baseline.calibrate=false, baseline.dtilde=null, loss.gamma=null]
+    overrides: [agent=a2c, baseline=tracking, baseline.calibrate=false, baseline.dtilde=null, loss.gamma=null, optim.lr=0.001, optim.anneal_lr=false]
     flows: [bk, bk_d3]
     table: regret
   r_ap_resid:
@@ -106,7 +110,7 @@ methods:
   r_ap_calib:
     label: actor-physicist (calibrated)
     entry: train
-    overrides: [agent=a2c, baseline=tracking, baseline.dtilde=null, loss.gamma=null]
+    overrides: [agent=a2c, baseline=tracking, baseline.dtilde=null, loss.gamma=null, optim.lr=0.001, optim.anneal_lr=false]
     flows: [bk, bk_d3]
     table: regret
   r_a2c: {label: A2C (critic), entry: train, overrides: [agent=a2c, baseline=critic, loss.gamma=null], flows: [bk, bk_d3], table: regret}

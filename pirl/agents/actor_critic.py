@@ -36,6 +36,7 @@ from torchrl.objectives import LossModule
 from tqdm.auto import tqdm
 
 from pirl.agents.base import Agent, AgentConfig, Trained
+from pirl.agents.options import lr_scale
 from pirl.agents.run_log import RunLog
 from pirl.checkpoint import resume_checkpoint, trained_checkpoint, training_config
 from pirl.curve import LearningCurve
@@ -164,6 +165,13 @@ def training_frames(cfg: DictConfig, n_steps: int) -> int:
     of ``n_steps`` steps, rounded up to whole collector batches."""
     frames_per_batch = cfg.collector.num_envs * cfg.collector.rollout_steps
     return math.ceil(cfg.train.episodes * n_steps / frames_per_batch) * frames_per_batch
+
+
+def anneal(optim: torch.optim.Optimizer, cfg: DictConfig, iteration: int, n_steps: int) -> None:
+    """Set ``optim``'s learning rate for the updates of batch ``iteration`` (``optim.anneal_lr``)."""
+    iterations = training_frames(cfg, n_steps) // (cfg.collector.num_envs * cfg.collector.rollout_steps)
+    for group in optim.param_groups:
+        group["lr"] = cfg.optim.lr * lr_scale(cfg.optim, iteration, iterations)
 
 
 def training_collector(cfg: DictConfig, env: EnvBase, actor: TensorDictModuleBase, n_steps: int) -> Collector:
@@ -406,6 +414,7 @@ class ActorCriticAgent(Agent):
                 bar.set_postfix(episodes=episodes, mean_return=f"{mean_return:.4f}")
             run_log.update(curve)
             log.info("iteration %d: %d episodes, mean action %.4f", iteration, episodes, mean_action)
+            anneal(optim, cfg, iteration, flow.n_steps)
             self.optimise(loss_module, optim, data, iteration)
             self.baseline.after_update(value, actor, data)
             collector.update_policy_weights_()

@@ -53,11 +53,20 @@ class OptimConfig:
     lr: float = 3e-3
     #: gradients are clipped to this global norm
     max_grad_norm: float = 1.0
+    #: decay the learning rate linearly from ``lr`` towards 0 over the run's iterations
+    #: (the ``anneal_lr`` of TorchRL's PPO and A2C scripts): fast early, settled at the end
+    anneal_lr: bool = False
 
     def validate(self, prefix: str = "optim") -> OptimConfig:
         check_real(f"{prefix}.lr", self.lr, low=0.0, high=1.0, low_open=True)
         check_real(f"{prefix}.max_grad_norm", self.max_grad_norm, low=0.0, low_open=True)
         return self
+
+
+def lr_scale(optim: OptimConfig, iteration: int, iterations: int) -> float:
+    """The factor on ``optim.lr`` of the updates after collecting batch ``iteration`` (1, 2, …)
+    of ``iterations``: a function of the iteration alone, so a resumed run continues it."""
+    return 1.0 - (iteration - 1) / iterations if optim.anneal_lr else 1.0
 
 
 @dataclass

@@ -56,6 +56,7 @@ from tqdm.auto import tqdm
 from pirl.agents import Agent, check_run
 from pirl.agents.actor_critic import ActorCriticAgent, estimate_advantage, training_frames, whole_episodes
 from pirl.agents.evaluation import EVAL_SEED_OFFSET, evaluation_result, reference_result
+from pirl.agents.options import lr_scale
 from pirl.agents.run_log import RunLog
 from pirl.checkpoint import _flat, checkpoint_to_resume, training_config
 from pirl.curve import LearningCurve, plot_learning_curve
@@ -73,7 +74,7 @@ log = logging.getLogger(__name__)
 #: The keys whose values may differ between the members of one population.
 BATCHABLE = ("seed", "baseline.phi", "agent.phi", "agent.actor.init_gain", "optim.lr", "loss.entropy_coeff")
 #: Keys that may differ in an evaluation of trained members (each evaluates its own checkpoint).
-EVALUATION_BATCHABLE = (*BATCHABLE, "agent.checkpoint", "agent.window", "agent.threshold", "agent.z")
+EVALUATION_BATCHABLE = (*BATCHABLE, "agent.checkpoint", "agent.window", "agent.threshold", "agent.z", "agent.alpha")
 #: Keys that bear on no result (where a run logs, whether it resumes).
 FREE = ("train.resume", "logger.", "baseline.cache_dir")
 #: The population's state, in its first member's directory.
@@ -153,10 +154,10 @@ class MemberAdam:
             p.grad = None
 
     @torch.no_grad()
-    def step(self) -> None:
-        """One Adam step of every parameter with a gradient, each line of the update one
-        ``torch._foreach`` op over all of them (the same ops, in the same order, as one
-        parameter at a time)."""
+    def step(self, scale: float = 1.0) -> None:
+        """One Adam step of every parameter with a gradient, at ``scale`` times each member's
+        learning rate, each line of the update one ``torch._foreach`` op over all of them
+        (the same ops, in the same order, as one parameter at a time)."""
         self.steps += 1
         beta1, beta2 = self.betas
         correction1, correction2_sqrt = 1 - beta1**self.steps, math.sqrt(1 - beta2**self.steps)
@@ -172,7 +173,7 @@ class MemberAdam:
         denoms = torch._foreach_sqrt(exp_avg_sqs)
         torch._foreach_div_(denoms, correction2_sqrt)
         torch._foreach_add_(denoms, self.eps)
-        step_size = self.lrs / correction1
+        step_size = self.lrs * scale / correction1
         sizes = [step_size.to(p.dtype).view(-1, *(1,) * (p.ndim - 1)).expand_as(p) for p in params]
         updates = torch._foreach_mul(sizes, exp_avgs)
         torch._foreach_div_(updates, denoms)
@@ -280,6 +281,7 @@ class Population:
         frames = flat.numel() // self.size
         schedules = [m.agent.minibatches(frames, self.generators.generators[i]) for i, m in enumerate(self.members)]
         params = list(self.loss.parameters())
+        scale = lr_scale(self.cfg.optim, iteration, training_frames(self.cfg, self.flow.n_steps) // frames)
         for step in zip(*schedules, strict=True):
             if isinstance(step[0], slice):
                 batch = flat
@@ -291,7 +293,7 @@ class Population:
             self.optim.zero_grad()
             total.backward()
             clip_member_gradients(params, self.cfg.optim.max_grad_norm, self.size, iteration)
-            self.optim.step()
+            self.optim.step(scale)
 
     def train(self, progress: bool = True) -> float:
         """Train every member (resuming from ``population.pt`` with ``train.resume``);

@@ -30,7 +30,7 @@ from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
 from torchrl.objectives import ClipPPOLoss, ValueEstimators
 from tqdm.auto import tqdm
 
-from pirl.agents.actor_critic import _step, training_collector, whole_episodes
+from pirl.agents.actor_critic import _step, anneal, training_collector, whole_episodes
 from pirl.agents.base import Trained
 from pirl.agents.run_log import RunLog
 from pirl.agents.swarm import MarlConfig, SwarmAgent, check_gains, default_gains, register_marl
@@ -354,6 +354,7 @@ class SwarmPPO(SwarmAgent):
                 mean_gain=centroid_gain if flow.action_mode == "gain" else math.nan,
             )
             run_log.update(curve)
+            anneal(optim, cfg, iteration, flow.n_steps)
             self.optimise(loss, optim, params, data, iteration)
             collector.update_policy_weights_()
             bar.update(min(iteration * frames_per_batch // flow.n_steps, cfg.train.episodes) - bar.n)
