@@ -135,6 +135,11 @@ BAD = [
     (["agent=hybrid", "agent.threshold=maybe"], "agent.threshold must be a real number or 'auto', got 'maybe'"),
     (["agent=hybrid", "agent.z=2"], "agent.z is read with agent.threshold=auto only, got 2.0"),
     (["agent=hybrid", "agent.threshold=auto", "agent.z=11"], "agent.z must be in [-10, 10], got 11.0"),
+    (["agent=hybrid", "agent.threshold=auto", "agent.alpha=1"], "agent.alpha must be in (0, 1), got 1.0"),
+    (
+        ["agent=hybrid", "agent.alpha=0.1"],
+        "agent.alpha is read with agent.threshold=auto and agent.z=null only, got 0.1",
+    ),
     (["agent=ap_paper", "agent.lr=0"], "agent.lr must be in (0, 1], got 0.0"),
     (
         ["agent=ap_paper", "agent.hidden=[32,-1]"],

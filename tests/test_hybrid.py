@@ -190,6 +190,32 @@ def test_an_auto_threshold_is_mu_minus_z_sigma():
     assert agent.threshold(physicist) == mu - 1.5 * sigma and sigma > 0
 
 
+def test_the_default_auto_threshold_makes_an_actor_as_good_as_pc_fall_back_in_alpha_of_episodes():
+    """With agent.z null, prescribed control as its own actor (each fallback a false alarm)
+    falls back in a share α of its episodes, within 2 binomial SE, on episodes other than the
+    ones that set the threshold; μ_n − z σ_n at the Bonferroni z of α over an episode's
+    windows, a normal-theory rule, falls back in far more (the window means' tails are heavy)."""
+    from statistics import NormalDist
+
+    from pirl.agents.hybrid import pc_advantage_statistics, pc_episode_quantile
+
+    episodes = 1024
+    env = TransformedEnv(SwimmerEnv("bk", num_envs=episodes, seed=5, horizon=1.0), PreviousReward())
+    config, window, phi, alpha = env.base_env.config, 2, 0.574, 0.05
+    physicist = PhysicistValue.from_config(config, phi=phi, dtype=torch.float64)
+    mu, sigma = pc_advantage_statistics(config, phi, physicist, window)
+    bonferroni = mu - NormalDist().inv_cdf(1 - alpha * window / config.n_steps) * sigma
+    control = prescribed_control(config, phi)
+    shares = []
+    for threshold in (pc_episode_quantile(config, phi, physicist, window, alpha), bonferroni):
+        policy = HybridPolicy(control, control, physicist, window=window, threshold=threshold)
+        with torch.no_grad():
+            steps = env.rollout(config.n_steps, policy, break_when_any_done=False)
+        shares.append(steps["fallback"].any(-2).double().mean().item())
+    se = math.sqrt(alpha * (1 - alpha) / episodes)
+    assert abs(shares[0] - alpha) <= 2 * se and shares[1] > alpha + 4 * se, shares
+
+
 def test_the_auto_threshold_statistics_follow_the_physicists_own_gain():
     """The same fallback gain valued by physicists of two gains (agent.phi apart from
     baseline.phi): two settings, two statistics, none served from the other's."""

@@ -32,8 +32,11 @@ window: 10
 # prescribed control at φ
 threshold: 0.0
 # with `threshold=auto`, how many of prescribed control's standard deviations σ_n below its
-# mean μ_n the actor's window mean may fall before the fallback acts (1.645: a one-sided 5%
-# test of one window against prescribed control)
-z: 1.645
+# mean μ_n the actor's window mean may fall before the fallback acts; null: the threshold
+# below which prescribed control's window mean falls somewhere in a share alpha of its
+# episodes (the alpha quantile of each episode's lowest window mean), so that an actor as
+# good as prescribed control falls back in a share alpha of its episodes
+z: null
+alpha: 0.05
 # fallback gain; null is the baseline's φ
 phi: null

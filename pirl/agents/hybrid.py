@@ -9,11 +9,20 @@ standard deviation of the window mean of the physicist's advantage under prescri
 control at φ itself (:func:`pc_advantage_statistics`). On white BK :math:`μ_n = 0` (V_φ is
 PC's exact value); elsewhere the physicist's model error sets it, and the rule measures
 the actor against PC on the physicist's own scale rather than against 0.
+
+The fallback is tested at every step, so its level is set per episode, not per window: with
+``agent.z`` null (the default) the threshold is the ``agent.alpha`` quantile (0.05), over
+prescribed control's episodes, of each episode's lowest window mean
+(:func:`pc_episode_quantile`), so that an actor as good as prescribed control falls back in
+a share α of its episodes. It reads no distribution: the window means have heavy tails
+(their spread grows with |s|²), under which μ_n − z σ_n at a Bonferroni z over the windows
+falls back in several times α of the episodes. A z of its own (``agent.z``) gives μ_n − z σ_n.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -34,34 +43,49 @@ from pirl.validation import check_int, check_real
 #: run, apart from the training (``seed``) and evaluation (``seed + 1_000_003``) seeds.
 THRESHOLD_SEED = 2_000_003
 #: The prescribed-control episodes that set an ``auto`` threshold.
-THRESHOLD_EPISODES = 256
+THRESHOLD_EPISODES = 1024
 
 
-#: :func:`pc_advantage_statistics` by its setting, once per process (a population of hybrids
-#: over seeds and thresholds shares a few settings).
-_STATISTICS: dict[tuple, tuple[float, float]] = {}
+#: :func:`pc_window_means` by its setting, once per process (a population of hybrids over
+#: seeds and thresholds shares a few settings).
+_WINDOW_MEANS: dict[tuple, torch.Tensor] = {}
 
 
-def pc_advantage_statistics(
-    flow: FlowConfig, phi: float, physicist: PhysicistValue, window: int
-) -> tuple[float, float]:
-    """The mean μ_n and the standard deviation σ_n, over every step of
-    :data:`THRESHOLD_EPISODES` episodes of prescribed control at ``phi`` (seed
-    :data:`THRESHOLD_SEED`) where ``window`` steps are known, of the window mean of the
-    advantage of ``physicist`` (a scalar one: its D̃ and discount rate are the hybrid's)."""
+def pc_window_means(flow: FlowConfig, phi: float, physicist: PhysicistValue, window: int) -> torch.Tensor:
+    """The window mean of the advantage of ``physicist`` (a scalar one: its D̃ and discount
+    rate are the hybrid's) at every step of :data:`THRESHOLD_EPISODES` episodes of prescribed
+    control at ``phi`` (seed :data:`THRESHOLD_SEED`): [episodes, steps], float64, NaN until
+    ``window`` steps are known."""
     # every input of the rollout: the flow, the fallback gain, the window and the physicist's
     # own constants (its φ may be the baseline's, not the fallback's)
     constants = tuple(float(getattr(physicist, name)) for name in ("phi", "dtilde", "kappa"))
     key = (json.dumps(asdict(flow), sort_keys=True), float(phi), int(window), constants, physicist.gamma)
-    if key not in _STATISTICS:
+    if key not in _WINDOW_MEANS:
         env = TransformedEnv(SwimmerEnv(flow, num_envs=THRESHOLD_EPISODES, seed=THRESHOLD_SEED), PreviousReward())
         control = prescribed_control(flow, phi)
         policy = HybridPolicy(control, control, physicist, window=window)
         with torch.no_grad():
             means = env.rollout(flow.n_steps, policy, break_when_any_done=False)["advantage_mean"]
-        means = means[means.isfinite()].double()
-        _STATISTICS[key] = (means.mean().item(), means.std().item())
-    return _STATISTICS[key]
+        _WINDOW_MEANS[key] = means.squeeze(-1).double()
+    return _WINDOW_MEANS[key]
+
+
+def pc_advantage_statistics(
+    flow: FlowConfig, phi: float, physicist: PhysicistValue, window: int
+) -> tuple[float, float]:
+    """The mean μ_n and the standard deviation σ_n of :func:`pc_window_means` over every
+    step where ``window`` steps are known."""
+    means = pc_window_means(flow, phi, physicist, window)
+    means = means[means.isfinite()]
+    return means.mean().item(), means.std().item()
+
+
+def pc_episode_quantile(flow: FlowConfig, phi: float, physicist: PhysicistValue, window: int, alpha: float) -> float:
+    """The ``alpha`` quantile, over the episodes of :func:`pc_window_means`, of each
+    episode's lowest window mean: prescribed control as its own actor would fall below it
+    somewhere in a share ``alpha`` of its episodes."""
+    lowest = pc_window_means(flow, phi, physicist, window).nan_to_num(nan=math.inf).amin(-1)
+    return torch.quantile(lowest, alpha).item()
 
 
 @dataclass
@@ -76,9 +100,12 @@ class HybridAgentConfig(A2CAgentConfig):
     #: under prescribed control at φ
     threshold: Any = 0.0
     #: with ``threshold=auto``, how many of prescribed control's standard deviations σ_n below
-    #: its mean μ_n the actor's window mean may fall before the fallback acts (1.645: a
-    #: one-sided 5% test of one window against prescribed control)
-    z: float = 1.645
+    #: its mean μ_n the actor's window mean may fall before the fallback acts; null: the
+    #: threshold of ``alpha`` (:func:`pc_episode_quantile`)
+    z: float | None = None
+    #: with ``threshold=auto`` and ``z`` null, the share of its episodes in which an actor as
+    #: good as prescribed control falls back
+    alpha: float = 0.05
     #: fallback gain; null is the baseline's φ
     phi: float | None = None
 
@@ -88,9 +115,15 @@ class HybridAgentConfig(A2CAgentConfig):
             if isinstance(self.threshold, (bool, str)):
                 raise ValueError(f"{prefix}.threshold must be a real number or 'auto', got {self.threshold!r}")
             check_real(f"{prefix}.threshold", self.threshold)
-            if self.z != HybridAgentConfig.z:
+            if self.z is not None:
                 raise ValueError(f"{prefix}.z is read with {prefix}.threshold=auto only, got {self.z}")
-        check_real(f"{prefix}.z", self.z, low=-10.0, high=10.0)
+        if self.z is not None:
+            check_real(f"{prefix}.z", self.z, low=-10.0, high=10.0)
+        check_real(f"{prefix}.alpha", self.alpha, low=0.0, high=1.0, low_open=True, high_open=True)
+        if self.alpha != HybridAgentConfig.alpha and (self.threshold != "auto" or self.z is not None):
+            raise ValueError(
+                f"{prefix}.alpha is read with {prefix}.threshold=auto and {prefix}.z=null only, got {self.alpha}"
+            )
         if self.phi is not None:
             check_action_gain(f"{prefix}.phi", self.phi)
         return super().validate(prefix)
@@ -121,10 +154,13 @@ class Hybrid(A2C):
 
     def threshold(self, physicist: PhysicistValue) -> float:
         """``agent.threshold``, or (``auto``) μ_n − z σ_n of :func:`pc_advantage_statistics`
-        at the fallback gain with ``physicist``."""
+        at the fallback gain with ``physicist`` (``agent.z``), or with ``agent.z`` null
+        :func:`pc_episode_quantile` at ``agent.alpha``."""
         agent = self.cfg.agent
         if agent.threshold != "auto":
             return float(agent.threshold)
+        if agent.z is None:
+            return pc_episode_quantile(self.flow, self.fallback_gain(), physicist, agent.window, float(agent.alpha))
         mean, std = pc_advantage_statistics(self.flow, self.fallback_gain(), physicist, agent.window)
         return mean - float(agent.z) * std
 

@@ -2,12 +2,14 @@ r"""Fig. hybrid_grid: the hybrid's return over its window n and its threshold, t
 second open question ("significant further enhancements of the approach can be achieved
 through more principled optimization" of n and the threshold).
 
-The threshold is swept on the principled scale (``agent.threshold=auto``): μ_n − z σ_n,
+The threshold is swept on the normal-theory scale (``agent.threshold=auto agent.z=<z>``): μ_n − z σ_n,
 the window mean of the physicist's advantage under prescribed control at φ less z of its
 standard deviations (:func:`pirl.agents.hybrid.pc_advantage_statistics`), so that one z
 means the same thing at every n. Each (n, z) evaluates the trained actor-physicists of
 the row's seeds on their own evaluation episodes, all as one population, beside the
-actor-physicist (z → ∞: never fall back) and prescribed control (always).
+actor-physicist (z → ∞: never fall back), prescribed control (always) and the default
+``auto`` threshold (``agent.z`` null: the fallback acts in 5% of prescribed control's own
+episodes), drawn as lines.
 """
 
 from __future__ import annotations
@@ -94,11 +96,14 @@ def make_hybrid_grid(
     )
     caption = (
         f"The hybrid's return_paper (mean ± SE over {len(jobs)} seed(s), {episodes} evaluation "
-        f"episodes each) at φ = {phi:g} over its window n and the threshold μ_n − z σ_n (`agent.threshold=auto`: "
+        f"episodes each) at φ = {phi:g} over its window n and the threshold μ_n − z σ_n "
+        f"(`agent.threshold=auto agent.z=<z>`: "
         f"prescribed control's own window mean of the physicist's advantage, less z of its standard deviations). "
         f"{cells}. Best: n = {WINDOWS[best[0]]}, z = {ZS[best[1]]:g}. The row's other columns: {refs}. "
         f"A larger z falls back less often (z → ∞: the actor-physicist), a smaller one more (z → −∞: prescribed "
-        f"control at φ); μ_n − z σ_n is a threshold on one window's mean, so even z = 3 leaves fallbacks where "
-        f"the actor's advantage is far below prescribed control's."
+        f"control at φ); μ_n − z σ_n is a threshold on one window's mean, tested at every step, so even z = 3 "
+        f"leaves fallbacks where the actor's advantage is far below prescribed control's. The hybrid (auto "
+        f"threshold) line is the default rule, set per episode instead: prescribed control's own window mean "
+        f"falls below it somewhere in 5% of its episodes."
     )
     return Figure("hybrid_grid", png, caption)
