@@ -92,13 +92,14 @@ methods:
     overrides: [agent=a2c, baseline=physicist, baseline.dtilde=null, loss.gamma=null]
     flows: [bk, bk_d3]
     table: regret
-  # the white-BK rows keep the tracking physicist at a constant lr 1e-3: at the preset's
-  # annealed 5e-3 the discounted objective's gain falls below where rare escapes cost most
-  # (d = 3: 14 and 18 cut episodes in two seeds; docs/calibration.md)
+  # the white-BK rows of the tracking physicist: a relative advantage (A/|V_φ(s)|: white BK is
+  # scale-free, so P(t)s is optimal at every |s| and reweighting the states keeps the optimum
+  # while taking the |s|² tails out of the gradient) at a constant lr 1e-3, chosen over the
+  # preset's annealed 5e-3 on training seeds 5-19 (docs/calibration.md)
   r_ap_track:
     label: actor-physicist (tracking, TD(0))
     entry: train
-    overrides: [agent=a2c, baseline=tracking, baseline.calibrate=false, baseline.dtilde=null, loss.gamma=null, optim.lr=0.001, optim.anneal_lr=false]
+    overrides: [agent=a2c, baseline=tracking, baseline.calibrate=false, baseline.dtilde=null, loss.gamma=null, loss.relative_advantage=true, optim.lr=0.001, optim.anneal_lr=false]
     flows: [bk, bk_d3]
     table: regret
   r_ap_resid:
@@ -110,7 +111,7 @@ methods:
   r_ap_calib:
     label: actor-physicist (calibrated)
     entry: train
-    overrides: [agent=a2c, baseline=tracking, baseline.dtilde=null, loss.gamma=null, optim.lr=0.001, optim.anneal_lr=false]
+    overrides: [agent=a2c, baseline=tracking, baseline.dtilde=null, loss.gamma=null, loss.relative_advantage=true, optim.lr=0.001, optim.anneal_lr=false]
     flows: [bk, bk_d3]
     table: regret
   r_a2c: {label: A2C (critic), entry: train, overrides: [agent=a2c, baseline=critic, loss.gamma=null], flows: [bk, bk_d3], table: regret}
