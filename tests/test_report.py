@@ -326,10 +326,30 @@ def test_differences_are_paired_by_seed(tmp_path):
     ]
 
 
+def test_a_method_is_held_to_the_best_of_the_others_row_by_row(tmp_path):
+    """PC against the actor-physicist (the better there): −0.0100 ± 0.0100 seed by seed, within
+    one combined SE (√(0.0058² + 0.0153²) = 0.0163) and, just, one paired SE."""
+    from pirl.report.tables import open_questions
+
+    over = [*SMALL, "experiment.versus_best=[[pc,ap]]", "experiment.figures.wide_methods=[]"]
+    plan = Plan(compose_config("report", over), tmp_path / "jobs")
+    for method, returns in (("ap", [-0.15, -0.16, -0.20]), ("pc", [-0.17, -0.18, -0.19])):
+        for seed, paper in enumerate(returns):
+            write_eval(Job(method, "bk_colored", 0.574, seed).path(plan.jobs_dir), paper, seed=seed)
+    assert open_questions(plan, load_results(plan)).splitlines() == [
+        "- PC is at least actor-physicist within one combined SE in 1 of 1 rows, within one paired SE in 1.",
+        "",
+        "| flow | φ | method | the best of the others | its return | method − best (paired) | combined SE |",
+        "|---|---|---|---|---|---|---|",
+        "| bk_colored | 0.574 | PC | actor-physicist | -0.1700 ± 0.0153 | -0.0100 ± 0.0100 | 0.0163 |",
+    ]
+
+
 @pytest.mark.parametrize(
     ("override", "message"),
     [
         ("experiment.differences=[[ap,ap]]", "experiment.differences must hold [method, against] pairs"),
+        ("experiment.versus_best=[[ap]]", "experiment.versus_best must hold [method, *others] lists"),
         (
             "experiment.differences=[[ap,optimal]]",
             "experiment.differences[] must be one of ['pc', 'ap'], got 'optimal'",

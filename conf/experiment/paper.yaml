@@ -182,6 +182,9 @@ differences:
   - [hybrid_auto, pc]
   - [ap_calib, ap_track]
   - [ap_calib, ap_resid]
+# the paper's second open question: the hybrid on principle against the better of its two parts
+versus_best:
+  - [hybrid_auto, ap, pc]
 # flows beyond the named ones: white BK in d = 3
 flow_variants:
   bk_d3: {name: bk, dim: 3}

@@ -47,7 +47,7 @@ from pirl.report.render import record_run, render
 from pirl.report.results import Loaded, load_results, results
 from pirl.report.schema import register_configs
 from pirl.report.swarm import swarm_methods, swarm_table
-from pirl.report.tables import differences, divergence, references, regret, table2
+from pirl.report.tables import differences, divergence, open_questions, references, regret, table2
 from pirl.report.validate import validate
 
 register_configs()  # the schemas conf/report.yaml builds on, before anything composes it
@@ -152,6 +152,7 @@ def write_report(
         regret(plan, loaded),
         differences(plan, loaded),
         swarm_table(plan, loaded),
+        open_questions(plan, loaded),
     )
     atomic_write_bytes(out_dir / "REPORT.md", text.encode())
     return {**counts, "seconds": seconds, "figures": [f.path.name for f in figures]}

@@ -55,6 +55,7 @@ def render(
     regret_md: str = "",
     differences_md: str = "",
     swarm_md: str = "",
+    questions_md: str = "",
 ) -> str:
     """``REPORT.md``: the runs, Table II with its protocol, its paired differences and the
     references, the regret table (where the experiment has them), then each figure with
@@ -115,6 +116,19 @@ def render(
         "",
         refs_md,
     ]
+    if questions_md:
+        parts += [
+            "## The paper's open questions",
+            "",
+            "(1) Would a wider state let the agent tell atypical episodes apart? (2) Would a principled "
+            "choice of the hybrid's window and threshold improve it? The hybrid (auto threshold) falls back "
+            "where the actor's window mean of the physicist's advantage is below what prescribed control's "
+            "own falls below in 5% of its episodes (`agent.threshold=auto`, `docs/baselines.md`); Fig. "
+            "hybrid_grid sweeps n and a normal-theory threshold. Each row below holds it to the better of "
+            "its two parts, the actor-physicist and PC at φ.",
+            "",
+            questions_md,
+        ]
     if regret_md:
         experiment = cfg.experiment
         against = experiment.methods[experiment.regret_against].label

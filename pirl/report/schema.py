@@ -103,6 +103,9 @@ class ExperimentConfig:
     #: Table II columns compared seed by seed: ``[method, against]`` pairs, each a column of
     #: the paired differences' table (method − against, mean ± SE over the seeds both finished)
     differences: list[list[str]] = field(default_factory=list)
+    #: methods held to the best of others in every Table II row: ``[method, *others]``, each
+    #: a block of the table of the paper's open questions
+    versus_best: list[list[str]] = field(default_factory=list)
 
 
 @dataclass

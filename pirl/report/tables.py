@@ -150,12 +150,70 @@ def differences(plan: Plan, loaded: Loaded) -> str:
     for row in experiment.rows:
         key, out = (row.flow, float(row.phi)), [row.flow, f"{row.phi:g}"]
         for method, against in experiment.differences:
-            theirs = {r["seed"]: r["return_paper"]["mean"] for r in loaded[against].get(key, [])}
-            paired = [
-                r["return_paper"]["mean"] - theirs[r["seed"]]
-                for r in loaded[method].get(key, [])
-                if r["seed"] in theirs
-            ]
+            paired = _paired(loaded, method, against, key)
             out.append(format_cell(cell(paired), signed=True) + f" ({len(paired)})" if paired else "failed")
         lines.append("| " + " | ".join(out) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _paired(loaded: Loaded, method: str, against: str, key: tuple) -> list[float]:
+    """``method``'s return_paper less ``against``'s, seed by seed, over the seeds both finished."""
+    theirs = {r["seed"]: r["return_paper"]["mean"] for r in loaded[against].get(key, [])}
+    return [r["return_paper"]["mean"] - theirs[r["seed"]] for r in loaded[method].get(key, []) if r["seed"] in theirs]
+
+
+def open_questions(plan: Plan, loaded: Loaded) -> str:
+    """The body of the section on the paper's two open questions: for each wider-state
+    method (``figures.wide_methods``), in how many Table II rows it is above the
+    actor-physicist (``ap``) seed by seed, and beyond 2 paired SE; then
+    :func:`_versus_best`. Empty when the experiment has neither."""
+    methods, lines = plan.cfg.experiment.methods, []
+    for wide in plan.cfg.experiment.figures.wide_methods:
+        rows = [cell(_paired(loaded, wide, "ap", (r.flow, float(r.phi)))) for r in plan.cfg.experiment.rows]
+        rows = [c for c in rows if c is not None]
+        above, beyond = sum(c["mean"] > 0 for c in rows), sum(c["mean"] > 2 * c["se"] for c in rows)
+        lines.append(
+            f"- {methods[wide].label} − {methods['ap'].label}, seed by seed: above 0 in {above} of "
+            f"{len(rows)} rows, by more than 2 paired SE in {beyond} (the paired differences under Table II; "
+            "its tail in Fig. tail)."
+        )
+    table, summary = _versus_best(plan, loaded)
+    lines += [f"- {line}" for line in summary]
+    return "\n".join(lines) + ("\n\n" + table if table else "\n") if lines else ""
+
+
+def _versus_best(plan: Plan, loaded: Loaded) -> tuple[str, list[str]]:
+    """``experiment.versus_best``: for each ``[method, *others]`` and Table II row, the
+    method against the best of the others there (the highest mean return_paper): the
+    difference seed by seed ± its paired SE, and the combined SE of the two means,
+    √(SE² + SE²); the table and one line per method, in how many rows it is at least that
+    best within one combined SE (and within one paired SE). Empty without entries."""
+    experiment = plan.cfg.experiment
+    methods = experiment.methods
+    lines = ["| flow | φ | method | the best of the others | its return | method − best (paired) | combined SE |"]
+    lines.append("|---|---|---|---|---|---|---|")
+    summary = []
+    for method, *others in experiment.versus_best:
+        within = {"combined": 0, "paired": 0, "rows": 0}
+        for row in experiment.rows:
+            key = (row.flow, float(row.phi))
+            cells = {m: cell([r["return_paper"]["mean"] for r in loaded[m].get(key, [])]) for m in [method, *others]}
+            if any(c is None for c in cells.values()):
+                continue
+            best = max(others, key=lambda m: cells[m]["mean"])
+            paired = cell(_paired(loaded, method, best, key))
+            combined = math.hypot(cells[method]["se"], cells[best]["se"])
+            within["rows"] += 1
+            within["combined"] += paired["mean"] >= -combined
+            within["paired"] += paired["mean"] >= -paired["se"]
+            lines.append(
+                f"| {row.flow} | {row.phi:g} | {methods[method].label} | {methods[best].label} | "
+                f"{format_cell(cells[best])} | {format_cell(paired, signed=True)} | {combined:.4f} |"
+            )
+        labels = " and ".join(methods[m].label for m in others)
+        best_of = f"the better of {labels}" if len(others) > 1 else labels
+        summary.append(
+            f"{methods[method].label} is at least {best_of} within one combined SE in "
+            f"{within['combined']} of {within['rows']} rows, within one paired SE in {within['paired']}."
+        )
+    return ("\n".join(lines) + "\n", summary) if experiment.versus_best else ("", [])

@@ -124,7 +124,8 @@ def _check_figures(experiment: DictConfig) -> None:
 
 
 def _check_differences(experiment: DictConfig) -> None:
-    """Each compared pair is two distinct Table II columns."""
+    """Each compared pair is two distinct Table II columns, each ``versus_best`` entry two or
+    more; wider-state methods need the actor-physicist ``ap``."""
     columns = [m for m, spec in experiment.methods.items() if spec.table == "table2"]
     for pair in experiment.differences:
         if len(pair) != 2 or pair[0] == pair[1]:
@@ -133,6 +134,16 @@ def _check_differences(experiment: DictConfig) -> None:
             )
         for method in pair:
             check_choice("experiment.differences[]", method, columns)
+    for entry in experiment.versus_best:
+        if len(entry) < 2 or len(set(entry)) != len(entry):
+            raise ValueError(
+                f"experiment.versus_best must hold [method, *others] lists of distinct methods, got {list(entry)}"
+            )
+        for method in entry:
+            check_choice("experiment.versus_best[]", method, columns)
+    if experiment.figures.wide_methods:
+        # the wider-state agents are compared with the actor-physicist, Fig. tail's reference
+        check_choice("experiment.figures.wide_methods needs the method", "ap", columns)
 
 
 def validate(cfg: DictConfig, launcher_options: Sequence[str] = ()) -> None:
