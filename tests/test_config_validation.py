@@ -133,6 +133,7 @@ BAD = [
     (["agent=hybrid", "agent.threshold=inf"], "agent.threshold must be finite and in (-inf, inf), got inf"),
     (["agent=hybrid", "agent.phi=-7"], "agent.phi must be in [-5, 5], got -7.0"),
     (["agent=hybrid", "agent.threshold=maybe"], "agent.threshold must be a real number or 'auto', got 'maybe'"),
+    (["agent=ap_paper", "optim.anneal_lr=true"], "optim.anneal_lr=true anneals the optim group's Adam: use agent="),
     (["agent=hybrid", "agent.z=2"], "agent.z is read with agent.threshold=auto only, got 2.0"),
     (["agent=hybrid", "agent.threshold=auto", "agent.z=11"], "agent.z must be in [-10, 10], got 11.0"),
     (["agent=hybrid", "agent.threshold=auto", "agent.alpha=1"], "agent.alpha must be in (0, 1), got 1.0"),

@@ -57,6 +57,9 @@ def check_run(cfg: DictConfig, flow: FlowConfig, training: bool = True) -> Agent
             raise ValueError(f"baseline.{switch}=true {what}: use agent={tracking}, got {name}")
     if training:
         _check_loss_options(cfg, agent_class, BASELINES[baseline])
+        if cfg.optim.anneal_lr and not agent_class.uses_optim:
+            users = "|".join(n for n, a in AGENTS.items() if a.uses_optim)
+            raise ValueError(f"optim.anneal_lr=true anneals the optim group's Adam: use agent={users}, got {name}")
     agent = agent_class(cfg, flow)
     agent.check()
     agent.baseline.check(agent.learns)

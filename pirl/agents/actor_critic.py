@@ -214,6 +214,7 @@ class ActorCriticAgent(Agent):
     learns = True
     joins_populations = True
     tracks_physicist = True
+    uses_optim = True
     loss_options = frozenset({"gamma", "lmbda", "entropy_coeff", "relative_advantage"})
     loss_options_reason = "TorchRL's A2CLoss has no such option"
     #: TorchRL's loss of the agent, its physicist preset, and the ``critic_coeff`` that

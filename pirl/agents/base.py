@@ -73,6 +73,8 @@ class Agent:
     joins_populations: ClassVar[bool] = False
     #: whether its training moves the physicist's gain with its actor's (``baseline.track``)
     tracks_physicist: ClassVar[bool] = False
+    #: whether it trains with the ``optim`` group's Adam (``optim.anneal_lr`` anneals it)
+    uses_optim: ClassVar[bool] = False
 
     def __init__(self, cfg: DictConfig, flow: FlowConfig):
         self.cfg, self.flow = cfg, flow
