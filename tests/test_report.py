@@ -311,13 +311,20 @@ def test_launcher_options_need_the_population_launcher():
         validate(cfg, ["hydra.launcher.backend=ray"])
 
 
-def test_differences_are_paired_by_seed(tmp_path):
-    """AP − PC seed by seed on bk_colored: +0.02, +0.02, −0.01, i.e. +0.0100 ± 0.0100 over the
-    3 seeds; abc has no finished seed of either: failed."""
-    plan = Plan(compose_config("report", [*SMALL, "experiment.differences=[[ap,pc]]"]), tmp_path / "jobs")
+def _three_seeds(tmp_path, *overrides: str) -> Plan:
+    """A SMALL plan with three finished seeds of AP and PC on bk_colored 0.574 (AP − PC:
+    +0.02, +0.02, −0.01) and none on abc."""
+    plan = Plan(compose_config("report", [*SMALL, *overrides]), tmp_path / "jobs")
     for method, returns in (("ap", [-0.15, -0.16, -0.20]), ("pc", [-0.17, -0.18, -0.19])):
         for seed, paper in enumerate(returns):
             write_eval(Job(method, "bk_colored", 0.574, seed).path(plan.jobs_dir), paper, seed=seed)
+    return plan
+
+
+def test_differences_are_paired_by_seed(tmp_path):
+    """AP − PC seed by seed on bk_colored: +0.02, +0.02, −0.01, i.e. +0.0100 ± 0.0100 over the
+    3 seeds; abc has no finished seed of either: failed."""
+    plan = _three_seeds(tmp_path, "experiment.differences=[[ap,pc]]")
     assert differences(plan, load_results(plan)).splitlines() == [
         "| flow | φ | actor-physicist − PC |",
         "|---|---|---|",
@@ -331,11 +338,7 @@ def test_a_method_is_held_to_the_best_of_the_others_row_by_row(tmp_path):
     one combined SE (√(0.0058² + 0.0153²) = 0.0163) and, just, one paired SE."""
     from pirl.report.tables import open_questions
 
-    over = [*SMALL, "experiment.versus_best=[[pc,ap]]", "experiment.figures.wide_methods=[]"]
-    plan = Plan(compose_config("report", over), tmp_path / "jobs")
-    for method, returns in (("ap", [-0.15, -0.16, -0.20]), ("pc", [-0.17, -0.18, -0.19])):
-        for seed, paper in enumerate(returns):
-            write_eval(Job(method, "bk_colored", 0.574, seed).path(plan.jobs_dir), paper, seed=seed)
+    plan = _three_seeds(tmp_path, "experiment.versus_best=[[pc,ap]]", "experiment.figures.wide_methods=[]")
     assert open_questions(plan, load_results(plan)).splitlines() == [
         "- PC is at least actor-physicist within one combined SE in 1 of 1 rows, within one paired SE in 1.",
         "",
