@@ -41,7 +41,7 @@ def run(cfg: DictConfig, out_dir: Path, progress: bool = True) -> dict:
     trained = agent.train(out_dir, progress)
     title = f"marl={cfg.marl.name} ({cfg.marl.value}), M = {swarm.swimmers}, λ = {swarm.cohesion:g} on {flow.name}"
     plot_learning_curve(trained.curve, out_dir / "learning_curve.png", title)
-    return evaluate_swarm(cfg, agent, out_dir, trained.actor, progress, train_seconds=trained.seconds)
+    return evaluate_swarm(cfg, agent, out_dir, trained.actor, progress, train_seconds=trained.seconds, **trained.final)
 
 
 main = hydra_main(run, "swarm")

@@ -37,10 +37,13 @@ def test_pc_and_optimal(monkeypatch, tmp_path, capsys):
     assert "bk optimal M=4 lambda=0.1 seed=0" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize(("value", "centralised"), [("physicist", "false"), ("critic", "true")])
-def test_ppo(monkeypatch, tmp_path, value, centralised):
-    """A few episodes of PPO with the physicist (IPPO layout) and a MAPPO critic write
-    eval.json and curve.csv."""
+@pytest.mark.parametrize(
+    ("value", "centralised", "track"),
+    [("physicist", "false", "false"), ("critic", "true", "false"), ("physicist", "false", "true")],
+)
+def test_ppo(monkeypatch, tmp_path, value, centralised, track):
+    """A few episodes of PPO with the physicist (IPPO layout), a MAPPO critic and the tracking
+    physicist write eval.json (the tracked gains as ``final_phi``) and curve.csv."""
     result = swarm_run(
         monkeypatch,
         tmp_path,
@@ -53,8 +56,12 @@ def test_ppo(monkeypatch, tmp_path, value, centralised):
         "collector.desynchronize=false",
         "train.episodes=16",
         "marl.minibatches=2",
+        f"marl.track={track}",
     )
     assert result["agent"] == "ppo" and result["baseline"] == value
+    assert ("final_phi" in result) == (track == "true")
+    if track == "true":
+        assert len(result["final_phi"]) == 2 and result["final_phi"] != result["phi"]
     assert math.isfinite(result["return_paper"]["mean"]) and "regret" in result and result["train_seconds"] > 0
     curve = read_curve(tmp_path)
     # 16 episodes of 20 steps in batches of 8 envs × 10 steps; every episode whole
@@ -72,6 +79,8 @@ def test_ppo(monkeypatch, tmp_path, value, centralised):
         (["marl=optimal", "flow=abc"], "marl=optimal"),
         (["loss.lmbda=0.5"], "loss.lmbda"),
         (["marl=ppo", "train.resume=true"], "train.resume"),
+        (["marl=ppo", "marl.value=critic", "marl.track=true"], "marl.track=true moves the physicist's gains"),
+        (["marl=ppo", "marl.track=true", "flow.action_mode=vector"], "marl.track=true follows the actor's gains"),
     ],
 )
 def test_bad_config(monkeypatch, tmp_path, capsys, overrides, message):
@@ -103,3 +112,25 @@ def test_multirun_with_the_population_launcher(monkeypatch, tmp_path):
     assert multirun(monkeypatch, "swarm", tmp_path, jobs, *SHORT, "eval.episodes=8") == 0
     results = [json.loads((tmp_path / str(i) / "eval.json").read_text()) for i in range(2)]
     assert [(r["swimmers"], r["seed"], r["episodes"]) for r in results] == [(1, 0, 8), (2, 1, 8)]
+
+
+def test_a_tracking_physicist_takes_the_actors_mean_gains_and_keeps_its_value_bounded():
+    """marl.track: after an update the physicist's (φ_∥, φ_⊥) are the batch's mean
+    deterministic gains of the actor (here the actor's initial ones, its last layer zero),
+    each kept at least (D̃ − ν)/2 + 0.05 (white BK d = 2: D̃ = 0.4; ν = 0 at γ = 1: 0.25)."""
+    from pirl.agents.swarm_ppo import track
+    from pirl.envs.swarm import SwarmEnv
+    from pirl.modules.swarm import SwarmPhysicistValue
+
+    env = SwarmEnv("bk", swimmers=3, cohesion=0.1, num_envs=4, seed=0, horizon=1.0)
+    for gains, nu, expected in (([0.3, 0.9], 0.99, [0.3, 0.9]), ([0.1, 0.4], 0.0, [0.25, 0.4])):
+        over = ["marl=ppo", "swarm.swimmers=3", "swarm.cohesion=0.1", "marl.track=true", f"marl.gains={gains}"]
+        over += ["collector.rollout_steps=10"]
+        cfg = compose_config("swarm", ["flow=bk", "flow.horizon=1.0", *over])
+        flow, swarm = pirl.swarm.validate_swarm_run(cfg)
+        agent = pirl.swarm.check_swarm_run(cfg, flow, swarm)
+        actor = agent.build_actor()
+        value = SwarmPhysicistValue.from_env(env, [1.0, 1.5], nu=nu)
+        data = env.rollout(5, actor)
+        track(value, actor, data)
+        assert value.module.phi.tolist() == pytest.approx(expected, abs=1e-6)

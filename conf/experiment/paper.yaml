@@ -146,10 +146,13 @@ methods:
   # the learners train for the discounted objective the optimum solves (loss.gamma=null), on
   # batches of 40 steps (not the swarm default 50: the quick report's episodes are 40 steps),
   # for 1,000 episodes (at 250 the seeds' regrets spread over 3-6%: docs/swarm_training.md)
+  # the physicist learner with the swarm's tracking physicist (its gains follow the actor's)
+  # and TD(0) advantages, as the single swimmer's best (chosen over the fixed physicist and an
+  # A2C-like single pass on seeds 2 and 3: docs/swarm_training.md)
   s_ppo_physicist:
-    label: PPO-physicist
+    label: PPO-physicist (tracking)
     entry: swarm
-    overrides: [marl=ppo, marl.value=physicist, loss.gamma=null, collector.rollout_steps=40]
+    overrides: [marl=ppo, marl.value=physicist, marl.track=true, loss.lmbda=0, loss.gamma=null, collector.rollout_steps=40]
     flows: [bk]
     grid: {swarm.swimmers: [1, 2, 4, 8], swarm.cohesion: [0.1, 1.0]}
     seeds: 2

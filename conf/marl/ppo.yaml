@@ -11,6 +11,8 @@ value: physicist
 centralised: false
 # the physicist's gains [φ_∥, φ_⊥] and the actor's initial ones; null: the stationary optimum's
 gains: null
+# the physicist's gains follow the actor's mean gains after each update (value=physicist)
+track: false
 actor:
   hidden:
   - 16

@@ -115,6 +115,14 @@ def register_baseline(baseline: type[Baseline]) -> type[Baseline]:
 
 
 # ---------------------------------------------------------------- physicist
+def tracked_gain(phi: Tensor, gain: Tensor, dtilde: Tensor, nu: float, rate: float, margin: float) -> Tensor:
+    """A tracking physicist's next gain: φ + rate·(ḡ − φ) toward the actor's mean gain ḡ,
+    kept ``margin`` above the bound of a value that stays bounded as T grows, 2φ + ν > D̃,
+    and at most the action bound."""
+    low = ((dtilde - nu) / 2 + margin).clamp_min(0.0)
+    return torch.maximum(phi + rate * (gain - phi), low).clamp_max(ACTION_BOUND)
+
+
 @dataclass
 class PhysicistBaselineConfig(BaselineConfig):
     """The BK closed form V_φ at a fixed φ (null: the flow's φ*), or following the actor's
@@ -257,9 +265,7 @@ class PhysicistBaseline(Baseline):
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             gain = actor(states)["action"].double().reshape(members, -1).mean(1)
         phi, dtilde = per_member(value.phi, members, like), per_member(value.dtilde, members, like)
-        low = ((dtilde - nu) / 2 + margin).clamp_min(0.0)
-        new = torch.maximum(phi + float(baseline.track_rate) * (gain.to(phi) - phi), low).clamp_max(ACTION_BOUND)
-        set_per_member(value, "phi", new)
+        set_per_member(value, "phi", tracked_gain(phi, gain.to(phi), dtilde, nu, float(baseline.track_rate), margin))
 
     def value(self, gamma: float, cache_dir: Path | None = None, phi: Any = None) -> PhysicistValue:
         """V_φ at the estimator's discount rate ν = −ln(γ)/Δ, so that it values the return

@@ -26,12 +26,14 @@ import torch
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torch import nn
 from torchrl.envs import RewardSum, TransformedEnv
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
 from torchrl.objectives import ClipPPOLoss, ValueEstimators
 from tqdm.auto import tqdm
 
 from pirl.agents.actor_critic import _step, anneal, training_collector, whole_episodes
 from pirl.agents.base import Trained
+from pirl.agents.baselines import PhysicistBaselineConfig, tracked_gain
 from pirl.agents.run_log import RunLog
 from pirl.agents.swarm import MarlConfig, SwarmAgent, check_gains, default_gains, register_marl
 from pirl.curve import LearningCurve
@@ -103,6 +105,10 @@ class SwarmPPOConfig(MarlConfig):
     #: the physicist's gains [φ_∥, φ_⊥] and the actor's initial ones (gain actions);
     #: null: the stationary optimum's, φ*(β) and φ*(β + λ)
     gains: list[float] | None = None
+    #: the physicist's gains follow the actor's: after each update, the mean over the batch
+    #: of its deterministic gains (value=physicist, gain actions), as ``baseline.track``
+    #: does for one swimmer
+    track: bool = False
     actor: SwarmActorConfig = field(default_factory=SwarmActorConfig)
     critic: SwarmCriticConfig = field(default_factory=SwarmCriticConfig)
     #: the clip range ε of the probability ratio
@@ -120,6 +126,8 @@ class SwarmPPOConfig(MarlConfig):
                 f"got {prefix}.value={self.value} (the physicist reads the swarm's mean separation already)"
             )
         check_gains(f"{prefix}.gains", self.gains)
+        if self.track and self.value != "physicist":
+            raise ValueError(f"{prefix}.track=true moves the physicist's gains: use {prefix}.value=physicist")
         self.actor.validate(f"{prefix}.actor")
         self.critic.validate(f"{prefix}.critic")
         check_real(f"{prefix}.clip_epsilon", self.clip_epsilon, low=0.0, high=1.0, low_open=True)
@@ -235,6 +243,18 @@ def swarm_critic(flow: FlowConfig, swarm: SwarmConfig, hidden: list[int], centra
     )
 
 
+def track(value: SwarmPhysicistValue, actor: ProbabilisticActor, data) -> None:
+    """``marl.track``: the physicist's gains (φ_∥, φ_⊥) ← the mean over the batch ``data`` of
+    the just-updated actor's deterministic gains, each kept where the mode's value stays
+    bounded (:func:`pirl.agents.baselines.tracked_gain`)."""
+    core = value.module
+    states = data.reshape(-1).select(*actor.in_keys)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        gains = actor(states)[KEYS["action"]].reshape(-1, 2).to(core.phi).mean(0)
+    margin = PhysicistBaselineConfig.track_margin
+    core.phi.copy_(tracked_gain(core.phi, gains, core.dtilde, float(core.nu), 1.0, margin))
+
+
 @register_marl
 class SwarmPPO(SwarmAgent):
     """The shared actor trained by ClipPPOLoss over the collector's batches (module doc)."""
@@ -263,6 +283,8 @@ class SwarmPPO(SwarmAgent):
         check_int("marl.minibatches", cfg.marl.minibatches, low=1, high=frames)
         if cfg.train.resume is not False:
             raise ValueError(f"train.resume: a swarm run does not resume, got train.resume={cfg.train.resume}")
+        if cfg.marl.track and self.flow.action_mode != "gain":
+            raise ValueError("marl.track=true follows the actor's gains: it needs gain actions (flow.action_mode=gain)")
         if cfg.loss.relative_advantage:
             raise ValueError("loss.relative_advantage is not read by marl=ppo (the swarm's advantage is not rescaled)")
 
@@ -328,7 +350,8 @@ class SwarmPPO(SwarmAgent):
         )
         env = TransformedEnv(base, RewardSum(in_keys=[KEYS["reward"]], out_keys=[(GROUP, "episode_reward")]))
         actor = self.build_actor().to(env.device)
-        loss = self.build_loss(actor, self.build_value(base).to(env.device))
+        value = self.build_value(base).to(env.device)
+        loss = self.build_loss(actor, value)
         params = list(loss.parameters())
         optim = torch.optim.Adam(params, lr=cfg.optim.lr)
         frames_per_batch = cfg.collector.num_envs * cfg.collector.rollout_steps
@@ -356,6 +379,8 @@ class SwarmPPO(SwarmAgent):
             run_log.update(curve)
             anneal(optim, cfg, iteration, flow.n_steps)
             self.optimise(loss, optim, params, data, iteration)
+            if cfg.marl.track:
+                track(value, actor, data)
             collector.update_policy_weights_()
             bar.update(min(iteration * frames_per_batch // flow.n_steps, cfg.train.episodes) - bar.n)
             if iteration % cfg.train.checkpoint_every == 0:
@@ -364,7 +389,8 @@ class SwarmPPO(SwarmAgent):
         run_log.update(curve, final=True)
         curve.write(out_dir)
         collector.shutdown()
-        return Trained(actor, curve, time.perf_counter() - started)
+        final = {"final_phi": value.module.phi.tolist()} if cfg.marl.track else {}
+        return Trained(actor, curve, time.perf_counter() - started, final)
 
     def optimise(self, loss: ClipPPOLoss, optim, params: list, data, iteration: int) -> None:
         """GAE over the batch, then ``marl.epochs`` passes in ``marl.minibatches`` random minibatches."""
