@@ -135,16 +135,19 @@ class Plan:
             for seed in self.method_seeds(method)
         ]
 
+    def train_episodes(self, spec: DictConfig) -> int:
+        """The training budget of the method ``spec``'s jobs at the report's sizes."""
+        if spec.train_episodes is not None and not self.cfg.report.quick:
+            return spec.train_episodes
+        return self.sizes.ap_paper_episodes if spec.learners else self.sizes.train_episodes
+
     def common_overrides(self, spec: DictConfig) -> list[str]:
         """The overrides every job of the method ``spec`` shares: sizes, logger, cache."""
         out = [f"eval.episodes={self.sizes.eval_episodes}", "logger=none"]
         if self.sizes.horizon is not None:
             out.append(f"flow.horizon={self.sizes.horizon}")
         if spec.entry in ("train", "swarm"):
-            episodes = self.sizes.ap_paper_episodes if spec.learners else self.sizes.train_episodes
-            if spec.train_episodes is not None and not self.cfg.report.quick:
-                episodes = spec.train_episodes
-            out.append(f"train.episodes={episodes}")
+            out.append(f"train.episodes={self.train_episodes(spec)}")
         if spec.entry != "swarm" and not any(o in ("baseline=critic", "baseline=none") for o in spec.overrides):
             # quoted: a run directory such as the default quick=True holds an '='
             out.append(override("baseline.cache_dir", str(self.jobs_dir / "cache")))

@@ -147,6 +147,9 @@ def render(
             regret_md,
         ]
     if swarm_md:
+        methods = cfg.experiment.methods
+        budgets = {plan.train_episodes(s) for s in methods.values() if s.table == "swarm" and "marl=ppo" in s.overrides}
+        learners = " or ".join(str(b) for b in sorted(budgets)) or "no"
         parts += [
             "## Swarms",
             "",
@@ -158,7 +161,7 @@ def render(
             "method's regret "
             "(J* − J)/|J*| of `return_discounted` against the team optimum (φ_∥(t) = P(t; β) on s̄, "
             "φ_⊥(t) = P(t; β + λ) on s_i − s̄) on the same evaluation episodes, mean ± SE over seeds. "
-            f"Learners trained for {sizes.train_episodes} episodes; each method's overrides and grid in "
+            f"Learners (`marl=ppo`) trained for {learners} episodes; each method's overrides and grid in "
             f"`conf/experiment/{cfg.experiment.name}.yaml`.",
             "",
             swarm_md,
