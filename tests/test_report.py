@@ -339,7 +339,8 @@ def test_a_method_is_held_to_the_best_of_the_others_row_by_row(tmp_path):
     from pirl.report.tables import open_questions
 
     plan = _three_seeds(tmp_path, "experiment.versus_best=[[pc,ap]]", "experiment.figures.wide_methods=[]")
-    assert open_questions(plan, load_results(plan)).splitlines() == [
+    loaded = load_results(plan)
+    assert open_questions(plan, loaded, results(loaded)).splitlines() == [
         "- PC is at least actor-physicist within one combined SE in 1 of 1 rows, within one paired SE in 1.",
         "",
         "| flow | φ | method | the best of the others | its return | method − best (paired) | combined SE |",

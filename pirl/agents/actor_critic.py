@@ -167,11 +167,15 @@ def training_frames(cfg: DictConfig, n_steps: int) -> int:
     return math.ceil(cfg.train.episodes * n_steps / frames_per_batch) * frames_per_batch
 
 
+def training_iterations(cfg: DictConfig, n_steps: int) -> int:
+    """The collector batches of a run of ``cfg`` (a population's, per member): :func:`training_frames` over a batch."""
+    return training_frames(cfg, n_steps) // (cfg.collector.num_envs * cfg.collector.rollout_steps)
+
+
 def anneal(optim: torch.optim.Optimizer, cfg: DictConfig, iteration: int, n_steps: int) -> None:
     """Set ``optim``'s learning rate for the updates of batch ``iteration`` (``optim.anneal_lr``)."""
-    iterations = training_frames(cfg, n_steps) // (cfg.collector.num_envs * cfg.collector.rollout_steps)
     for group in optim.param_groups:
-        group["lr"] = cfg.optim.lr * lr_scale(cfg.optim, iteration, iterations)
+        group["lr"] = cfg.optim.lr * lr_scale(cfg.optim, iteration, training_iterations(cfg, n_steps))
 
 
 def training_collector(cfg: DictConfig, env: EnvBase, actor: TensorDictModuleBase, n_steps: int) -> Collector:

@@ -54,7 +54,13 @@ from torchrl.envs import RewardSum, TransformedEnv
 from tqdm.auto import tqdm
 
 from pirl.agents import Agent, check_run
-from pirl.agents.actor_critic import ActorCriticAgent, estimate_advantage, training_frames, whole_episodes
+from pirl.agents.actor_critic import (
+    ActorCriticAgent,
+    estimate_advantage,
+    training_frames,
+    training_iterations,
+    whole_episodes,
+)
 from pirl.agents.evaluation import EVAL_SEED_OFFSET, evaluation_result, reference_result
 from pirl.agents.options import lr_scale
 from pirl.agents.run_log import RunLog
@@ -281,7 +287,7 @@ class Population:
         frames = flat.numel() // self.size
         schedules = [m.agent.minibatches(frames, self.generators.generators[i]) for i, m in enumerate(self.members)]
         params = list(self.loss.parameters())
-        scale = lr_scale(self.cfg.optim, iteration, training_frames(self.cfg, self.flow.n_steps) // frames)
+        scale = lr_scale(self.cfg.optim, iteration, training_iterations(self.cfg, self.flow.n_steps))
         for step in zip(*schedules, strict=True):
             if isinstance(step[0], slice):
                 batch = flat

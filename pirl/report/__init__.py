@@ -152,7 +152,7 @@ def write_report(
         regret(plan, loaded),
         differences(plan, loaded),
         swarm_table(plan, loaded),
-        open_questions(plan, loaded),
+        open_questions(plan, loaded, res),
     )
     atomic_write_bytes(out_dir / "REPORT.md", text.encode())
     return {**counts, "seconds": seconds, "figures": [f.path.name for f in figures]}

@@ -162,11 +162,12 @@ def _paired(loaded: Loaded, method: str, against: str, key: tuple) -> list[float
     return [r["return_paper"]["mean"] - theirs[r["seed"]] for r in loaded[method].get(key, []) if r["seed"] in theirs]
 
 
-def open_questions(plan: Plan, loaded: Loaded) -> str:
+def open_questions(plan: Plan, loaded: Loaded, res: Results) -> str:
     """The body of the section on the paper's two open questions: for each wider-state
     method (``figures.wide_methods``), in how many Table II rows it is above the
     actor-physicist (``ap``) seed by seed, and beyond 2 paired SE; then
-    :func:`_versus_best`. Empty when the experiment has neither."""
+    :func:`_versus_best` (``res``: :func:`~pirl.report.results.results` of ``loaded``).
+    Empty when the experiment has neither."""
     methods, lines = plan.cfg.experiment.methods, []
     for wide in plan.cfg.experiment.figures.wide_methods:
         rows = [cell(_paired(loaded, wide, "ap", (r.flow, float(r.phi)))) for r in plan.cfg.experiment.rows]
@@ -177,12 +178,12 @@ def open_questions(plan: Plan, loaded: Loaded) -> str:
             f"{len(rows)} rows, by more than 2 paired SE in {beyond} (the paired differences under Table II; "
             "its tail in Fig. tail)."
         )
-    table, summary = _versus_best(plan, loaded)
+    table, summary = _versus_best(plan, loaded, res)
     lines += [f"- {line}" for line in summary]
     return "\n".join(lines) + ("\n\n" + table if table else "\n") if lines else ""
 
 
-def _versus_best(plan: Plan, loaded: Loaded) -> tuple[str, list[str]]:
+def _versus_best(plan: Plan, loaded: Loaded, res: Results) -> tuple[str, list[str]]:
     """``experiment.versus_best``: for each ``[method, *others]`` and Table II row, the
     method against the best of the others there (the highest mean return_paper): the
     difference seed by seed ± its paired SE, and the combined SE of the two means,
@@ -197,7 +198,7 @@ def _versus_best(plan: Plan, loaded: Loaded) -> tuple[str, list[str]]:
         within = {"combined": 0, "paired": 0, "rows": 0}
         for row in experiment.rows:
             key = (row.flow, float(row.phi))
-            cells = {m: cell([r["return_paper"]["mean"] for r in loaded[m].get(key, [])]) for m in [method, *others]}
+            cells = {m: res[m].get(key) for m in [method, *others]}
             if any(c is None for c in cells.values()):
                 continue
             best = max(others, key=lambda m: cells[m]["mean"])
