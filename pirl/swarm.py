@@ -20,9 +20,8 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from pirl.agents.swarm import evaluate_swarm
+from pirl.agents.swarm import evaluate_swarm, write_learner
 from pirl.cli import hydra_main
-from pirl.curve import plot_learning_curve
 from pirl.io import atomic_write_bytes
 from pirl.swarm_schema import check_swarm_run, register_swarm_configs, validate_swarm_run
 
@@ -31,17 +30,16 @@ register_swarm_configs()
 
 def run(cfg: DictConfig, out_dir: Path, progress: bool = True) -> dict:
     """Validate, train (``marl=ppo``), evaluate; write ``eval.json``; return it."""
-    flow, swarm = validate_swarm_run(cfg)
-    agent = check_swarm_run(cfg, flow, swarm)
+    agent = check_swarm_run(cfg, *validate_swarm_run(cfg))
     torch.manual_seed(int(cfg.seed))
     out_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(out_dir / "resolved_config.yaml", OmegaConf.to_yaml(cfg).encode())
     if not agent.learns:
         return evaluate_swarm(cfg, agent, out_dir, progress=progress)
     trained = agent.train(out_dir, progress)
-    title = f"marl={cfg.marl.name} ({cfg.marl.value}), M = {swarm.swimmers}, λ = {swarm.cohesion:g} on {flow.name}"
-    plot_learning_curve(trained.curve, out_dir / "learning_curve.png", title)
-    return evaluate_swarm(cfg, agent, out_dir, trained.actor, progress, train_seconds=trained.seconds, **trained.final)
+    return write_learner(
+        cfg, agent, out_dir, trained.actor, trained.curve, progress, train_seconds=trained.seconds, **trained.final
+    )
 
 
 main = hydra_main(run, "swarm")

@@ -156,7 +156,8 @@ def test_a_learning_population_trains_on_the_device(tmp_path, device):
     """Two PPO members with a critic and an entropy bonus (each member's Adam, entropy
     weight and generator in use) trained on ``device``: every member's actor is finite
     and its own, and evaluates on the CPU from its checkpoint as it did on the device,
-    within 4 SE of the difference (exactly where the device is the CPU)."""
+    within 4 SE of the difference (to float32 rounding where the device is the CPU: the
+    stacked and the single matmuls may sum in another order)."""
     agent = ["agent=ppo", "baseline=critic", "loss.entropy_coeff=0.01", f"device={device}"]
     configs = [compose_config("train", [*TINY, *agent, *over]) for over in (["seed=0"], ["seed=1", "optim.lr=0.01"])]
     members = [member(cfg, tmp_path / f"member{i}", training=True) for i, cfg in enumerate(configs)]
@@ -170,7 +171,7 @@ def test_a_learning_population_trains_on_the_device(tmp_path, device):
         evaluation = compose_config("evaluate", [*TINY, *agent[:2], "device=cpu", f"seed={cfg.seed}", checkpoint])
         a, b = result["return_paper"], evaluate(evaluation, tmp_path / f"cpu{i}", progress=False)["return_paper"]
         if device.type == "cpu":
-            assert a == b
+            assert a == pytest.approx(b, rel=1e-6)
         else:
             assert abs(a["mean"] - b["mean"]) < 4 * math.hypot(a["sem"], b["sem"]), (a, b)
 

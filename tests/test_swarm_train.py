@@ -106,12 +106,57 @@ def test_no_cohesion_is_the_single_swimmer(tmp_path):
         assert abs(a["mean"] - b["mean"]) <= 2 * math.hypot(a["sem"], b["sem"]), (key, a, b)
 
 
+#: A few episodes of PPO on a small swarm (4 iterations of 8 swarms × 10 steps).
+TINY_PPO = (
+    "marl=ppo",
+    "swarm.swimmers=2",
+    "collector.num_envs=8",
+    "collector.rollout_steps=10",
+    "train.episodes=16",
+    "marl.minibatches=2",
+)
+
+
 def test_multirun_with_the_population_launcher(monkeypatch, tmp_path):
-    """The population launcher runs each pirl.swarm job alone, as Hydra's basic launcher would."""
-    jobs = [["swarm.swimmers=1", "seed=0"], ["swarm.swimmers=2", "seed=1"]]
+    """The population launcher runs a fixed control's pirl.swarm job alone, as Hydra's basic
+    launcher would, and the learners that differ only in their seed as one population."""
+    jobs = [["swarm.swimmers=1", "seed=0"], *([*TINY_PPO, f"seed={seed}"] for seed in (1, 2))]
     assert multirun(monkeypatch, "swarm", tmp_path, jobs, *SHORT, "eval.episodes=8") == 0
-    results = [json.loads((tmp_path / str(i) / "eval.json").read_text()) for i in range(2)]
-    assert [(r["swimmers"], r["seed"], r["episodes"]) for r in results] == [(1, 0, 8), (2, 1, 8)]
+    results = [json.loads((tmp_path / str(i) / "eval.json").read_text()) for i in range(3)]
+    assert [(r["swimmers"], r["seed"], r["episodes"], r.get("population")) for r in results] == [
+        (1, 0, 8, None),
+        (2, 1, 8, 2),
+        (2, 2, 8, 2),
+    ]
+    assert all((tmp_path / str(i) / name).is_file() for i in (1, 2) for name in ("curve.csv", "learning_curve.png"))
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [["marl.track=true"], ["marl.value=critic", "marl.centralised=true", "loss.entropy_coeff=0.01"]],
+)
+def test_a_swarm_population_of_two_is_its_two_separate_runs(tmp_path, overrides):
+    """In float64, each member of a population of two (other seeds and learning rates; the
+    tracking physicist, or a MAPPO critic with an entropy bonus) has its separate run's
+    learning curve, tracked gains and evaluation to 1e-9 (the stacked matmuls round in
+    another order)."""
+    from pirl.agents.population import populations
+    from pirl.agents.swarm_population import swarm_member, swarm_population_key, train_swarm_population
+
+    over = [*SHORT, "eval.episodes=16", *TINY_PPO, "swarm.cohesion=0.1", "dtype=float64", *overrides]
+    configs = [compose_config("swarm", [*over, "seed=0"]), compose_config("swarm", [*over, "seed=1", "optim.lr=0.01"])]
+    alone = [pirl.swarm.run(cfg, tmp_path / f"alone{i}", False) for i, cfg in enumerate(configs)]
+    members = [swarm_member(cfg, tmp_path / f"member{i}") for i, cfg in enumerate(configs)]
+    assert populations(members, True, swarm_population_key) == [[0, 1]]
+    together = train_swarm_population(members, progress=False)
+    for i, (own, result) in enumerate(zip(alone, together, strict=True)):
+        assert result["population"] == 2 and "population" not in own
+        assert result["return_paper"]["mean"] == pytest.approx(own["return_paper"]["mean"], rel=1e-9)
+        assert result.get("final_phi", []) == pytest.approx(own.get("final_phi", []), rel=1e-9)
+        curves = [read_curve(tmp_path / f"{name}{i}") for name in ("alone", "member")]
+        assert curves[0].episodes == curves[1].episodes and curves[0].episodes[-1] > 0
+        assert curves[1].mean_return == pytest.approx(curves[0].mean_return, rel=1e-9, nan_ok=True)
+    assert alone[0]["return_paper"] != alone[1]["return_paper"]
 
 
 def test_a_tracking_physicist_takes_the_actors_mean_gains_and_keeps_its_value_bounded():

@@ -5,6 +5,7 @@ whichever process the backend gives it (:mod:`.backends`).
 """
 
 import logging
+from collections.abc import Callable
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -19,8 +20,8 @@ log = logging.getLogger(__name__)
 
 
 #: The entries whose jobs join populations (by their ``hydra.job.name``); any other's job
-#: (``pirl.swarm``'s) runs alone, as Hydra's basic launcher runs it.
-POPULATION_ENTRIES = ("train", "evaluate")
+#: runs alone, as Hydra's basic launcher runs it.
+POPULATION_ENTRIES = ("train", "evaluate", "swarm")
 
 
 def training(config: DictConfig) -> bool:
@@ -67,7 +68,6 @@ class Job:
 
     @cached_property
     def member(self) -> Any:
-        from pirl.agents.population import member
         from pirl.checkpoint import evaluation_config
 
         if not joins_populations(self.sweep_config):
@@ -75,9 +75,9 @@ class Job:
         HydraConfig.instance().set_config(self.sweep_config)
         cfg, train = self.task_config, training(self.sweep_config)
         try:
-            if not train:
+            if str(self.sweep_config.hydra.job.name) == "evaluate":
                 cfg = evaluation_config(cfg, self.overrides)
-            return member(cfg, Path("."), training=train)
+            return _entry(self.sweep_config)[0](cfg, Path("."), training=train)
         except ValueError as err:
             return err
 
@@ -104,13 +104,28 @@ class Job:
         )
 
 
+def _entry(config: DictConfig) -> tuple[Callable, Callable, Callable]:
+    """A population entry's member, its population key and its population run, by the
+    job's name (imported where first used: the launching process needs no torch to group)."""
+    if str(config.hydra.job.name) == "swarm":
+        from pirl.agents.swarm_population import swarm_member, swarm_population_key, train_swarm_population
+
+        return swarm_member, swarm_population_key, train_swarm_population
+    from pirl.agents.population import evaluate_population, member, population_key, train_population
+
+    return member, population_key, train_population if training(config) else evaluate_population
+
+
 def groups(jobs: list[Job], train: bool, max_size: int | None) -> list[list[Job]]:
     """The jobs grouped into populations (a job that fails validation, or has no member,
     alone), each split into consecutive groups of at most ``max_size`` members (None: whole)."""
     from pirl.agents.population import populations
 
     valid = [job for job in jobs if job.member is not None and not isinstance(job.member, Exception)]
-    grouped = [[valid[i] for i in group] for group in populations([j.member for j in valid], train)] if valid else []
+    grouped = []
+    if valid:
+        key = _entry(valid[0].sweep_config)[1]
+        grouped = [[valid[i] for i in group] for group in populations([j.member for j in valid], train, key)]
     grouped += [[job] for job in jobs if job not in valid]
     size = max_size or len(jobs)
     return [group[start : start + size] for group in grouped for start in range(0, len(group), size)]
@@ -143,7 +158,6 @@ def _run_job(job: Job, hydra_context: HydraContext, task_function: TaskFunction)
 def _run_population(group: list[Job], hydra_context: HydraContext) -> list[tuple[int, JobReturn]]:
     """Prepare every member's directory through Hydra's ``run_job`` (its ``.hydra/`` and job
     log), then train or evaluate the members as one population."""
-    from pirl.agents.population import evaluate_population, train_population
     from pirl.cli import JOB_FAILED, JobError, summary_line
 
     returns, members, logs = [], [], []
@@ -160,8 +174,7 @@ def _run_population(group: list[Job], hydra_context: HydraContext) -> list[tuple
         logs.append(prepared["dir"] / f"{job.sweep_config.hydra.job.name}.log")
     handlers = _member_logs(logs)
     try:
-        train = training(group[0].sweep_config)
-        results = (train_population if train else evaluate_population)(members)
+        results = _entry(group[0].sweep_config)[2](members)
         for (_, ret), result in zip(returns, results, strict=True):
             ret.status, ret.return_value = JobStatus.COMPLETED, None
             print(summary_line(result))  # what each job's CLI prints

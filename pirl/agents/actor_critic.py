@@ -178,14 +178,17 @@ def anneal(optim: torch.optim.Optimizer, cfg: DictConfig, iteration: int, n_step
         group["lr"] = cfg.optim.lr * lr_scale(cfg.optim, iteration, training_iterations(cfg, n_steps))
 
 
-def training_collector(cfg: DictConfig, env: EnvBase, actor: TensorDictModuleBase, n_steps: int) -> Collector:
+def training_collector(
+    cfg: DictConfig, env: EnvBase, actor: TensorDictModuleBase, n_steps: int, members: int = 1
+) -> Collector:
     """TorchRL's ``Collector`` of a run over ``env`` (episodes of ``n_steps`` steps): batches of
-    ``collector.num_envs × collector.rollout_steps`` frames until :func:`training_frames`."""
+    ``collector.num_envs × collector.rollout_steps`` frames until :func:`training_frames`, of
+    each of a population's ``members``."""
     return Collector(
         env,
         actor,
-        frames_per_batch=cfg.collector.num_envs * cfg.collector.rollout_steps,
-        total_frames=training_frames(cfg, n_steps),
+        frames_per_batch=members * cfg.collector.num_envs * cfg.collector.rollout_steps,
+        total_frames=members * training_frames(cfg, n_steps),
         auto_register_policy_transforms=False,
     )
 

@@ -41,7 +41,7 @@ import json
 import logging
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -49,7 +49,6 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict, TensorDictBase
 from torch import Tensor
-from torchrl.collectors import Collector
 from torchrl.envs import RewardSum, TransformedEnv
 from tqdm.auto import tqdm
 
@@ -57,7 +56,7 @@ from pirl.agents import Agent, check_run
 from pirl.agents.actor_critic import (
     ActorCriticAgent,
     estimate_advantage,
-    training_frames,
+    training_collector,
     training_iterations,
     whole_episodes,
 )
@@ -121,13 +120,13 @@ def population_key(m: Member, training: bool) -> str | None:
     return json.dumps(shared, sort_keys=True, default=str)
 
 
-def populations(members: Sequence[Member], training: bool) -> list[list[int]]:
-    """The indices of ``members`` grouped into populations (a run that cannot join one is
-    a group of its own), in the order of their first members."""
+def populations(members: Sequence, training: bool, key: Callable = population_key) -> list[list[int]]:
+    """The indices of ``members`` grouped into populations by ``key(member, training)`` (a
+    run whose key is None is a group of its own), in the order of their first members."""
     groups: dict[str, list[int]] = {}
     for i, m in enumerate(members):
-        key = population_key(m, training)
-        groups.setdefault(f"alone {i}" if key is None else key, []).append(i)
+        group_key = key(m, training)
+        groups.setdefault(f"alone {i}" if group_key is None else group_key, []).append(i)
     return list(groups.values())
 
 
@@ -319,13 +318,7 @@ class Population:
             self._load_modules(state)
             return state["train_seconds"]
         frames_per_member = num_envs * cfg.collector.rollout_steps
-        collector = Collector(
-            env,
-            self.actor,
-            frames_per_batch=self.size * frames_per_member,
-            total_frames=self.size * training_frames(cfg, flow.n_steps),
-            auto_register_policy_transforms=False,
-        )
+        collector = training_collector(cfg, env, self.actor, flow.n_steps, members=self.size)
         earlier = 0.0
         curves = [LearningCurve() for _ in self.members]
         episodes, iteration = [0] * self.size, 0

@@ -37,6 +37,7 @@ from tqdm.auto import tqdm
 
 from pirl.agents.base import Trained
 from pirl.agents.evaluation import EVAL_SEED_OFFSET
+from pirl.curve import LearningCurve, plot_learning_curve
 from pirl.envs.swarm import SwarmEnv
 from pirl.io import write_json
 from pirl.modules.swarm import SwarmOptimal, SwarmPrescribed
@@ -267,3 +268,14 @@ def evaluate_swarm(
     }
     write_json(out_dir / "eval.json", result)
     return result
+
+
+def write_learner(
+    cfg: DictConfig, agent: SwarmAgent, out_dir: Path, actor, curve: LearningCurve, progress: bool = True, **extra
+) -> dict:
+    """A learner's ``learning_curve.png`` of its ``curve``, then :func:`evaluate_swarm` of its
+    trained ``actor`` (``extra``: what ``eval.json`` adds); return ``eval.json``."""
+    flow, swarm = agent.flow, agent.swarm
+    title = f"marl={cfg.marl.name} ({cfg.marl.value}), M = {swarm.swimmers}, λ = {swarm.cohesion:g} on {flow.name}"
+    plot_learning_curve(curve, out_dir / "learning_curve.png", title)
+    return evaluate_swarm(cfg, agent, out_dir, actor, progress, **extra)

@@ -243,16 +243,57 @@ def swarm_critic(flow: FlowConfig, swarm: SwarmConfig, hidden: list[int], centra
     )
 
 
-def track(value: SwarmPhysicistValue, actor: ProbabilisticActor, data) -> None:
+def track(value: SwarmPhysicistValue, actor: ProbabilisticActor, data, members: int = 1) -> None:
     """``marl.track``: the physicist's gains (φ_∥, φ_⊥) ← the mean over the batch ``data`` of
     the just-updated actor's deterministic gains, each kept where the mode's value stays
-    bounded (:func:`pirl.agents.baselines.tracked_gain`)."""
+    bounded (:func:`pirl.agents.baselines.tracked_gain`); in a population (``data``
+    member-major over ``members``, the physicist :meth:`~SwarmPhysicistValue.stack`'s),
+    each member's gains the mean over its own frames."""
     core = value.module
     states = data.reshape(-1).select(*actor.in_keys)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        gains = actor(states)[KEYS["action"]].reshape(-1, 2).to(core.phi).mean(0)
+        gains = actor(states)[KEYS["action"]].reshape(members, -1, 2).to(core.phi).mean(1)
     margin = PhysicistBaselineConfig.track_margin
-    core.phi.copy_(tracked_gain(core.phi, gains, core.dtilde, float(core.nu), 1.0, margin))
+    core.phi.copy_(tracked_gain(core.phi, gains.view_as(core.phi), core.dtilde, float(core.nu), 1.0, margin))
+
+
+def training_env(cfg, flow: FlowConfig, swarm: SwarmConfig, num_envs: int, seed) -> tuple[SwarmEnv, TransformedEnv]:
+    """The training swarms (``seed``: one, or a population's list of members' blocks) and
+    the env the collector steps, which sums each swimmer's episode reward."""
+    base = SwarmEnv(
+        flow,
+        swarm=swarm,
+        num_envs=num_envs,
+        device=cfg.device,
+        dtype=cfg.dtype,
+        seed=seed,
+        compile_flow=cfg.compile,
+    )
+    return base, TransformedEnv(base, RewardSum(in_keys=[KEYS["reward"]], out_keys=[(GROUP, "episode_reward")]))
+
+
+def batch_figures(data, flow: FlowConfig, members: int = 1) -> list[tuple[int, float, float]]:
+    """Per member of a member-major collected batch: the whole episodes it ended, the sum of
+    their returns per swimmer and the mean centroid gain φ_∥ of its actions (one host read)."""
+    done = whole_episodes(data, flow).reshape(members, -1)
+    per_swimmer = data["next", GROUP, "episode_reward"].mean(-2).reshape(members, -1)
+    returns = torch.where(done, per_swimmer, 0.0)
+    gains = data[KEYS["action"]][..., 0].reshape(members, -1).mean(1).to(returns)
+    rows = torch.stack([done.sum(1).to(returns), returns.sum(1), gains], 1).tolist()
+    return [(int(ended), total, gain) for ended, total, gain in rows]
+
+
+def curve_row(flow: FlowConfig, iteration: int, frames: int, episodes: int, figures) -> dict:
+    """A ``curve.csv`` row of a member at ``iteration`` (``frames`` per batch), whose
+    :func:`batch_figures` are ``figures``, ``episodes`` counted to the end of this batch."""
+    ended, total, gain = figures
+    return {
+        "iteration": iteration,
+        "env_steps": iteration * frames,
+        "episodes": episodes,
+        "mean_return": total / ended if ended else math.nan,
+        "mean_gain": gain if flow.action_mode == "gain" else math.nan,
+    }
 
 
 @register_marl
@@ -311,20 +352,23 @@ class SwarmPPO(SwarmAgent):
         critic = swarm_critic(self.flow, self.swarm, marl.critic.hidden, marl.centralised)
         return critic.to(resolve_dtype(self.cfg.dtype))
 
-    def build_loss(self, actor: ProbabilisticActor, value: TensorDictModuleBase) -> ClipPPOLoss:
-        """ClipPPOLoss on the group's keys with GAE(γ, λ); the physicist's critic loss off."""
+    def loss_kwargs(self) -> dict:
+        """ClipPPOLoss's options of ``marl`` and ``loss``; the physicist's critic loss off."""
         cfg = self.cfg
         entropy = float(cfg.loss.entropy_coeff)
-        loss = ClipPPOLoss(
-            actor,
-            value,
-            clip_epsilon=float(cfg.marl.clip_epsilon),
-            entropy_bonus=entropy > 0,
-            entropy_coeff=entropy,
-            critic_coeff=float(cfg.marl.critic.coeff) if cfg.marl.value == "critic" else 0.0,
-            normalize_advantage=bool(cfg.loss.normalize_advantage),
-            functional=False,  # no parameter swap per call: nothing here needs a functional copy
-        )
+        return {
+            "clip_epsilon": float(cfg.marl.clip_epsilon),
+            "entropy_bonus": entropy > 0,
+            "entropy_coeff": entropy,
+            "critic_coeff": float(cfg.marl.critic.coeff) if cfg.marl.value == "critic" else 0.0,
+            "normalize_advantage": bool(cfg.loss.normalize_advantage),
+            "functional": False,  # no parameter swap per call: nothing here needs a functional copy
+        }
+
+    def build_loss(self, actor: ProbabilisticActor, value: TensorDictModuleBase, **kwargs) -> ClipPPOLoss:
+        """ClipPPOLoss on the group's keys with GAE(γ, λ), at :meth:`loss_kwargs` updated by ``kwargs``."""
+        cfg = self.cfg
+        loss = ClipPPOLoss(actor, value, **(self.loss_kwargs() | kwargs))
         loss.set_keys(**KEYS)
         loss.make_value_estimator(ValueEstimators.GAE, gamma=self.gamma, lmbda=float(cfg.loss.lmbda))
         return loss
@@ -339,16 +383,7 @@ class SwarmPPO(SwarmAgent):
         ``train.checkpoint_every`` iterations and at the end (no checkpoint: no resuming)."""
         cfg, flow = self.cfg, self.flow
         started = time.perf_counter()
-        base = SwarmEnv(
-            flow,
-            swarm=self.swarm,
-            num_envs=cfg.collector.num_envs,
-            device=cfg.device,
-            dtype=cfg.dtype,
-            seed=int(cfg.seed),
-            compile_flow=cfg.compile,
-        )
-        env = TransformedEnv(base, RewardSum(in_keys=[KEYS["reward"]], out_keys=[(GROUP, "episode_reward")]))
+        base, env = training_env(cfg, flow, self.swarm, cfg.collector.num_envs, int(cfg.seed))
         actor = self.build_actor().to(env.device)
         value = self.build_value(base).to(env.device)
         loss = self.build_loss(actor, value)
@@ -362,20 +397,9 @@ class SwarmPPO(SwarmAgent):
         run_log = RunLog(cfg, out_dir)
         bar = tqdm(total=cfg.train.episodes, desc="training", unit="ep", disable=not progress)
         for iteration, data in enumerate(collector, start=1):
-            done = whole_episodes(data, flow)
-            per_swimmer = data["next", GROUP, "episode_reward"].mean(-2).squeeze(-1)
-            returns = torch.where(done, per_swimmer, 0.0)
-            ended, return_sum, centroid_gain = torch.stack(
-                [done.sum().to(returns), returns.sum(), data[KEYS["action"]][..., 0].mean().to(returns)]
-            ).tolist()
-            episodes += int(ended)
-            curve.append(
-                iteration=iteration,
-                env_steps=iteration * frames_per_batch,
-                episodes=episodes,
-                mean_return=return_sum / ended if ended else math.nan,
-                mean_gain=centroid_gain if flow.action_mode == "gain" else math.nan,
-            )
+            (figures,) = batch_figures(data, flow)
+            episodes += figures[0]
+            curve.append(**curve_row(flow, iteration, frames_per_batch, episodes, figures))
             run_log.update(curve)
             anneal(optim, cfg, iteration, flow.n_steps)
             self.optimise(loss, optim, params, data, iteration)
@@ -392,13 +416,18 @@ class SwarmPPO(SwarmAgent):
         final = {"final_phi": value.module.phi.tolist()} if cfg.marl.track else {}
         return Trained(actor, curve, time.perf_counter() - started, final)
 
-    def optimise(self, loss: ClipPPOLoss, optim, params: list, data, iteration: int) -> None:
-        """GAE over the batch, then ``marl.epochs`` passes in ``marl.minibatches`` random minibatches."""
+    @staticmethod
+    def estimate(loss: ClipPPOLoss, data, iteration: int) -> None:
+        """GAE over the collected batch ``data``; a non-finite value or advantage raises."""
         with torch.no_grad():
             loss.value_estimator(data)
         for key in ("value", "advantage"):
             if not torch.isfinite(data[KEYS[key]]).all():
                 raise FloatingPointError(f"iteration {iteration}: the batch's {KEYS[key]!r} is not finite")
+
+    def optimise(self, loss: ClipPPOLoss, optim, params: list, data, iteration: int) -> None:
+        """GAE over the batch, then ``marl.epochs`` passes in ``marl.minibatches`` random minibatches."""
+        self.estimate(loss, data, iteration)
         flat = data.reshape(-1)
         marl = self.cfg.marl
         for _ in range(marl.epochs):

@@ -66,28 +66,30 @@ class MemberGenerators:
 
 class MemberNormal(Normal):
     """A normal distribution over a member-major batch whose samples draw block i's
-    normals from member i's generator (``dim`` −2: the batch dimension before the event's)."""
+    normals from member i's generator (``dim``: the member-major dimension, counted from
+    the end; −2 is the batch dimension before the event's, −3 a swarm's, before its agents')."""
 
-    def __init__(self, loc: Tensor, scale: Tensor, members: MemberGenerators):
+    def __init__(self, loc: Tensor, scale: Tensor, members: MemberGenerators, dim: int = -2):
         super().__init__(loc, scale)
-        self.members = members
+        self.members, self.dim = members, dim
 
     def rsample(self, sample_shape: torch.Size = torch.Size()) -> Tensor:  # noqa: B008  (torch's own default)
         shape = self._extended_shape(sample_shape)
-        eps = self.members.normal(shape, self.loc.dtype, self.loc.device, dim=-2)
+        eps = self.members.normal(shape, self.loc.dtype, self.loc.device, dim=self.dim)
         return self.loc + eps * self.scale
 
 
 class MemberTanhNormal(TanhNormal):
     """TorchRL's ``TanhNormal`` over a member-major batch: the same distribution, whose
     samples (``rsample``, ``rsample_and_log_prob``, the losses' Monte-Carlo entropy) draw
-    each member's block from its generator."""
+    each member's block (along ``member_dim``, counted from the end) from its generator."""
 
-    def __init__(self, loc: Tensor, scale: Tensor, members: MemberGenerators, **kwargs):
+    def __init__(self, loc: Tensor, scale: Tensor, members: MemberGenerators, member_dim: int = -2, **kwargs):
         super().__init__(loc, scale, **kwargs)
         base = self.base_dist
         normal = base.base_dist
-        self.base_dist = Independent(MemberNormal(normal.loc, normal.scale, members), base.reinterpreted_batch_ndims)
+        member_normal = MemberNormal(normal.loc, normal.scale, members, member_dim)
+        self.base_dist = Independent(member_normal, base.reinterpreted_batch_ndims)
 
 
 class MemberStack(nn.Module):

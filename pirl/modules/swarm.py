@@ -9,6 +9,7 @@ centralised (a decentralised agent that observes s̄ itself, ``observe_mean``, h
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Sequence
 
@@ -96,11 +97,23 @@ class SwarmBKValue(BKValue):
         self.register_buffer("cohesion", torch.tensor(float(cohesion), dtype=f64))
 
     def coefficients(self, tau: Tensor, phi: Tensor, dtilde: Tensor, kappa: Tensor) -> tuple[Tensor, Tensor]:
-        """(B_∥, B_⊥, B_×) stacked on a last axis, and C, in float64 at ``tau``."""
+        """(B_∥, B_⊥, B_×) stacked on a last axis, and C, in float64 at ``tau`` (``phi``'s
+        last axis holds (φ_∥, φ_⊥), its others broadcast against ``tau``)."""
         B_par, B_perp, B_cross, C = swarm_theory.swarm_value_coefficients_unchecked(
-            tau, phi[0], phi[1], self.beta, self.cohesion, kappa[0], kappa[1], self.nu, dtilde, self.d
+            tau, phi[..., 0], phi[..., 1], self.beta, self.cohesion, kappa[0], kappa[1], self.nu, dtilde, self.d
         )
         return torch.stack([B_par, B_perp, B_cross], -1), C
+
+    def row_gains(self, tau: Tensor) -> Tensor:
+        """The gains that value each row of ``tau`` [R, ..., 1, 1]: ``phi`` [2] for all, or
+        (``phi`` [P, 2], a population's: :meth:`SwarmPhysicistValue.stack`) member i's on
+        the i-th of P equal blocks of the R rows, [R, 1, ..., 2]."""
+        if self.phi.ndim == 1:
+            return self.phi
+        members, rows = self.phi.shape[0], tau.shape[0]
+        if rows % members:
+            raise ValueError(f"a population's physicist of {members} members got {rows} rows, not P equal blocks")
+        return self.phi.repeat_interleave(rows // members, 0).view(rows, *(1,) * (tau.ndim - 1), 2)
 
     def check_shapes(self, observation: Tensor, time: Tensor) -> None:
         """Raise ``ValueError`` unless observation is [*batch, M, width] and time
@@ -124,7 +137,7 @@ class SwarmBKValue(BKValue):
         mean, relative = swarm_modes(observation.to(torch.float64), self.d)
         # τ ≥ −(slack)·T clamped (the float32 rounding of t = T gives V = 0), on the agent axis
         tau = (self.horizon - t).clamp_min(0.0).unsqueeze(-2)
-        B, C = self.coefficients(tau, self.phi, self.dtilde, self.kappa)
+        B, C = self.coefficients(tau, self.row_gains(tau), self.dtilde, self.kappa)
         B_par, B_perp, B_cross = B.unbind(-1)
         relative2 = relative.square().sum(-1, keepdim=True)
         cross = (mean * relative).sum(-1, keepdim=True)
@@ -243,6 +256,20 @@ class SwarmPhysicistValue(TensorDictModule):
             "observation_width": env.observation_spec[OBSERVATION_KEY].shape[-1],
         }
         return cls(phi, **(constants | kwargs)).to(env.device)
+
+    @classmethod
+    def stack(cls, values: Sequence[SwarmPhysicistValue]) -> SwarmPhysicistValue:
+        """The physicists of a population's P members (of one swarm, flow and discount) as
+        one module over a member-major batch: member i's gains on the i-th of P equal
+        blocks of rows (:meth:`SwarmBKValue.row_gains`)."""
+        first = values[0].module.state_dict()
+        for value in values[1:]:
+            state = value.module.state_dict()
+            if any(not torch.equal(state[key], first[key]) for key in first if key != "phi"):
+                raise ValueError("values: a population's physicists may differ in their gains alone")
+        stacked = copy.deepcopy(values[0])
+        stacked.module.phi = torch.stack([value.module.phi for value in values])
+        return stacked
 
     @property
     def phi(self) -> tuple[float, float]:
