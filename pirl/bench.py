@@ -1,5 +1,5 @@
-"""``python -m pirl.bench [--json] [--sb3] [--device cuda]``: throughput of the environments, as ratios
-against baselines measured in the same run.
+"""``python -m pirl.bench [--json] [--sweep] [--swarm-sweep] [--sb3] [--device cuda]``: throughput of the
+environments, as ratios against baselines measured in the same run.
 
 For each flow: Euler–Maruyama substeps per second through ``SwimmerEnv.step`` at
 several batch sizes; the *randn floor* (``torch.randn`` float32 normals per second,
@@ -22,7 +22,7 @@ import json
 import math
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -282,86 +282,6 @@ def bench_sb3(env_id: str = "pirl/BKColored-v0", timesteps: int = 4096) -> dict[
     }
 
 
-#: The paper's actor-physicist sweep (Table II's AP column on bk_colored), default budget.
-AP_SWEEP = ("flow=bk_colored", "agent=a2c", "baseline=physicist", "baseline.phi=0.3,0.574,0.9,1.2", "seed=0,1,2,3,4")
-
-
-def sweep_results(sweep_dir: Path) -> dict:
-    """A finished training multirun read back: its jobs, flow and envs per job; per group
-    of the swept keys other than ``seed`` (``"key=value,..."``), ``return_paper``'s mean
-    over the seeds and its SE; and the training env steps per second, each job's (a
-    population member's: its population's, ``population`` × its own steps over the
-    population's seconds) averaged over the jobs. A failed job is an error: the timing
-    would not be the sweep's."""
-    from omegaconf import OmegaConf
-
-    from pirl.agents.actor_critic import training_frames
-    from pirl.physics.flows import flow_config
-    from pirl.summarize import collect, grouped
-
-    rows, failed, swept = collect(sweep_dir)
-    if failed or not rows:
-        raise RuntimeError(f"the sweep in {sweep_dir} has failed jobs: {failed or 'no finished job'}")
-    rates = []
-    for row in rows:
-        cfg = OmegaConf.load(sweep_dir / row["job"] / ".hydra" / "config.yaml")
-        flow = OmegaConf.to_container(cfg.flow)
-        steps = training_frames(cfg, flow_config(flow.pop("name"), **flow).n_steps) * row["result"].get("population", 1)
-        rates.append(steps / row["result"]["train_seconds"])
-    keys, groups = grouped(rows, swept)
-    return {
-        "jobs": len(rows),
-        "flow": str(cfg.flow.name),
-        "num_envs": int(cfg.collector.num_envs),
-        "groups": {
-            ",".join(f"{k}={v}" for k, v in zip(keys, key, strict=True)): dict(
-                zip(("mean", "sem"), group["return_paper"], strict=True), seeds=group["seeds"]
-            )
-            for key, group in groups.items()
-        },
-        "train_steps_per_s": sum(rates) / len(rates),
-    }
-
-
-def bench_sweep(
-    overrides: Sequence[str] = AP_SWEEP,
-    launchers: Sequence[str] = ("population", "joblib"),
-    out_dir: Path | None = None,
-) -> dict:
-    """The multirun ``python -m pirl.train -m <overrides>`` through each Hydra launcher in
-    turn, in ``out_dir`` (default: a temporary directory): per launcher its wall seconds
-    (start-up, D̃ estimates, training and evaluation) and :func:`sweep_results`; the
-    first launcher's speed-up over each other one, and per group the two launchers'
-    difference in combined SEs (the same seeds: equal within sampling error); and the
-    randn floor of the population's batch, as env steps per second."""
-    import subprocess
-    import tempfile
-
-    result: dict = {"overrides": list(overrides), "launchers": {}}
-    with tempfile.TemporaryDirectory() as tmp:
-        root = Path(out_dir or tmp)
-        for launcher in launchers:
-            sweep_dir = root / launcher
-            command = [sys.executable, "-m", "pirl.train", "-m", *overrides, "logger=none"]
-            command += [f"hydra/launcher={launcher}", f"hydra.sweep.dir={sweep_dir}"]
-            start = time.perf_counter()
-            done = subprocess.run(command, capture_output=True, text=True)
-            wall = time.perf_counter() - start
-            if done.returncode != 0:
-                raise RuntimeError(f"{' '.join(command)} failed:\n{done.stderr[-3000:]}")
-            result["launchers"][launcher] = {"wall_s": wall, **sweep_results(sweep_dir)}
-    first, *others = (result["launchers"][name] for name in launchers)
-    for name, other in zip(launchers[1:], others, strict=True):
-        result[f"speedup_over_{name}"] = other["wall_s"] / first["wall_s"]
-        result[f"z_against_{name}"] = {
-            group: (r["mean"] - other["groups"][group]["mean"]) / math.hypot(r["sem"], other["groups"][group]["sem"])
-            for group, r in first["groups"].items()
-        }
-    floor, substeps = randn_floor_workload(first["flow"], first["jobs"] * first["num_envs"])
-    result["randn_floor_steps_per_s"] = _rate(floor, substeps / make_flow(first["flow"]).config.n_substeps, 0.5)
-    return result
-
-
 def run_benchmarks(
     flows=None,
     batch_sizes=BATCH_SIZES,
@@ -370,14 +290,16 @@ def run_benchmarks(
     gym: bool = True,
     compiled: bool = True,
     sweep: bool = False,
+    swarm_sweep: bool = False,
     sb3: bool = False,
     swarm: tuple[int, int] | None = None,
 ) -> dict:
     """All measurements, as the JSON object ``python -m pirl.bench --json`` prints, for
-    ``flows`` (names; default: every registered flow); ``sweep``: :func:`bench_sweep`'s
-    AP sweep too (minutes); ``sb3``: :func:`bench_sb3` too (tens of seconds); ``swarm``:
-    the swarm env at (M, N) against as many pairs (:mod:`pirl.bench_swarm`; its default
-    ``SWARM`` unless given)."""
+    ``flows`` (names; default: every registered flow); ``sweep``: the AP sweep of
+    :func:`pirl.bench_sweep.bench_sweep` too (minutes); ``swarm_sweep``: its sweep of swarm
+    learners through the population and the basic launcher (minutes); ``sb3``:
+    :func:`bench_sb3` too (tens of seconds); ``swarm``: the swarm env at (M, N) against as
+    many pairs (:mod:`pirl.bench_swarm`; its default ``SWARM`` unless given)."""
     from pirl import bench_swarm
 
     result = {"threads": torch.get_num_threads(), "torch_version": torch.__version__, "flows": {}}
@@ -412,8 +334,13 @@ def run_benchmarks(
         result["gym"] = bench_gym(min_time=min_time)
     if training_episodes:
         result["train"] = bench_training(training_episodes, max(1, training_episodes // 50))
-    if sweep:
-        result["sweep"] = bench_sweep()
+    if sweep or swarm_sweep:
+        from pirl.bench_sweep import SWARM_SWEEP, bench_sweep
+
+        if sweep:
+            result["sweep"] = bench_sweep()
+        if swarm_sweep:
+            result["swarm_sweep"] = bench_sweep(SWARM_SWEEP, ("population", "basic"), entry="swarm")
     if sb3:
         result["sb3"] = bench_sb3()
     result["swarm"] = bench_swarm.bench_swarm(flows, swarm or bench_swarm.SWARM, min_time)
@@ -463,15 +390,11 @@ def format_table(result: dict) -> str:
             f"training (default a2c + physicist): {t['steps_per_s']:.3g} env steps/s, "
             f"one env at a time {t['single_env_steps_per_s']:.3g}: {t['speedup']:.0f}×"
         )
-    if "sweep" in result:
-        sweep = result["sweep"]
-        (first, r), *others = sweep["launchers"].items()
-        line = f"sweep ({r['jobs']} jobs) through {first}: {r['wall_s']:.1f} s, training {r['train_steps_per_s']:.3g} "
-        line += f"env steps/s (randn floor {sweep['randn_floor_steps_per_s']:.3g})"
-        for name, other in others:
-            z = max(abs(v) for v in sweep[f"z_against_{name}"].values())
-            line += f"; {name}: {other['wall_s']:.1f} s ({sweep[f'speedup_over_{name}']:.1f}×), largest |Δ|/SE {z:.2f}"
-        lines.append(line)
+    for key in ("sweep", "swarm_sweep"):
+        if key in result:
+            from pirl.bench_sweep import format_sweep
+
+            lines.append(format_sweep(result[key]))
     if "swarm" in result:
         from pirl.bench_swarm import format_swarm
 
@@ -494,6 +417,11 @@ def main(argv: list[str] | None = None) -> None:
         "--sweep", action="store_true", help="the AP sweep through the population and joblib launchers too (minutes)"
     )
     parser.add_argument(
+        "--swarm-sweep",
+        action="store_true",
+        help="a sweep of swarm learners' seeds through the population and the basic launcher too (minutes)",
+    )
+    parser.add_argument(
         "--sb3", action="store_true", help="stable-baselines3's PPO on the gymnasium env and on a do-nothing env too"
     )
     from pirl import bench_device
@@ -508,7 +436,11 @@ def main(argv: list[str] | None = None) -> None:
         result, table = bench_device.bench_device(**options), bench_device.format_device_table
     else:
         result = run_benchmarks(
-            min_time=args.min_time, training_episodes=args.training_episodes, sweep=args.sweep, sb3=args.sb3
+            min_time=args.min_time,
+            training_episodes=args.training_episodes,
+            sweep=args.sweep,
+            swarm_sweep=args.swarm_sweep,
+            sb3=args.sb3,
         )
         table = format_table
     sys.stdout.write((json.dumps(result, indent=2) if args.json else table(result)) + "\n")

@@ -8,7 +8,7 @@ import yaml
 from fixture_runs import write_eval
 from omegaconf import OmegaConf
 
-from pirl import bench, bench_device
+from pirl import bench, bench_device, bench_sweep
 from pirl.physics.flows import FLOWS
 from pirl.schema import compose_config
 
@@ -55,7 +55,7 @@ def test_sweep_results_pool_the_seeds_and_count_a_population_s_steps(tmp_path):
         result = json.loads(write_eval(tmp_path / str(job), paper).read_text())
         bench_keys = {"population": 4, "train_seconds": 0.5}
         (tmp_path / str(job) / "eval.json").write_text(json.dumps(result | bench_keys))
-    got = bench.sweep_results(tmp_path)
+    got = bench_sweep.sweep_results(tmp_path)
     assert (got["jobs"], got["flow"], got["num_envs"]) == (4, "bk_colored", 8)
     assert got["train_steps_per_s"] == pytest.approx(4 * 320 / 0.5)
     assert got["groups"] == {
@@ -64,7 +64,7 @@ def test_sweep_results_pool_the_seeds_and_count_a_population_s_steps(tmp_path):
     }
     (tmp_path / "3" / "eval.json").unlink()
     with pytest.raises(RuntimeError, match="failed jobs"):
-        bench.sweep_results(tmp_path)
+        bench_sweep.sweep_results(tmp_path)
 
 
 @pytest.mark.device

@@ -5,6 +5,7 @@ import json
 import math
 
 import pytest
+import torch
 
 import pirl.swarm
 import pirl.train
@@ -179,3 +180,24 @@ def test_a_tracking_physicist_takes_the_actors_mean_gains_and_keeps_its_value_bo
         data = env.rollout(5, actor)
         track(value, actor, data)
         assert value.module.phi.tolist() == pytest.approx(expected, abs=1e-6)
+
+
+def test_a_team_advantage_is_the_swarms_mean_advantage_for_every_swimmer():
+    """marl.team_advantage: every swimmer's advantage is the mean over its swarm of the
+    per-swimmer advantages GAE gives (the same batch, the same physicist)."""
+    from pirl.envs.swarm import SwarmEnv
+
+    advantages = []
+    for team in ("false", "true"):
+        over = ["flow=bk", "flow.horizon=1.0", *TINY_PPO, "swarm.cohesion=1.0", f"marl.team_advantage={team}"]
+        cfg = compose_config("swarm", over)
+        agent = pirl.swarm.check_swarm_run(cfg, *pirl.swarm.validate_swarm_run(cfg))
+        env = SwarmEnv("bk", swimmers=2, cohesion=1.0, num_envs=4, seed=0, horizon=1.0)
+        torch.manual_seed(0)
+        actor = agent.build_actor()
+        data = env.rollout(10, actor)
+        agent.estimate(agent.build_loss(actor, agent.build_value(env)), data, iteration=1)
+        advantages.append(data["agents", "advantage"])
+    own, team = advantages
+    assert not torch.allclose(own[..., 0, :], own[..., 1, :])
+    torch.testing.assert_close(team, own.mean(-2, keepdim=True).expand_as(own))

@@ -13,6 +13,9 @@ centralised: false
 gains: null
 # the physicist's gains follow the actor's mean gains after each update (value=physicist)
 track: false
+# each swimmer's advantage the swarm's mean: the gradient of the swimmers' mean cost (the
+# team optimum's objective), not of each one's own
+team_advantage: false
 actor:
   hidden:
   - 16

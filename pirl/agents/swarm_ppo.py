@@ -109,6 +109,10 @@ class SwarmPPOConfig(MarlConfig):
     #: of its deterministic gains (value=physicist, gain actions), as ``baseline.track``
     #: does for one swimmer
     track: bool = False
+    #: each swimmer's advantage the swarm's mean advantage: the policy gradient of the
+    #: swimmers' mean cost (the team optimum's objective) rather than of each one's own,
+    #: which leaves out what a swimmer's push does to the others' cohesion cost
+    team_advantage: bool = False
     actor: SwarmActorConfig = field(default_factory=SwarmActorConfig)
     critic: SwarmCriticConfig = field(default_factory=SwarmCriticConfig)
     #: the clip range ε of the probability ratio
@@ -416,11 +420,14 @@ class SwarmPPO(SwarmAgent):
         final = {"final_phi": value.module.phi.tolist()} if cfg.marl.track else {}
         return Trained(actor, curve, time.perf_counter() - started, final)
 
-    @staticmethod
-    def estimate(loss: ClipPPOLoss, data, iteration: int) -> None:
-        """GAE over the collected batch ``data``; a non-finite value or advantage raises."""
+    def estimate(self, loss: ClipPPOLoss, data, iteration: int) -> None:
+        """GAE over the collected batch ``data`` (with ``marl.team_advantage``, each swimmer's
+        advantage then the mean over the swarm's); a non-finite value or advantage raises."""
         with torch.no_grad():
             loss.value_estimator(data)
+        if self.cfg.marl.team_advantage:
+            advantage = data[KEYS["advantage"]]
+            data[KEYS["advantage"]] = advantage.mean(-2, keepdim=True).expand_as(advantage).clone()
         for key in ("value", "advantage"):
             if not torch.isfinite(data[KEYS[key]]).all():
                 raise FloatingPointError(f"iteration {iteration}: the batch's {KEYS[key]!r} is not finite")
