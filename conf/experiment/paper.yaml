@@ -148,11 +148,12 @@ methods:
   # for 1,000 episodes (at 250 the seeds' regrets spread over 3-6%: docs/swarm_training.md)
   # the physicist learner with the swarm's tracking physicist (its gains follow the actor's)
   # and TD(0) advantages, as the single swimmer's best (chosen over the fixed physicist and an
-  # A2C-like single pass on seeds 2 and 3: docs/swarm_training.md)
+  # A2C-like single pass on seeds 2 and 3), each swimmer's advantage the swarm's mean (the
+  # team's objective, the optimum's; chosen on seeds 2-7: docs/swarm_training.md)
   s_ppo_physicist:
-    label: PPO-physicist (tracking)
+    label: PPO-physicist (tracking, team advantage)
     entry: swarm
-    overrides: [marl=ppo, marl.value=physicist, marl.track=true, loss.lmbda=0, loss.gamma=null, collector.rollout_steps=40]
+    overrides: [marl=ppo, marl.value=physicist, marl.track=true, marl.team_advantage=true, loss.lmbda=0, loss.gamma=null, collector.rollout_steps=40]
     flows: [bk]
     grid: {swarm.swimmers: [1, 2, 4, 8], swarm.cohesion: [0.1, 1.0]}
     seeds: 2
