@@ -20,7 +20,7 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from pirl.agents.swarm import evaluate_swarm, write_learner
+from pirl.agents.swarm import evaluate_swarm, plot_swarm_curve
 from pirl.cli import hydra_main
 from pirl.io import atomic_write_bytes
 from pirl.swarm_schema import check_swarm_run, register_swarm_configs, validate_swarm_run
@@ -37,9 +37,8 @@ def run(cfg: DictConfig, out_dir: Path, progress: bool = True) -> dict:
     if not agent.learns:
         return evaluate_swarm(cfg, agent, out_dir, progress=progress)
     trained = agent.train(out_dir, progress)
-    return write_learner(
-        cfg, agent, out_dir, trained.actor, trained.curve, progress, train_seconds=trained.seconds, **trained.final
-    )
+    plot_swarm_curve(cfg, agent, trained.curve, out_dir)
+    return evaluate_swarm(cfg, agent, out_dir, trained.actor, progress, train_seconds=trained.seconds, **trained.final)
 
 
 main = hydra_main(run, "swarm")

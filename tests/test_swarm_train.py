@@ -119,8 +119,9 @@ TINY_PPO = (
 
 
 def test_multirun_with_the_population_launcher(monkeypatch, tmp_path):
-    """The population launcher runs a fixed control's pirl.swarm job alone, as Hydra's basic
-    launcher would, and the learners that differ only in their seed as one population."""
+    """The population launcher runs a pirl.swarm job that shares its population with no
+    other alone, as Hydra's basic launcher would, and the learners that differ only in
+    their seed as one population."""
     jobs = [["swarm.swimmers=1", "seed=0"], *([*TINY_PPO, f"seed={seed}"] for seed in (1, 2))]
     assert multirun(monkeypatch, "swarm", tmp_path, jobs, *SHORT, "eval.episodes=8") == 0
     results = [json.loads((tmp_path / str(i) / "eval.json").read_text()) for i in range(3)]
@@ -130,6 +131,27 @@ def test_multirun_with_the_population_launcher(monkeypatch, tmp_path):
         (2, 2, 8, 2),
     ]
     assert all((tmp_path / str(i) / name).is_file() for i in (1, 2) for name in ("curve.csv", "learning_curve.png"))
+
+
+@pytest.mark.parametrize(("flow", "marl"), [("bk", "pc"), ("bk", "optimal"), ("abc", "pc")])
+def test_a_population_of_fixed_controls_is_its_separate_runs_bit_for_bit(tmp_path, flow, marl):
+    """PC at two seeds and two pairs of gains (or the optimum at two seeds) evaluated as one
+    population: each member's eval.json is its separate run's, but for ``population``."""
+    from pirl.agents.population import populations
+    from pirl.agents.swarm_population import swarm_member, swarm_population_key, train_swarm_population
+
+    over = [f"flow={flow}", *SHORT, "eval.episodes=24", "eval.num_envs=16", "swarm.swimmers=3", f"marl={marl}"]
+    gains = [[], ["marl.gains=[0.5,0.9]"]] if marl == "pc" else [[], []]
+    configs = [compose_config("swarm", [*over, f"seed={i}", *g]) for i, g in enumerate(gains)]
+    alone = [pirl.swarm.run(cfg, tmp_path / f"alone{i}", False) for i, cfg in enumerate(configs)]
+    members = [swarm_member(cfg, tmp_path / f"member{i}") for i, cfg in enumerate(configs)]
+    assert populations(members, True, swarm_population_key) == [[0, 1]]
+    together = train_swarm_population(members, progress=False)
+    for own, result in zip(alone, together, strict=True):
+        assert result.pop("population") == 2
+        assert result == own
+    assert alone[0]["return_paper"] != alone[1]["return_paper"]
+    assert ("regret" in alone[0]) == (flow == "bk" and marl == "pc")
 
 
 @pytest.mark.parametrize(

@@ -25,6 +25,7 @@ per-episode differences), and ``optimum``, the optimum's own figures.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
@@ -112,6 +113,12 @@ class SwarmAgent:
         """The evaluated policy on ``env``: a fixed control, or the ``trained`` actor."""
         raise NotImplementedError
 
+    @classmethod
+    def population_policy(cls, agents: Sequence[SwarmAgent], env: SwarmEnv, rows: int) -> TensorDictModuleBase:
+        """The fixed control of a population's ``agents`` on ``env`` (member-major, ``rows``
+        swarms each): the first's, which holds nothing of its member's (the optimum)."""
+        return agents[0].policy(env)
+
     def train(self, out_dir: Path, progress: bool = True) -> Trained:
         """Train into ``out_dir``; learning agents only."""
         raise NotImplementedError(f"marl={self.option()} learns nothing")
@@ -158,6 +165,10 @@ class SwarmPC(SwarmAgent):
     def policy(self, env, trained=None):
         return SwarmPrescribed.from_env(env, self.gains)
 
+    @classmethod
+    def population_policy(cls, agents, env, rows):
+        return SwarmPrescribed.stack([agent.policy(env) for agent in agents], rows)
+
 
 @dataclass
 class SwarmOptimalConfig(MarlConfig):
@@ -179,29 +190,41 @@ class SwarmOptimalControl(SwarmAgent):
         return SwarmOptimal.from_env(env)
 
 
-def evaluation_env(cfg: DictConfig, flow: FlowConfig, swarm: SwarmConfig) -> SwarmEnv:
+def evaluation_env(
+    cfg: DictConfig, flow: FlowConfig, swarm: SwarmConfig, seeds: Sequence[int] | None = None
+) -> SwarmEnv:
     """``min(eval.episodes, eval.num_envs)`` swarms seeded with ``seed + EVAL_SEED_OFFSET``
-    (never the training noise); a new one replays the same episodes."""
+    (never the training noise), or as many for each of a population's members, block i
+    seeded with ``seeds[i] + EVAL_SEED_OFFSET``; a new one replays the same episodes."""
+    seeds = [int(cfg.seed)] if seeds is None else [int(s) for s in seeds]
+    offset = [s + EVAL_SEED_OFFSET for s in seeds]
     return SwarmEnv(
         flow,
         swarm=swarm,
-        num_envs=min(cfg.eval.episodes, cfg.eval.num_envs),
+        num_envs=len(seeds) * min(cfg.eval.episodes, cfg.eval.num_envs),
         device=cfg.device,
         dtype=cfg.dtype,
-        seed=int(cfg.seed) + EVAL_SEED_OFFSET,
+        seed=offset[0] if len(offset) == 1 else offset,
         compile_flow=cfg.compile,
     )
 
 
 @torch.no_grad()
 def swarm_returns(
-    env: SwarmEnv, policy: TensorDictModuleBase, episodes: int, *, deterministic: bool = True, progress: bool = True
-) -> dict[str, torch.Tensor]:
+    env: SwarmEnv,
+    policy: TensorDictModuleBase,
+    episodes: int,
+    *,
+    deterministic: bool = True,
+    progress: bool = True,
+    members: int = 1,
+) -> list[dict[str, torch.Tensor]]:
     r"""The first episode of each of ``env``'s swarms, ``env.num_envs`` at a time, until
-    ``episodes``: per episode, ``paper`` :math:`\frac1M\sum_i\sum_k r_{ik}`, ``discounted``
+    ``episodes`` of each of ``members`` (the env's P equal blocks of swarms, member-major):
+    per member and episode, ``paper`` :math:`\frac1M\sum_i\sum_k r_{ik}`, ``discounted``
     :math:`\frac1M\sum_i\sum_k γ^k r_{ik}` and ``cut`` (float64 [episodes]; a cut
     episode's rewards count until its cut)."""
-    n, flow = env.batch_size[0], env.config
+    n, flow = env.batch_size[0] // members, env.config
     steps = flow.n_steps
     discount = flow.gamma ** torch.arange(steps, dtype=torch.float64)
     parts: dict[str, list[torch.Tensor]] = {"paper": [], "discounted": [], "cut": []}
@@ -210,16 +233,17 @@ def swarm_returns(
     with set_exploration_type(exploration):
         for _ in range(math.ceil(episodes / n)):
             rollout = env.rollout(steps, policy, break_when_any_done=False)
-            reward = rollout["next", *env.reward_key].squeeze(-1).double().mean(-1).cpu()  # [n, K]
+            reward = rollout["next", *env.reward_key].squeeze(-1).double().mean(-1).cpu()  # [P·n, K]
             done = rollout["next", "done"].squeeze(-1).cpu()
             # the steps of the first episode: up to its first done (a cut resets the swarm)
             first = (done.long().cumsum(-1) - done.long()) == 0
-            parts["paper"].append((reward * first).sum(-1))
-            parts["discounted"].append((reward * first * discount).sum(-1))
-            parts["cut"].append((rollout["next", "cut"].squeeze(-1).cpu() & first).any(-1))
+            parts["paper"].append((reward * first).sum(-1).view(members, n))
+            parts["discounted"].append((reward * first * discount).sum(-1).view(members, n))
+            parts["cut"].append((rollout["next", "cut"].squeeze(-1).cpu() & first).any(-1).view(members, n))
             bar.update(min(n, episodes - bar.n))
     bar.close()
-    return {key: torch.cat(value)[:episodes] for key, value in parts.items()}
+    joined = {key: torch.cat(value, 1)[:, :episodes] for key, value in parts.items()}
+    return [{key: value[i] for key, value in joined.items()} for i in range(members)]
 
 
 def regret(returns: dict[str, torch.Tensor], optimum: dict[str, torch.Tensor]) -> dict[str, float]:
@@ -241,41 +265,56 @@ def figures(returns: dict[str, torch.Tensor]) -> dict:
     }
 
 
-def evaluate_swarm(
-    cfg: DictConfig, agent: SwarmAgent, out_dir: Path, trained=None, progress: bool = True, **extra
-) -> dict:
-    """Evaluate ``agent``'s policy (or the ``trained`` actor) over ``eval.episodes``
-    episodes and, on a flow whose optimum is known, the optimum on the same episodes;
-    write ``eval.json`` (see the module doc) atomically and return it."""
-    flow, swarm, episodes = agent.flow, agent.swarm, int(cfg.eval.episodes)
-    deterministic = bool(cfg.eval.deterministic)
-    env = evaluation_env(cfg, flow, swarm)
-    returns = swarm_returns(env, agent.policy(env, trained), episodes, deterministic=deterministic, progress=progress)
-    result = figures(returns)
+def swarm_evaluation(
+    cfg: DictConfig, agent: SwarmAgent, policy, seeds: Sequence[int], progress: bool = True
+) -> list[tuple[dict, dict | None]]:
+    """Per member of ``seeds`` (one: a run's own), its returns over ``eval.episodes``
+    episodes of ``policy(env)`` on :func:`evaluation_env` and, on a flow whose optimum is
+    known, the optimum's on the same episodes (else None)."""
+    flow, swarm, episodes, members = agent.flow, agent.swarm, int(cfg.eval.episodes), len(seeds)
+    kwargs = {"progress": progress, "members": members}
+    env = evaluation_env(cfg, flow, swarm, seeds)
+    returns = swarm_returns(env, policy(env), episodes, deterministic=bool(cfg.eval.deterministic), **kwargs)
+    optima = [None] * members
     if FLOWS[flow.name].has_known_optimum and not isinstance(agent, SwarmOptimalControl):
-        env = evaluation_env(cfg, flow, swarm)
-        optimum = swarm_returns(env, SwarmOptimal.from_env(env), episodes, progress=progress)
+        env = evaluation_env(cfg, flow, swarm, seeds)
+        optima = swarm_returns(env, SwarmOptimal.from_env(env), episodes, **kwargs)
+    return list(zip(returns, optima, strict=True))
+
+
+def write_swarm_result(
+    cfg: DictConfig, agent: SwarmAgent, out_dir: Path, returns: dict, optimum: dict | None, **extra
+) -> dict:
+    """Write ``eval.json`` (the module doc) of a run's :func:`swarm_evaluation` atomically; return it."""
+    result = figures(returns)
+    if optimum is not None:
         result |= {"regret": regret(returns, optimum), "optimum": figures(optimum)}
     result |= {
-        "flow": flow.name,
+        "flow": agent.flow.name,
         "agent": agent.option(),
         "baseline": agent.baseline,
         "phi": agent.gains,
         "seed": int(cfg.seed),
-        "swimmers": swarm.swimmers,
-        "cohesion": swarm.cohesion,
+        "swimmers": agent.swarm.swimmers,
+        "cohesion": agent.swarm.cohesion,
         **extra,
     }
     write_json(out_dir / "eval.json", result)
     return result
 
 
-def write_learner(
-    cfg: DictConfig, agent: SwarmAgent, out_dir: Path, actor, curve: LearningCurve, progress: bool = True, **extra
+def evaluate_swarm(
+    cfg: DictConfig, agent: SwarmAgent, out_dir: Path, trained=None, progress: bool = True, **extra
 ) -> dict:
-    """A learner's ``learning_curve.png`` of its ``curve``, then :func:`evaluate_swarm` of its
-    trained ``actor`` (``extra``: what ``eval.json`` adds); return ``eval.json``."""
+    """Evaluate ``agent``'s policy (or the ``trained`` actor) over ``eval.episodes``
+    episodes and, on a flow whose optimum is known, the optimum on the same episodes;
+    write ``eval.json`` (see the module doc) atomically and return it."""
+    ((returns, optimum),) = swarm_evaluation(cfg, agent, lambda env: agent.policy(env, trained), [cfg.seed], progress)
+    return write_swarm_result(cfg, agent, out_dir, returns, optimum, **extra)
+
+
+def plot_swarm_curve(cfg: DictConfig, agent: SwarmAgent, curve: LearningCurve, out_dir: Path) -> None:
+    """A learner's ``learning_curve.png`` of its ``curve``."""
     flow, swarm = agent.flow, agent.swarm
     title = f"marl={cfg.marl.name} ({cfg.marl.value}), M = {swarm.swimmers}, λ = {swarm.cohesion:g} on {flow.name}"
     plot_learning_curve(curve, out_dir / "learning_curve.png", title)
-    return evaluate_swarm(cfg, agent, out_dir, actor, progress, **extra)

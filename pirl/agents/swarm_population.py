@@ -21,7 +21,8 @@ learning rate, the entropy weight), trained as one TorchRL run, as
 
 A swarm run does not resume, nor does its population; a population's member equals its
 separate run to float rounding (the stacked matmuls sum in another order). The fixed
-controls (``marl=pc``, ``marl=optimal``) run alone: they train nothing.
+controls (``marl=pc``, ``marl=optimal``) train nothing: their population is one
+evaluation of P blocks of swarms, each member's its run's, bit for bit.
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ from pirl.agents.actor_critic import training_collector, training_iterations
 from pirl.agents.options import lr_scale
 from pirl.agents.population import FREE, MemberAdam, clip_member_gradients, member_losses, standardize_members
 from pirl.agents.run_log import RunLog
-from pirl.agents.swarm import SwarmAgent, write_learner
+from pirl.agents.swarm import SwarmAgent, plot_swarm_curve, swarm_evaluation, write_swarm_result
 from pirl.agents.swarm_ppo import KEYS, batch_figures, curve_row, track, training_env
 from pirl.checkpoint import _flat
 from pirl.curve import LearningCurve
@@ -79,9 +80,7 @@ def swarm_member(cfg: DictConfig, out_dir: Path, training: bool = True) -> Swarm
 
 def swarm_population_key(m: SwarmMember, training: bool = True) -> str | None:
     """What the members of one swarm population share: the config without its batchable and
-    free keys, and whether there is an entropy bonus. None (a run of its own): a fixed control."""
-    if not m.agent.learns:
-        return None
+    free keys, and whether there is an entropy bonus."""
     flat = _flat(OmegaConf.to_container(m.cfg, resolve=True))
     shared = {k: v for k, v in flat.items() if k not in SWARM_BATCHABLE and not k.startswith(FREE)}
     shared["entropy bonus"] = m.cfg.loss.entropy_coeff > 0
@@ -256,16 +255,45 @@ class SwarmPopulation:
 
 def train_swarm_population(members: Sequence[SwarmMember], progress: bool = True) -> list[dict]:
     """Train ``members`` (of one population: their :func:`swarm_population_key` equal) as
-    one run, then evaluate each on its own evaluation swarms; write every member's outputs
-    (the module doc); return their ``eval.json``."""
+    one run, then evaluate them as one; write every member's outputs (the module doc);
+    return their ``eval.json``. Members that learn nothing (the fixed controls) are
+    evaluated, as their ``pirl.swarm`` runs are."""
     for m in members:
         m.out_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_bytes(m.out_dir / "resolved_config.yaml", OmegaConf.to_yaml(m.cfg).encode())
+    if not members[0].agent.learns:
+        return _evaluate(
+            members,
+            lambda env, rows: type(members[0].agent).population_policy([m.agent for m in members], env, rows),
+            progress,
+        )
     population = SwarmPopulation(members)
     curves, seconds = population.train(progress)
-    results = []
-    for i, (m, curve) in enumerate(zip(members, curves, strict=True)):
-        final = {"final_phi": population.value.module.phi[i].tolist()} if m.cfg.marl.track else {}
-        extra = {"train_seconds": seconds, "population": len(members), **final}
-        results.append(write_learner(m.cfg, m.agent, m.out_dir, population.member_actor(i), curve, progress, **extra))
-    return results
+    for m, curve in zip(members, curves, strict=True):
+        plot_swarm_curve(m.cfg, m.agent, curve, m.out_dir)
+    actors = [population.member_actor(i) for i in range(len(members))]
+    extra = [{"train_seconds": seconds} for _ in members]
+    if members[0].cfg.marl.track:
+        for i, row in enumerate(extra):
+            row["final_phi"] = population.value.module.phi[i].tolist()
+
+    def policy(env, rows):  # deterministic: the generators are not drawn
+        return member_swarm_actor(actors, population.generators, return_log_prob=False).to(env.device)
+
+    return _evaluate(members, policy, progress, extra)
+
+
+def _evaluate(
+    members: Sequence[SwarmMember], policy, progress: bool, extra: Sequence[dict] | None = None
+) -> list[dict]:
+    """Each member's :func:`~pirl.agents.swarm.swarm_evaluation` on its own evaluation
+    swarms, all members' stepped as one under ``policy(env, rows)``; write each one's ``eval.json``."""
+    first = members[0]
+    rows = min(first.cfg.eval.episodes, first.cfg.eval.num_envs)
+    seeds = [int(m.cfg.seed) for m in members]
+    results = swarm_evaluation(first.cfg, first.agent, lambda env: policy(env, rows), seeds, progress)
+    extra = extra or [{} for _ in members]
+    return [
+        write_swarm_result(m.cfg, m.agent, m.out_dir, returns, optimum, population=len(members), **more)
+        for m, (returns, optimum), more in zip(members, results, extra, strict=True)
+    ]

@@ -343,6 +343,15 @@ class SwarmPrescribed(TensorDictModule):
             gains = swarm_theory.flow_stationary_gains(flow, base.swarm.cohesion)
         return cls(gains, action_mode=flow.action_mode, d=flow.dim).to(env.device)
 
+    @classmethod
+    def stack(cls, policies: Sequence[SwarmPrescribed], rows: int) -> SwarmPrescribed:
+        """The prescribed controls of a population's P members (of one env) as one over a
+        member-major batch of ``rows`` swarms each: member i's gains on its block."""
+        stacked = copy.deepcopy(policies[0])
+        gains = torch.stack([policy.module.gains for policy in policies]).repeat_interleave(rows, 0)
+        stacked.module.gains = gains.unsqueeze(-2)  # [P·rows, 1, 2]: the same for a swarm's agents
+        return stacked
+
 
 class SwarmOptimal(TensorDictModule):
     r"""The team optimum of white BK, :math:`a_i = φ_∥(τ) s̄ + φ_⊥(τ) r_i` with the Riccati
