@@ -261,21 +261,16 @@ def train_swarm_population(members: Sequence[SwarmMember], progress: bool = True
     for m in members:
         m.out_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_bytes(m.out_dir / "resolved_config.yaml", OmegaConf.to_yaml(m.cfg).encode())
-    if not members[0].agent.learns:
-        return _evaluate(
-            members,
-            lambda env, rows: type(members[0].agent).population_policy([m.agent for m in members], env, rows),
-            progress,
-        )
+    agents = [m.agent for m in members]
+    if not agents[0].learns:
+        return _evaluate(members, lambda env, rows: type(agents[0]).population_policy(agents, env, rows), progress)
     population = SwarmPopulation(members)
     curves, seconds = population.train(progress)
     for m, curve in zip(members, curves, strict=True):
         plot_swarm_curve(m.cfg, m.agent, curve, m.out_dir)
     actors = [population.member_actor(i) for i in range(len(members))]
-    extra = [{"train_seconds": seconds} for _ in members]
-    if members[0].cfg.marl.track:
-        for i, row in enumerate(extra):
-            row["final_phi"] = population.value.module.phi[i].tolist()
+    phis = population.value.module.phi.tolist() if members[0].cfg.marl.track else None
+    extra = [{"train_seconds": seconds} | ({"final_phi": phis[i]} if phis else {}) for i in range(len(members))]
 
     def policy(env, rows):  # deterministic: the generators are not drawn
         return member_swarm_actor(actors, population.generators, return_log_prob=False).to(env.device)
