@@ -45,15 +45,14 @@ from pirl.agents.options import lr_scale
 from pirl.agents.population import FREE, MemberAdam, clip_member_gradients, member_losses, standardize_members
 from pirl.agents.run_log import RunLog
 from pirl.agents.swarm import SwarmAgent, plot_swarm_curve, swarm_evaluation, write_swarm_result
-from pirl.agents.swarm_ppo import KEYS, batch_figures, curve_row, track, training_env
+from pirl.agents.swarm_ppo import KEYS, batch_figures, curve_row, group_actor, track, training_env
 from pirl.checkpoint import _flat
 from pirl.curve import LearningCurve
-from pirl.envs.swarm import GROUP
 from pirl.io import atomic_write_bytes
 from pirl.modules.actor import StackedMLP
 from pirl.modules.population import MemberGenerators, MemberStack, MemberTanhNormal
 from pirl.modules.swarm import SwarmPhysicistValue
-from pirl.physics.config import ACTION_BOUND, FlowConfig
+from pirl.physics.config import FlowConfig
 from pirl.physics.swarm import SwarmConfig
 from pirl.swarm_schema import check_swarm_run, validate_swarm_run
 
@@ -129,20 +128,14 @@ def member_swarm_actor(
     """The P single swarm actors ``actors`` (:func:`~pirl.agents.swarm_ppo.swarm_actor`'s, of
     one architecture) as one actor over a member-major batch, sampling from ``members``."""
     nets = [_net(actor) for actor in actors]
-    module = TensorDictModule(
+    return group_actor(
         _stacked(nets, torch.stack([net.scale for net in nets])),
-        in_keys=list(actors[0].module[0].in_keys),
-        out_keys=[(GROUP, "loc"), (GROUP, "scale")],
-    )
-    return ProbabilisticActor(
-        module,
-        in_keys=[(GROUP, "loc"), (GROUP, "scale")],
-        out_keys=[KEYS["action"]],
-        distribution_class=MemberTanhNormal,
+        list(actors[0].module[0].in_keys),
+        MemberTanhNormal,
+        return_log_prob,
+        members=members,
         # the members' blocks lie along the batch dimension before the agents'
-        distribution_kwargs={"low": -ACTION_BOUND, "high": ACTION_BOUND, "members": members, "member_dim": -3},
-        return_log_prob=return_log_prob,
-        log_prob_key=KEYS["sample_log_prob"],
+        member_dim=-3,
     )
 
 

@@ -213,17 +213,21 @@ def swarm_actor(
     mlp.from_stateful_net(net)
     # TanhNormal(loc, scale) maps to 5 tanh(x): a component's std is about 5 (1 − mean²) scale
     scale = (init_std / (ACTION_BOUND * (1 - mean.square()))).float()
-    module = TensorDictModule(
-        _ActorNet(features, mlp, scale),
-        in_keys=[(GROUP, "observation"), "time"],
-        out_keys=[(GROUP, "loc"), (GROUP, "scale")],
-    )
+    return group_actor(_ActorNet(features, mlp, scale), [(GROUP, "observation"), "time"], TanhNormal, return_log_prob)
+
+
+def group_actor(
+    net: nn.Module, in_keys: list, distribution_class: type, return_log_prob: bool, **distribution_kwargs
+) -> ProbabilisticActor:
+    """``net`` (reading ``in_keys``, returning the loc and scale) as the swarm's
+    ProbabilisticActor over ``("agents", "action")``, a ``distribution_class`` on
+    ±ACTION_BOUND."""
     return ProbabilisticActor(
-        module,
+        TensorDictModule(net, in_keys=in_keys, out_keys=[(GROUP, "loc"), (GROUP, "scale")]),
         in_keys=[(GROUP, "loc"), (GROUP, "scale")],
         out_keys=[KEYS["action"]],
-        distribution_class=TanhNormal,
-        distribution_kwargs={"low": -ACTION_BOUND, "high": ACTION_BOUND},
+        distribution_class=distribution_class,
+        distribution_kwargs={"low": -ACTION_BOUND, "high": ACTION_BOUND, **distribution_kwargs},
         return_log_prob=return_log_prob,
         log_prob_key=KEYS["sample_log_prob"],
     )
