@@ -238,3 +238,42 @@ def test_readme_example_runs():
     for block in blocks:
         exec(compile(block, str(readme), "exec"), namespace)
     assert isinstance(namespace["loss"], A2CLoss) and namespace["advantage"].shape == (*namespace["batch"].shape, 1)
+
+
+def _gain_rollout(s0: float) -> TensorDict:
+    """One 20-step episode of white BK without noise (κ = 0), float64, at the gain 0.5."""
+    flow = flow_config("bk", horizon=1.0, kappa=0.0, s0=s0)
+    env = SwimmerEnv(flow, num_envs=NUM_ENVS, seed=3, dtype=torch.float64)
+
+    def policy(td):
+        return td.set("action", torch.full((NUM_ENVS, 1), 0.5, dtype=torch.float64))
+
+    return env.rollout(flow.n_steps, policy, break_when_any_done=False)
+
+
+def test_the_relative_advantage_is_the_advantage_over_the_squared_separation_and_scale_free():
+    """``loss.relative_advantage``: A/|s|². White BK without noise is linear in s, so an
+    episode from c·s0 (the same draws) is c times the one from s0, its advantage c² times
+    (V_φ = −B|s|² at κ = 0), and the relative advantage the same."""
+    from types import SimpleNamespace
+
+    from pirl.agents.actor_critic import estimate_advantage
+
+    scale = 3.0
+    physicist = PhysicistValue.from_config(flow_config("bk", kappa=0.0), dtype=torch.float64)
+    loss = SimpleNamespace(value_estimator=TD0Estimator(gamma=physicist.gamma, value_network=physicist))
+    separation = FLOW.separation_slice
+    runs = {}
+    for s0 in (FLOW.s0, scale * FLOW.s0):
+        data = _gain_rollout(s0)
+        plain, relative = data.clone(), data.clone()
+        estimate_advantage(loss, plain, None, 0)
+        estimate_advantage(loss, relative, separation, 0)
+        s2 = data["observation"][..., separation].square().sum(-1, keepdim=True)
+        torch.testing.assert_close(relative["advantage"], plain["advantage"] / s2, rtol=0, atol=0)
+        runs[s0] = data, plain["advantage"], relative["advantage"]
+    (small, a_small, r_small), (large, a_large, r_large) = runs.values()
+    torch.testing.assert_close(large["observation"], scale * small["observation"])
+    torch.testing.assert_close(a_large, scale**2 * a_small)
+    torch.testing.assert_close(r_large, r_small)
+    assert r_small.abs().max() > 0

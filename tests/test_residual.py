@@ -134,7 +134,6 @@ TINY += ["logger=none", "baseline=physicist_residual", "baseline.dtilde=null", "
         ("baseline.coeff=0.0", "baseline.coeff must be in (0"),
         ("baseline.activation=sigmoid", "baseline.activation must be one of ['tanh', 'relu', 'elu'], got 'sigmoid'"),
         ("baseline.track=true", "baseline.track must be false with baseline.name=physicist_residual"),
-        ("loss.relative_advantage=true", "loss.relative_advantage is not read with baseline=physicist_residual"),
         ("agent=hybrid", "agent=hybrid needs the physicist's advantage: use baseline=physicist"),
     ],
 )

@@ -121,10 +121,6 @@ def test_the_learning_curve_leaves_out_the_desynchronized_first_episodes():
             ["loss.normalize_advantage=true"],
             r"loss.normalize_advantage is not read by agent=a2c \(TorchRL's A2CLoss has no such option\), got True",
         ),
-        (
-            ["baseline=critic", "loss.relative_advantage=true"],
-            r"loss.relative_advantage is not read with baseline=critic \(it divides the advantage by the physicist",
-        ),
         (["agent=ap_paper", "loss.relative_advantage=true"], "loss.relative_advantage is not read by agent=ap_paper"),
         (["baseline=none", "loss.lmbda=0.8"], r"loss.lmbda is not read with baseline=none \(baseline=none learns"),
         (

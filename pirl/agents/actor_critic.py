@@ -142,19 +142,22 @@ def _total_loss(losses: TensorDictBase, iteration: int) -> torch.Tensor:
     return total
 
 
-def estimate_advantage(loss_module, data: TensorDictBase, relative: bool, iteration: int) -> None:
-    """The loss's value estimate of one collected batch, in place (``relative``: the
-    advantage over |V|, the physicist's only: check_run refuses it otherwise); a
-    non-finite entry collected or estimated is a FloatingPointError naming the iteration."""
+def estimate_advantage(loss_module, data: TensorDictBase, separation: slice | None, iteration: int) -> None:
+    """The loss's value estimate of one collected batch, in place; with ``separation``
+    (the observation's separation components: ``loss.relative_advantage``) the advantage
+    over |s|², each state weighing the same whatever its separation. A non-finite entry
+    collected or estimated is a FloatingPointError naming the iteration."""
     # the collected entries before the estimator: the physicist would refuse a non-finite
     # one with a ValueError that names no iteration
     source = nonfinite_source(data, COLLECTED)
     if source is None:
         with torch.no_grad():
             loss_module.value_estimator(data)
-            if relative:
-                scale = data["state_value"].abs().clamp_min(torch.finfo(data["state_value"].dtype).tiny)
-                data["advantage"] = data["advantage"] / scale
+            if separation is not None:
+                # |s|², not |V_φ(s)|: V vanishes at the horizon (B(T) = C(T) = 0), where
+                # the advantage over |V| would grow as 1/(T − t) and outweigh the batch
+                s2 = data["observation"][..., separation].square().sum(-1, keepdim=True)
+                data["advantage"] = data["advantage"] / s2.clamp_min(torch.finfo(s2.dtype).tiny)
         source = nonfinite_source(data, ESTIMATED)
     if source is not None:
         raise FloatingPointError(f"iteration {iteration}: the batch's {source!r} is not finite (before the loss)")
@@ -254,6 +257,11 @@ class ActorCriticAgent(Agent):
         check_int("collector.rollout_steps", self.cfg.collector.rollout_steps, low=1, high=self.flow.n_steps)
         self.initial_gain()
 
+    def advantage_scale(self) -> slice | None:
+        """The observation's separation components when the advantage is taken over |s|²
+        (``loss.relative_advantage``), else None."""
+        return self.flow.separation_slice if self.cfg.loss.relative_advantage else None
+
     def build_actor(self, return_log_prob: bool | None = None) -> TensorDictModuleBase:
         """The learned actor (its initial gain defaults to the baseline's φ); it writes
         ``action_log_prob`` if ``return_log_prob`` (null: where the loss reads it)."""
@@ -289,7 +297,7 @@ class ActorCriticAgent(Agent):
 
     def optimise(self, loss_module, optim, data: TensorDictBase, iteration: int) -> None:
         """The value estimate, then the gradient steps of :meth:`batches` on one batch."""
-        estimate_advantage(loss_module, data, bool(self.cfg.loss.relative_advantage), iteration)
+        estimate_advantage(loss_module, data, self.advantage_scale(), iteration)
         params = list(loss_module.parameters())
         flat = data.reshape(-1)
         for frames in self.minibatches(flat.numel()):

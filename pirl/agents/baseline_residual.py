@@ -10,7 +10,6 @@ misses something a network can learn; in a population, each member has its own r
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import ClassVar
 
 from torchrl.objectives import A2CLoss, ClipPPOLoss
 
@@ -61,9 +60,6 @@ class PhysicistResidualBaseline(PhysicistBaseline):
     """V_φ + f_θ, trained by the agent's TorchRL loss with its critic loss on."""
 
     config_class = PhysicistResidualBaselineConfig
-    unread_loss_options: ClassVar[dict[str, str]] = {
-        "relative_advantage": "it divides the advantage by the physicist's |V_phi(s)|, and V_phi + f may cross 0"
-    }
 
     def value(self, gamma, cache_dir=None, phi=None) -> PhysicistResidualValue:
         """:meth:`PhysicistBaseline.value` plus the residual, drawn from torch's global RNG."""

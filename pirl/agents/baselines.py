@@ -299,10 +299,6 @@ class PhysicistBaseline(Baseline):
         )
 
 
-#: Why a baseline other than the physicist leaves ``loss.relative_advantage`` unread.
-_PHYSICIST_ONLY = "it divides the advantage by the physicist's |V_phi(s)|"
-
-
 # ---------------------------------------------------------------- critic
 @dataclass
 class CriticBaselineConfig(BaselineConfig):
@@ -330,9 +326,6 @@ class CriticBaseline(Baseline):
     """A learned critic: the agent's TorchRL loss with its critic loss on."""
 
     config_class = CriticBaselineConfig
-    unread_loss_options: ClassVar[dict[str, str]] = {
-        "relative_advantage": "it divides the advantage by the physicist's |V_phi(s)|"
-    }
 
     def value(self, gamma, cache_dir=None, phi=None):
         return mlp_critic(self.flow, self.cfg.baseline.hidden).to(resolve_dtype(self.cfg.dtype))
@@ -360,8 +353,7 @@ class NoBaseline(Baseline):
 
     config_class = NoBaselineConfig
     unread_loss_options: ClassVar[dict[str, str]] = {
-        "lmbda": "baseline=none learns from the batch's returns (lambda = 1)",
-        "relative_advantage": _PHYSICIST_ONLY,
+        "lmbda": "baseline=none learns from the batch's returns (lambda = 1)"
     }
 
     def value(self, gamma, cache_dir=None, phi=None):

@@ -85,8 +85,8 @@ class LossConfig:
     entropy_coeff: float = 0.0
     #: standardise each minibatch's advantage (ClipPPOLoss's option: agent=ppo only)
     normalize_advantage: bool = False
-    #: with the physicist baseline, divide the advantage by |V_φ(s)| (a scale-free
-    #: advantage: each state weighs the same whatever its separation; a2c, ppo, hybrid)
+    #: divide the advantage by |s|² (a scale-free advantage: each state weighs the same
+    #: whatever its separation; a2c, ppo, hybrid)
     relative_advantage: bool = False
 
     def validate(self, prefix: str = "loss") -> LossConfig:

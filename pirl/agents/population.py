@@ -281,7 +281,7 @@ class Population:
     # ---------------------------------------------------------------- training
     def _optimise(self, data: TensorDictBase, iteration: int) -> None:
         """The value estimate, then each member's gradient steps on its own frames."""
-        estimate_advantage(self.loss, data, bool(self.cfg.loss.relative_advantage), iteration)
+        estimate_advantage(self.loss, data, self.agent.advantage_scale(), iteration)
         flat = data.reshape(-1)
         frames = flat.numel() // self.size
         schedules = [m.agent.minibatches(frames, self.generators.generators[i]) for i, m in enumerate(self.members)]

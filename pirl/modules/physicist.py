@@ -241,7 +241,6 @@ class PhysicistValue(TensorDictModule):
             dtilde = theory.dtilde(flow.D, flow.dim)
         if phi is None:
             phi = theory.optimal_gain(dtilde, flow.beta)
-        start = flow.observe.index("separation") * flow.dim
         return cls(
             phi,
             beta=flow.beta,
@@ -251,7 +250,7 @@ class PhysicistValue(TensorDictModule):
             delta=flow.delta,
             d=flow.dim,
             dtilde=dtilde,
-            separation_slice=slice(start, start + flow.dim),
+            separation_slice=flow.separation_slice,
             observation_width=flow.dim * len(flow.observe),
             in_keys=in_keys,
             out_keys=out_keys,

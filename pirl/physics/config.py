@@ -98,6 +98,14 @@ class FlowConfig:
         return round(self.horizon / self.delta)
 
     @property
+    def separation_slice(self) -> slice:
+        """The observation's components that hold the separation."""
+        if "separation" not in self.observe:
+            raise ValueError(f"flow.observe must include 'separation' to read it, got {list(self.observe)}")
+        start = list(self.observe).index("separation") * self.dim
+        return slice(start, start + self.dim)
+
+    @property
     def gamma(self) -> float:
         """Per-step discount factor γ = e^{−νΔ}."""
         return math.exp(-self.nu * self.delta)
