@@ -92,14 +92,16 @@ methods:
     overrides: [agent=a2c, baseline=physicist, baseline.dtilde=null, loss.gamma=null]
     flows: [bk, bk_d3]
     table: regret
-  # the white-BK rows of the tracking physicist: a relative advantage (A/|V_φ(s)|: white BK is
+  # the white-BK rows of the tracking physicist: a relative advantage (A/|s|²: white BK is
   # scale-free, so P(t)s is optimal at every |s| and reweighting the states keeps the optimum
   # while taking the |s|² tails out of the gradient) at a constant lr 1e-3, chosen over the
-  # preset's annealed 5e-3 on training seeds 5-19 (docs/calibration.md)
+  # preset's annealed 5e-3 on training seeds 5-19, and a wider exploration (init_std 0.5,
+  # not 0.3; the calibrated physicist does worse with it) chosen on seeds 5-34
+  # (docs/calibration.md)
   r_ap_track:
     label: actor-physicist (tracking, TD(0))
     entry: train
-    overrides: [agent=a2c, baseline=tracking, baseline.calibrate=false, baseline.dtilde=null, loss.gamma=null, loss.relative_advantage=true, optim.lr=0.001, optim.anneal_lr=false]
+    overrides: [agent=a2c, baseline=tracking, baseline.calibrate=false, baseline.dtilde=null, loss.gamma=null, loss.relative_advantage=true, optim.lr=0.001, optim.anneal_lr=false, agent.actor.init_std=0.5]
     flows: [bk, bk_d3]
     table: regret
   r_ap_resid:
@@ -125,15 +127,14 @@ methods:
   # the swarm table (python -m pirl.swarm): M swimmers after one target, the cost per swimmer
   # over M and the cohesion weight λ; PC at the team optimum's stationary gains, the optimum
   # itself (white BK), and multi-agent PPO with the per-agent physicist or a learned critic.
-  # Evaluations pool 1,000 episodes per seed, so two seeds; every white-BK job also scores
-  # its regret against the optimum on its own evaluation episodes.
+  # Every white-BK job also scores its regret against the optimum on its own evaluation
+  # episodes; the learners' regrets are heavy-tailed over seeds, hence five.
   s_pc:
     label: PC (φ*(β), φ*(β + λ))
     entry: swarm
     overrides: [marl=pc]
     flows: [bk, bk_colored, abc]
     grid: {swarm.swimmers: [1, 2, 4, 8, 16], swarm.cohesion: [0.0, 0.1, 1.0]}
-    seeds: 2
     table: swarm
   s_optimal:
     label: optimum (Riccati)
@@ -141,7 +142,6 @@ methods:
     overrides: [marl=optimal]
     flows: [bk]
     grid: {swarm.swimmers: [1, 2, 4, 8, 16], swarm.cohesion: [0.0, 0.1, 1.0]}
-    seeds: 2
     table: swarm
   # the learners train for the discounted objective the optimum solves (loss.gamma=null), on
   # batches of 40 steps (not the swarm default 50: the quick report's episodes are 40 steps),
@@ -149,14 +149,14 @@ methods:
   # the physicist learner with the swarm's tracking physicist (its gains follow the actor's)
   # and TD(0) advantages, as the single swimmer's best (chosen over the fixed physicist and an
   # A2C-like single pass on seeds 2 and 3), each swimmer's advantage the swarm's mean (the
-  # team's objective, the optimum's; chosen on seeds 2-7: docs/swarm_training.md)
+  # team's objective, the optimum's; chosen on seeds 2-7), its learning rate annealed to 0
+  # (chosen on seeds 2-11: docs/swarm_training.md)
   s_ppo_physicist:
     label: PPO-physicist (tracking, team advantage)
     entry: swarm
-    overrides: [marl=ppo, marl.value=physicist, marl.track=true, marl.team_advantage=true, loss.lmbda=0, loss.gamma=null, collector.rollout_steps=40]
+    overrides: [marl=ppo, marl.value=physicist, marl.track=true, marl.team_advantage=true, loss.lmbda=0, loss.gamma=null, collector.rollout_steps=40, optim.anneal_lr=true]
     flows: [bk]
     grid: {swarm.swimmers: [1, 2, 4, 8], swarm.cohesion: [0.1, 1.0]}
-    seeds: 2
     train_episodes: 1000
     table: swarm
   s_ippo:
@@ -165,7 +165,6 @@ methods:
     overrides: [marl=ppo, marl.value=critic, marl.centralised=false, loss.gamma=null, collector.rollout_steps=40]
     flows: [bk]
     grid: {swarm.swimmers: [1, 2, 4, 8], swarm.cohesion: [0.1]}
-    seeds: 2
     train_episodes: 1000
     table: swarm
   s_mappo:
@@ -174,7 +173,6 @@ methods:
     overrides: [marl=ppo, marl.value=critic, marl.centralised=true, loss.gamma=null, collector.rollout_steps=40]
     flows: [bk]
     grid: {swarm.swimmers: [1, 2, 4, 8], swarm.cohesion: [0.1]}
-    seeds: 2
     train_episodes: 1000
     table: swarm
 regret_against: optimal
