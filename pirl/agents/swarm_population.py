@@ -15,7 +15,7 @@ learning rate, the entropy weight), trained as one TorchRL run, as
   its own actor with ``marl.track``;
 - **loss and optimiser**: the agent's ``ClipPPOLoss`` with ``reduction="none"``, each
   member's loss its own mean over its frames, the gradients clipped to each member's
-  norm, one Adam per member (:class:`~pirl.agents.population.MemberAdam`);
+  norm, one Adam per member (:class:`~pirl.agents.member_optim.MemberAdam`);
 - **outputs**: each member's directory gets what its run writes (``resolved_config.yaml``,
   ``curve.csv``, ``learning_curve.png``, the log, ``eval.json`` with ``population``: P).
 
@@ -41,8 +41,9 @@ from torchrl.modules import ProbabilisticActor
 from tqdm.auto import tqdm
 
 from pirl.agents.actor_critic import training_collector, training_iterations
+from pirl.agents.member_optim import MemberAdam, clip_member_gradients, member_losses, standardize_members
 from pirl.agents.options import lr_scale
-from pirl.agents.population import FREE, MemberAdam, clip_member_gradients, member_losses, standardize_members
+from pirl.agents.population import FREE
 from pirl.agents.run_log import RunLog
 from pirl.agents.swarm import SwarmAgent, plot_swarm_curve, swarm_evaluation, write_swarm_result
 from pirl.agents.swarm_ppo import KEYS, batch_figures, curve_row, group_actor, track, training_env
