@@ -129,27 +129,15 @@ def member_swarm_actor(
     """The P single swarm actors ``actors`` (:func:`~pirl.agents.swarm_ppo.swarm_actor`'s, of
     one architecture) as one actor over a member-major batch, sampling from ``members``."""
     nets = [_net(actor) for actor in actors]
-    return group_actor(
-        _stacked(nets, torch.stack([net.scale for net in nets])),
-        list(actors[0].module[0].in_keys),
-        MemberTanhNormal,
-        return_log_prob,
-        members=members,
-        # the members' blocks lie along the batch dimension before the agents'
-        member_dim=-3,
-    )
+    net = _stacked(nets, torch.stack([net.scale for net in nets]))
+    return _member_actor(net, list(actors[0].module[0].in_keys), members, return_log_prob)
 
 
-def load_member_swarm_actor(
-    population: ProbabilisticActor, member: int, into: ProbabilisticActor
+def _member_actor(
+    net: MemberSwarmNet, in_keys: list, members: MemberGenerators, return_log_prob: bool
 ) -> ProbabilisticActor:
-    """Copy member ``member`` of a :func:`member_swarm_actor` into the single actor ``into``; return it."""
-    net, single = _net(population), _net(into)
-    stateful = single.mlp.get_stateful_net()
-    stateful.load_state_dict(net.mlp.stacked.learner_state_dict(member))
-    single.mlp.from_stateful_net(stateful)
-    single.scale.copy_(net.scales[member])
-    return into
+    # the members' blocks lie along the batch dimension before the agents'
+    return group_actor(net, in_keys, MemberTanhNormal, return_log_prob, members=members, member_dim=-3)
 
 
 def member_swarm_value(values: Sequence[TensorDictModule]) -> TensorDictModule:
@@ -242,9 +230,10 @@ class SwarmPopulation:
                 clip_member_gradients(params, self.cfg.optim.max_grad_norm, self.size, iteration)
                 self.optim.step(scale)
 
-    def member_actor(self, i: int) -> ProbabilisticActor:
-        """Member ``i``'s actor alone, as its run's (without the log-probability)."""
-        return load_member_swarm_actor(self.actor, i, self.members[i].agent.build_actor(return_log_prob=False))
+    def evaluation_actor(self) -> ProbabilisticActor:
+        """The trained members' actor without the log-probability (an evaluation's), on
+        the same network."""
+        return _member_actor(_net(self.actor), list(self.actor.module[0].in_keys), self.generators, False)
 
 
 def train_swarm_population(members: Sequence[SwarmMember], progress: bool = True) -> list[dict]:
@@ -262,14 +251,11 @@ def train_swarm_population(members: Sequence[SwarmMember], progress: bool = True
     curves, seconds = population.train(progress)
     for m, curve in zip(members, curves, strict=True):
         plot_swarm_curve(m.cfg, m.agent, curve, m.out_dir)
-    actors = [population.member_actor(i) for i in range(len(members))]
     phis = population.value.module.phi.tolist() if members[0].cfg.marl.track else None
     extra = [{"train_seconds": seconds} | ({"final_phi": phis[i]} if phis else {}) for i in range(len(members))]
 
-    def policy(env, rows):  # deterministic: the generators are not drawn
-        return member_swarm_actor(actors, population.generators, return_log_prob=False).to(env.device)
-
-    return _evaluate(members, policy, progress, extra)
+    actor = population.evaluation_actor()  # deterministic: the generators are not drawn
+    return _evaluate(members, lambda env, rows: actor, progress, extra)
 
 
 def _evaluate(
