@@ -7,7 +7,7 @@ defaults:
   - collector: default
   - optim: default
   - loss: default
-  # after optim and loss: a baseline preset (baseline=tracking) sets their defaults
+  # after agent, optim and loss: a baseline preset (baseline=tracking) sets their defaults
   - baseline: physicist
   - logger: csv
   - train: default

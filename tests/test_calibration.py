@@ -90,14 +90,14 @@ def test_the_tracking_preset_is_the_reports_settings_and_the_command_line_still_
     cfg = compose_config("train", ["baseline=tracking", "baseline.phi=1.2"])
     assert cfg.baseline.track and cfg.baseline.calibrate and cfg.baseline.phi == 1.2
     assert (cfg.loss.lmbda, cfg.optim.lr, cfg.optim.anneal_lr) == (0.0, 0.005, True)
-    cfg = compose_config("train", ["baseline=tracking", "loss.lmbda=0.5", "optim.lr=0.01", "optim.anneal_lr=false"])
-    assert (cfg.loss.lmbda, cfg.optim.lr, cfg.optim.anneal_lr) == (0.5, 0.01, False)
+    assert cfg.agent.actor.observe_separation
+    overrides = ["loss.lmbda=0.5", "optim.lr=0.01", "optim.anneal_lr=false", "agent.actor.observe_separation=false"]
+    cfg = compose_config("train", ["baseline=tracking", *overrides])
+    assert (cfg.loss.lmbda, cfg.optim.lr, cfg.optim.anneal_lr, cfg.agent.actor.observe_separation) == (0.5, 0.01, False, False)
+    assert compose_config("train", ["agent=ppo", "baseline=tracking"]).agent.actor.observe_separation
     plain = compose_config("train", [])
-    assert not plain.baseline.calibrate and (plain.loss.lmbda, plain.optim.lr, plain.optim.anneal_lr) == (
-        1.0,
-        0.003,
-        False,
-    )
+    assert not plain.baseline.calibrate and not plain.agent.actor.observe_separation
+    assert (plain.loss.lmbda, plain.optim.lr, plain.optim.anneal_lr) == (1.0, 0.003, False)
 
 
 def test_td0_targets_are_one_step_and_td1_the_return_to_go():

@@ -42,7 +42,8 @@ methods:
     entry: train
     overrides: [agent=a2c, baseline=physicist, baseline.track=true]
     phi_key: baseline.phi
-  # the calibrated self-consistent physicist: phi follows the actor, D̃ the flow under it
+  # the calibrated self-consistent physicist: phi follows the actor, D̃ the flow under it,
+  # and the actor's gain is φ(t, log|s|) (the preset's)
   ap_calib: {label: actor-physicist (calibrated), entry: train, overrides: [agent=a2c, baseline=tracking], phi_key: baseline.phi}
   ap_paper: {label: ap_paper, entry: train, overrides: [agent=ap_paper, baseline=physicist], learners: true}
   a2c: {label: A2C (critic), entry: train, overrides: [agent=a2c, baseline=critic], phi_key: agent.actor.init_gain}
@@ -97,11 +98,12 @@ methods:
   # while taking the |s|² tails out of the gradient) at a constant lr 1e-3, chosen over the
   # preset's annealed 5e-3 on training seeds 5-19, and a wider exploration (init_std 0.5,
   # not 0.3; the calibrated physicist does worse with it) chosen on seeds 5-34
-  # (docs/calibration.md)
+  # (docs/calibration.md); the gain is φ(t) alone (the form of P(t)s), not the preset's
+  # φ(t, log|s|)
   r_ap_track:
     label: actor-physicist (tracking, TD(0))
     entry: train
-    overrides: [agent=a2c, baseline=tracking, baseline.calibrate=false, baseline.dtilde=null, loss.gamma=null, loss.relative_advantage=true, optim.lr=0.001, optim.anneal_lr=false, agent.actor.init_std=0.5]
+    overrides: [agent=a2c, baseline=tracking, baseline.calibrate=false, baseline.dtilde=null, loss.gamma=null, loss.relative_advantage=true, optim.lr=0.001, optim.anneal_lr=false, agent.actor.init_std=0.5, agent.actor.observe_separation=false]
     flows: [bk, bk_d3]
     table: regret
   r_ap_resid:
@@ -113,7 +115,7 @@ methods:
   r_ap_calib:
     label: actor-physicist (calibrated)
     entry: train
-    overrides: [agent=a2c, baseline=tracking, baseline.dtilde=null, loss.gamma=null, loss.relative_advantage=true, optim.lr=0.001, optim.anneal_lr=false]
+    overrides: [agent=a2c, baseline=tracking, baseline.dtilde=null, loss.gamma=null, loss.relative_advantage=true, optim.lr=0.001, optim.anneal_lr=false, agent.actor.observe_separation=false]
     flows: [bk, bk_d3]
     table: regret
   r_a2c: {label: A2C (critic), entry: train, overrides: [agent=a2c, baseline=critic, loss.gamma=null], flows: [bk, bk_d3], table: regret}
