@@ -93,7 +93,8 @@ def test_the_tracking_preset_is_the_reports_settings_and_the_command_line_still_
     assert cfg.agent.actor.observe_separation
     overrides = ["loss.lmbda=0.5", "optim.lr=0.01", "optim.anneal_lr=false", "agent.actor.observe_separation=false"]
     cfg = compose_config("train", ["baseline=tracking", *overrides])
-    assert (cfg.loss.lmbda, cfg.optim.lr, cfg.optim.anneal_lr, cfg.agent.actor.observe_separation) == (0.5, 0.01, False, False)
+    assert (cfg.loss.lmbda, cfg.optim.lr, cfg.optim.anneal_lr) == (0.5, 0.01, False)
+    assert not cfg.agent.actor.observe_separation
     assert compose_config("train", ["agent=ppo", "baseline=tracking"]).agent.actor.observe_separation
     plain = compose_config("train", [])
     assert not plain.baseline.calibrate and not plain.agent.actor.observe_separation
