@@ -12,8 +12,12 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from omegaconf import OmegaConf
+
+from pirl.agents.actor_critic import training_frames
 from pirl.bench import _rate, randn_floor_workload
-from pirl.physics.flows import make_flow
+from pirl.physics.flows import flow_config, make_flow
+from pirl.summarize import collect, grouped
 
 #: The paper's actor-physicist sweep (Table II's AP column on bk_colored), default budget.
 AP_SWEEP = ("flow=bk_colored", "agent=a2c", "baseline=physicist", "baseline.phi=0.3,0.574,0.9,1.2", "seed=0,1,2,3,4")
@@ -39,12 +43,6 @@ def sweep_results(sweep_dir: Path) -> dict:
     population member's: its population's, ``population`` × its own steps over the
     population's seconds) averaged over the jobs. A failed job is an error: the timing
     would not be the sweep's."""
-    from omegaconf import OmegaConf
-
-    from pirl.agents.actor_critic import training_frames
-    from pirl.physics.flows import flow_config
-    from pirl.summarize import collect, grouped
-
     rows, failed, swept = collect(sweep_dir)
     if failed or not rows:
         raise RuntimeError(f"the sweep in {sweep_dir} has failed jobs: {failed or 'no finished job'}")
@@ -81,7 +79,6 @@ def bench_sweep(
     first launcher's speed-up over each other one, and per group the two launchers'
     difference in combined SEs (the same seeds: equal within sampling error); and, for
     ``pirl.train``, the randn floor of the population's batch, as env steps per second."""
-
     result: dict = {"entry": entry, "overrides": list(overrides), "launchers": {}}
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(out_dir or tmp)

@@ -163,16 +163,27 @@ def estimate_advantage(loss_module, data: TensorDictBase, separation: slice | No
         raise FloatingPointError(f"iteration {iteration}: the batch's {source!r} is not finite (before the loss)")
 
 
+def batch_frames(cfg: DictConfig) -> int:
+    """The frames of one collector batch of a run of ``cfg`` (a population's, per member)."""
+    return cfg.collector.num_envs * cfg.collector.rollout_steps
+
+
 def training_frames(cfg: DictConfig, n_steps: int) -> int:
     """The env steps a run of ``cfg`` collects (a population's, per member): its episodes
     of ``n_steps`` steps, rounded up to whole collector batches."""
-    frames_per_batch = cfg.collector.num_envs * cfg.collector.rollout_steps
+    frames_per_batch = batch_frames(cfg)
     return math.ceil(cfg.train.episodes * n_steps / frames_per_batch) * frames_per_batch
 
 
 def training_iterations(cfg: DictConfig, n_steps: int) -> int:
     """The collector batches of a run of ``cfg`` (a population's, per member): :func:`training_frames` over a batch."""
-    return training_frames(cfg, n_steps) // (cfg.collector.num_envs * cfg.collector.rollout_steps)
+    return training_frames(cfg, n_steps) // batch_frames(cfg)
+
+
+def budget_used(cfg: DictConfig, iteration: int, n_steps: int) -> int:
+    """The training budget spent after ``iteration`` batches, in episodes' worth of env
+    steps (at most ``train.episodes``): the progress bar's count."""
+    return min(iteration * batch_frames(cfg) // n_steps, cfg.train.episodes)
 
 
 def anneal(optim: torch.optim.Optimizer, cfg: DictConfig, iteration: int, n_steps: int) -> None:
@@ -190,7 +201,7 @@ def training_collector(
     return Collector(
         env,
         actor,
-        frames_per_batch=members * cfg.collector.num_envs * cfg.collector.rollout_steps,
+        frames_per_batch=members * batch_frames(cfg),
         total_frames=members * training_frames(cfg, n_steps),
         auto_register_policy_transforms=False,
     )
@@ -355,7 +366,7 @@ class ActorCriticAgent(Agent):
             return Trained(
                 actor, restored_curve(state), state["train_seconds"], self.baseline.final_constants(value)[0]
             )
-        frames_per_batch = cfg.collector.num_envs * cfg.collector.rollout_steps
+        frames_per_batch = batch_frames(cfg)
         collector = training_collector(cfg, env, actor, flow.n_steps)
         earlier_seconds = 0.0
         if state is None:
@@ -401,13 +412,12 @@ class ActorCriticAgent(Agent):
         resumed_at = iteration
         run_log = RunLog(cfg, out_dir, None if state is None else iteration)
         gain_mode = flow.action_mode == "gain"
-
-        def budget_used(iteration: int) -> int:
-            """The budget spent after ``iteration``, in episodes' worth of env steps."""
-            return min(iteration * frames_per_batch // flow.n_steps, cfg.train.episodes)
-
         bar = tqdm(
-            total=cfg.train.episodes, initial=budget_used(iteration), desc="training", unit="ep", disable=not progress
+            total=cfg.train.episodes,
+            initial=budget_used(cfg, iteration, flow.n_steps),
+            desc="training",
+            unit="ep",
+            disable=not progress,
         )
         for iteration, data in enumerate(collector, start=resumed_at + 1):
             done = whole_episodes(data, flow)
@@ -434,7 +444,7 @@ class ActorCriticAgent(Agent):
             self.optimise(loss_module, optim, data, iteration)
             self.baseline.after_update(value, actor, data)
             collector.update_policy_weights_()
-            bar.update(budget_used(iteration) - bar.n)
+            bar.update(budget_used(cfg, iteration, flow.n_steps) - bar.n)
             if iteration % cfg.train.checkpoint_every == 0:
                 checkpoint(finished=False)
         bar.close()

@@ -54,6 +54,8 @@ from tqdm.auto import tqdm
 from pirl.agents import Agent, check_run
 from pirl.agents.actor_critic import (
     ActorCriticAgent,
+    batch_frames,
+    budget_used,
     estimate_advantage,
     training_collector,
     training_iterations,
@@ -215,7 +217,7 @@ class Population:
         if state is not None and state["finished"]:
             self._load_modules(state)
             return state["train_seconds"]
-        frames_per_member = num_envs * cfg.collector.rollout_steps
+        frames_per_member = batch_frames(cfg)
         collector = training_collector(cfg, env, self.actor, flow.n_steps, members=self.size)
         earlier = 0.0
         curves = [LearningCurve() for _ in self.members]
@@ -290,7 +292,7 @@ class Population:
                 self._optimise(data, iteration)
                 self.agent.baseline.after_update(self.value, self.actor, data, self.size)
                 collector.update_policy_weights_()
-                bar.update(min(iteration * frames_per_member // flow.n_steps, cfg.train.episodes) - bar.n)
+                bar.update(budget_used(cfg, iteration, flow.n_steps) - bar.n)
                 if iteration % cfg.train.checkpoint_every == 0:
                     checkpoint(finished=False, writer=writer)
         bar.close()

@@ -40,7 +40,7 @@ from torch import Tensor, nn
 from torchrl.modules import ProbabilisticActor
 from tqdm.auto import tqdm
 
-from pirl.agents.actor_critic import training_collector, training_iterations
+from pirl.agents.actor_critic import batch_frames, budget_used, training_collector, training_iterations
 from pirl.agents.member_optim import MemberAdam, clip_member_gradients, member_losses, standardize_members
 from pirl.agents.options import lr_scale
 from pirl.agents.population import FREE
@@ -186,7 +186,7 @@ class SwarmPopulation:
         collector = training_collector(cfg, self.env, self.actor, flow.n_steps, members=size)
         if cfg.collector.desynchronize:  # after the collector's own reset
             self.base.desynchronize()
-        frames = cfg.collector.num_envs * cfg.collector.rollout_steps
+        frames = batch_frames(cfg)
         iterations = training_iterations(cfg, flow.n_steps)
         curves, episodes = [LearningCurve() for _ in range(size)], [0] * size
         logs = [RunLog(m.cfg, m.out_dir) for m in self.members]
@@ -200,7 +200,7 @@ class SwarmPopulation:
             if cfg.marl.track:
                 track(self.value, self.actor, data, size)
             collector.update_policy_weights_()
-            bar.update(min(iteration * frames // flow.n_steps, cfg.train.episodes) - bar.n)
+            bar.update(budget_used(cfg, iteration, flow.n_steps) - bar.n)
             if iteration % cfg.train.checkpoint_every == 0:
                 for m, curve in zip(self.members, curves, strict=True):
                     curve.write(m.out_dir)

@@ -31,7 +31,7 @@ from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
 from torchrl.objectives import ClipPPOLoss, ValueEstimators
 from tqdm.auto import tqdm
 
-from pirl.agents.actor_critic import _step, anneal, training_collector, whole_episodes
+from pirl.agents.actor_critic import _step, anneal, batch_frames, budget_used, training_collector, whole_episodes
 from pirl.agents.base import Trained
 from pirl.agents.baselines import PhysicistBaselineConfig, tracked_gain
 from pirl.agents.run_log import RunLog
@@ -328,8 +328,7 @@ class SwarmPPO(SwarmAgent):
         cfg = self.cfg
         default_gains(self.flow, self.swarm, cfg.marl.gains, "marl.gains")
         check_int("collector.rollout_steps", cfg.collector.rollout_steps, low=1, high=self.flow.n_steps)
-        frames = cfg.collector.num_envs * cfg.collector.rollout_steps
-        check_int("marl.minibatches", cfg.marl.minibatches, low=1, high=frames)
+        check_int("marl.minibatches", cfg.marl.minibatches, low=1, high=batch_frames(cfg))
         if cfg.train.resume is not False:
             raise ValueError(f"train.resume: a swarm run does not resume, got train.resume={cfg.train.resume}")
         if cfg.marl.track and self.flow.action_mode != "gain":
@@ -397,7 +396,7 @@ class SwarmPPO(SwarmAgent):
         loss = self.build_loss(actor, value)
         params = list(loss.parameters())
         optim = torch.optim.Adam(params, lr=cfg.optim.lr)
-        frames_per_batch = cfg.collector.num_envs * cfg.collector.rollout_steps
+        frames_per_batch = batch_frames(cfg)
         collector = training_collector(cfg, env, actor, flow.n_steps)
         if cfg.collector.desynchronize:  # after the collector's own reset
             base.desynchronize()
@@ -414,7 +413,7 @@ class SwarmPPO(SwarmAgent):
             if cfg.marl.track:
                 track(value, actor, data)
             collector.update_policy_weights_()
-            bar.update(min(iteration * frames_per_batch // flow.n_steps, cfg.train.episodes) - bar.n)
+            bar.update(budget_used(cfg, iteration, flow.n_steps) - bar.n)
             if iteration % cfg.train.checkpoint_every == 0:
                 curve.write(out_dir)
         bar.close()
