@@ -133,20 +133,26 @@ def test_multirun_with_the_population_launcher(monkeypatch, tmp_path):
     assert all((tmp_path / str(i) / name).is_file() for i in (1, 2) for name in ("curve.csv", "learning_curve.png"))
 
 
+def _alone_and_as_one_population(configs, tmp_path) -> tuple[list[dict], list[dict]]:
+    """The ``eval.json`` of each of ``configs`` run on its own (under ``alone<i>``), and of
+    the same runs as one swarm population (``member<i>``), after checking they form one."""
+    from pirl.agents.population import populations
+    from pirl.agents.swarm_population import swarm_member, swarm_population_key, train_swarm_population
+
+    alone = [pirl.swarm.run(cfg, tmp_path / f"alone{i}", False) for i, cfg in enumerate(configs)]
+    members = [swarm_member(cfg, tmp_path / f"member{i}") for i, cfg in enumerate(configs)]
+    assert populations(members, True, swarm_population_key) == [[0, 1]]
+    return alone, train_swarm_population(members, progress=False)
+
+
 @pytest.mark.parametrize(("flow", "marl"), [("bk", "pc"), ("bk", "optimal"), ("abc", "pc")])
 def test_a_population_of_fixed_controls_is_its_separate_runs_bit_for_bit(tmp_path, flow, marl):
     """PC at two seeds and two pairs of gains (or the optimum at two seeds) evaluated as one
     population: each member's eval.json is its separate run's, but for ``population``."""
-    from pirl.agents.population import populations
-    from pirl.agents.swarm_population import swarm_member, swarm_population_key, train_swarm_population
-
     over = [f"flow={flow}", *SHORT, "eval.episodes=24", "eval.num_envs=16", "swarm.swimmers=3", f"marl={marl}"]
     gains = [[], ["marl.gains=[0.5,0.9]"]] if marl == "pc" else [[], []]
     configs = [compose_config("swarm", [*over, f"seed={i}", *g]) for i, g in enumerate(gains)]
-    alone = [pirl.swarm.run(cfg, tmp_path / f"alone{i}", False) for i, cfg in enumerate(configs)]
-    members = [swarm_member(cfg, tmp_path / f"member{i}") for i, cfg in enumerate(configs)]
-    assert populations(members, True, swarm_population_key) == [[0, 1]]
-    together = train_swarm_population(members, progress=False)
+    alone, together = _alone_and_as_one_population(configs, tmp_path)
     for own, result in zip(alone, together, strict=True):
         assert result.pop("population") == 2
         assert result == own
@@ -163,15 +169,9 @@ def test_a_swarm_population_of_two_is_its_two_separate_runs(tmp_path, overrides)
     tracking physicist, or a MAPPO critic with an entropy bonus) has its separate run's
     learning curve, tracked gains and evaluation to 1e-9 (the stacked matmuls round in
     another order)."""
-    from pirl.agents.population import populations
-    from pirl.agents.swarm_population import swarm_member, swarm_population_key, train_swarm_population
-
     over = [*SHORT, "eval.episodes=16", *TINY_PPO, "swarm.cohesion=0.1", "dtype=float64", *overrides]
     configs = [compose_config("swarm", [*over, "seed=0"]), compose_config("swarm", [*over, "seed=1", "optim.lr=0.01"])]
-    alone = [pirl.swarm.run(cfg, tmp_path / f"alone{i}", False) for i, cfg in enumerate(configs)]
-    members = [swarm_member(cfg, tmp_path / f"member{i}") for i, cfg in enumerate(configs)]
-    assert populations(members, True, swarm_population_key) == [[0, 1]]
-    together = train_swarm_population(members, progress=False)
+    alone, together = _alone_and_as_one_population(configs, tmp_path)
     for i, (own, result) in enumerate(zip(alone, together, strict=True)):
         assert result["population"] == 2 and "population" not in own
         assert result["return_paper"]["mean"] == pytest.approx(own["return_paper"]["mean"], rel=1e-9)
